@@ -1,0 +1,90 @@
+//! `mib info`: what a BVH file contains.
+
+use crate::cli::InfoArgs;
+use anyhow::Result;
+use mib_core::window::detect_trajectory_joint;
+use mib_core::{BvhClip, forward_kinematics};
+use serde_json::json;
+
+/// Runs `mib info`.
+pub fn run(args: InfoArgs) -> Result<()> {
+    let mut docs = Vec::new();
+    for path in &args.files {
+        let clip = BvhClip::load(path)?;
+        let s = &clip.skeleton;
+        let m = &clip.motion;
+        let traj = detect_trajectory_joint(m);
+        let g = forward_kinematics(s, m);
+        let (mut lo, mut hi) = (glam::DVec3::splat(f64::INFINITY), glam::DVec3::splat(f64::NEG_INFINITY));
+        for f in 0..g.frames() {
+            let p = g.positions[f * s.len() + traj];
+            lo = lo.min(p);
+            hi = hi.max(p);
+        }
+        let fps = 1.0 / m.frame_time();
+        if args.json {
+            let joints: Vec<_> = (0..s.len())
+                .map(|j| {
+                    json!({
+                        "name": s.names()[j],
+                        "parent": s.parents()[j],
+                        "offset": s.offsets()[j].to_array(),
+                        "channels": s.channels()[j].iter().map(|c| c.as_str()).collect::<Vec<_>>(),
+                    })
+                })
+                .collect();
+            docs.push(json!({
+                "path": path.display().to_string(),
+                "joints": joints,
+                "frames": m.frames(),
+                "frame_time": m.frame_time(),
+                "fps": fps,
+                "channel_count": s.channel_count(),
+                "trajectory_joint": s.names()[traj],
+                "trajectory_extent": {"min": lo.to_array(), "max": hi.to_array(), "size": (hi - lo).to_array()},
+            }));
+            continue;
+        }
+        println!("{}", path.display());
+        println!("  joints:   {} (root {}, trajectory {})", s.len(), s.names()[0], s.names()[traj]);
+        println!(
+            "  frames:   {} at {:.2} fps ({:.2} s, frame time {})",
+            m.frames(),
+            fps,
+            m.frames() as f64 * m.frame_time(),
+            m.frame_time()
+        );
+        // Group joints by channel layout.
+        let mut layouts: Vec<(Vec<&str>, usize)> = Vec::new();
+        for ch in s.channels() {
+            let names: Vec<&str> = ch.iter().map(|c| c.as_str()).collect();
+            match layouts.iter_mut().find(|(l, _)| *l == names) {
+                Some((_, n)) => *n += 1,
+                None => layouts.push((names, 1)),
+            }
+        }
+        println!("  channels: {} per frame", s.channel_count());
+        for (names, n) in layouts {
+            let desc = if names.is_empty() { "(none)".to_string() } else { names.join(" ") };
+            println!("            {n} joint(s) × {}: {desc}", names.len());
+        }
+        let size = hi - lo;
+        println!(
+            "  trajectory extent ({}): x {:.2}..{:.2}, y {:.2}..{:.2}, z {:.2}..{:.2} (size {:.2} × {:.2} × {:.2})",
+            s.names()[traj],
+            lo.x,
+            hi.x,
+            lo.y,
+            hi.y,
+            lo.z,
+            hi.z,
+            size.x,
+            size.y,
+            size.z
+        );
+    }
+    if args.json {
+        println!("{}", serde_json::to_string_pretty(&docs)?);
+    }
+    Ok(())
+}

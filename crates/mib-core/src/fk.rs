@@ -1,0 +1,110 @@
+//! Forward kinematics: local joint poses to global (model-space) rotations and positions.
+
+use crate::motion::Motion;
+use crate::skeleton::Skeleton;
+use glam::{DQuat, DVec3};
+
+/// Global rotations and positions of every joint at every frame, frame-major like [`Motion`].
+#[derive(Debug, Clone, PartialEq)]
+pub struct GlobalPoses {
+    /// Number of joints.
+    pub joints: usize,
+    /// Global rotations.
+    pub rotations: Vec<DQuat>,
+    /// Global positions.
+    pub positions: Vec<DVec3>,
+}
+
+impl GlobalPoses {
+    /// Number of frames.
+    pub fn frames(&self) -> usize {
+        self.rotations.len() / self.joints.max(1)
+    }
+
+    /// Global positions of one frame.
+    pub fn frame_positions(&self, f: usize) -> &[DVec3] {
+        &self.positions[f * self.joints..(f + 1) * self.joints]
+    }
+
+    /// Global rotations of one frame.
+    pub fn frame_rotations(&self, f: usize) -> &[DQuat] {
+        &self.rotations[f * self.joints..(f + 1) * self.joints]
+    }
+}
+
+/// Local → global for one frame: `G_rot[j] = G_rot[p] · L_rot[j]`,
+/// `G_pos[j] = G_pos[p] + G_rot[p] · L_pos[j]`, root global = root local.
+pub fn forward_kinematics_frame(
+    parents: &[Option<usize>],
+    local_rot: &[DQuat],
+    local_pos: &[DVec3],
+    global_rot: &mut [DQuat],
+    global_pos: &mut [DVec3],
+) {
+    for j in 0..parents.len() {
+        match parents[j] {
+            None => {
+                global_rot[j] = local_rot[j];
+                global_pos[j] = local_pos[j];
+            }
+            Some(p) => {
+                global_rot[j] = global_rot[p] * local_rot[j];
+                global_pos[j] = global_pos[p] + global_rot[p] * local_pos[j];
+            }
+        }
+    }
+}
+
+/// Global poses of every frame of `motion`.
+pub fn forward_kinematics(skeleton: &Skeleton, motion: &Motion) -> GlobalPoses {
+    let j = skeleton.len();
+    let n = motion.frames() * j;
+    let mut rotations = vec![DQuat::IDENTITY; n];
+    let mut positions = vec![DVec3::ZERO; n];
+    for f in 0..motion.frames() {
+        let r = f * j..(f + 1) * j;
+        forward_kinematics_frame(
+            skeleton.parents(),
+            motion.frame_rotations(f),
+            motion.frame_translations(f),
+            &mut rotations[r.clone()],
+            &mut positions[r],
+        );
+    }
+    GlobalPoses { joints: j, rotations, positions }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::skeleton::Channel;
+    use std::f64::consts::FRAC_PI_2;
+
+    #[test]
+    fn three_joint_chain_matches_hand_computation() {
+        let rot = vec![Channel::Zrotation, Channel::Xrotation, Channel::Yrotation];
+        let s = Skeleton::new(
+            vec!["root".into(), "a".into(), "b".into()],
+            vec![None, Some(0), Some(1)],
+            vec![DVec3::ZERO, DVec3::new(0.0, 2.0, 0.0), DVec3::new(3.0, 0.0, 0.0)],
+            vec![rot.clone(), rot.clone(), rot],
+            vec![None, None, Some(DVec3::new(1.0, 0.0, 0.0))],
+        )
+        .expect("valid");
+        // Root at (1,0,0) rotated +90° about Z; joint a rotated +90° about Y; b unrotated.
+        let local_rot = vec![
+            DQuat::from_rotation_z(FRAC_PI_2),
+            DQuat::from_rotation_y(FRAC_PI_2),
+            DQuat::IDENTITY,
+        ];
+        let local_pos = vec![DVec3::new(1.0, 0.0, 0.0), s.offsets()[1], s.offsets()[2]];
+        let m = Motion::new(3, 1.0 / 30.0, local_rot, local_pos).expect("valid");
+        let g = forward_kinematics(&s, &m);
+        // a: root + Rz(90)·(0,2,0) = (1,0,0) + (-2,0,0) = (-1,0,0).
+        assert!(g.positions[1].abs_diff_eq(DVec3::new(-1.0, 0.0, 0.0), 1e-12));
+        // b: a + Rz(90)·Ry(90)·(3,0,0); Ry(90)·x = -z, Rz(90)·(-z) = -z → (-1,0,-3).
+        assert!(g.positions[2].abs_diff_eq(DVec3::new(-1.0, 0.0, -3.0), 1e-12), "{}", g.positions[2]);
+        let want = DQuat::from_rotation_z(FRAC_PI_2) * DQuat::from_rotation_y(FRAC_PI_2);
+        assert!(g.rotations[2].abs_diff_eq(want, 1e-12));
+    }
+}

@@ -1,0 +1,245 @@
+//! Motion: per frame and per joint, a local rotation (`DQuat`) and a local translation (`DVec3`),
+//! plus the frame time; and [`KnownFrames`], the mask of frames that are kept (keyframes) versus
+//! generated.
+//!
+//! mib-core stores motion in f64 (glam's `DQuat`/`DVec3`) so that loading and saving a BVH file
+//! reproduces its channel values and metrics are computed in f64 as the LaFAN1 protocol does.
+
+use crate::error::{Error, Result};
+use glam::{DQuat, DVec3};
+use std::ops::Range;
+
+/// Local joint poses over time, frame-major: frame `f`, joint `j` at index `f * joints + j`.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Motion {
+    joints: usize,
+    frame_time: f64,
+    rotations: Vec<DQuat>,
+    translations: Vec<DVec3>,
+}
+
+impl Motion {
+    /// Builds a motion from frame-major arrays of `frames * joints` entries.
+    pub fn new(
+        joints: usize,
+        frame_time: f64,
+        rotations: Vec<DQuat>,
+        translations: Vec<DVec3>,
+    ) -> Result<Self> {
+        if joints == 0 || rotations.len() != translations.len() || rotations.len() % joints != 0 {
+            return Err(Error::Mismatch(format!(
+                "motion arrays: {} rotations, {} translations, {joints} joints",
+                rotations.len(),
+                translations.len()
+            )));
+        }
+        if !(frame_time.is_finite() && frame_time > 0.0) {
+            return Err(Error::InvalidArgument(format!("frame time {frame_time} is not positive")));
+        }
+        Ok(Motion { joints, frame_time, rotations, translations })
+    }
+
+    /// Number of joints.
+    pub fn joints(&self) -> usize {
+        self.joints
+    }
+
+    /// Number of frames.
+    pub fn frames(&self) -> usize {
+        self.rotations.len() / self.joints
+    }
+
+    /// Seconds per frame.
+    pub fn frame_time(&self) -> f64 {
+        self.frame_time
+    }
+
+    /// All local rotations, frame-major.
+    pub fn rotations(&self) -> &[DQuat] {
+        &self.rotations
+    }
+
+    /// All local translations, frame-major.
+    pub fn translations(&self) -> &[DVec3] {
+        &self.translations
+    }
+
+    /// Mutable local rotations, frame-major.
+    pub fn rotations_mut(&mut self) -> &mut [DQuat] {
+        &mut self.rotations
+    }
+
+    /// Mutable local translations, frame-major.
+    pub fn translations_mut(&mut self) -> &mut [DVec3] {
+        &mut self.translations
+    }
+
+    /// Local rotations of one frame.
+    pub fn frame_rotations(&self, frame: usize) -> &[DQuat] {
+        &self.rotations[frame * self.joints..(frame + 1) * self.joints]
+    }
+
+    /// Local translations of one frame.
+    pub fn frame_translations(&self, frame: usize) -> &[DVec3] {
+        &self.translations[frame * self.joints..(frame + 1) * self.joints]
+    }
+
+    /// Local rotation of one joint at one frame.
+    pub fn rotation(&self, frame: usize, joint: usize) -> DQuat {
+        self.rotations[frame * self.joints + joint]
+    }
+
+    /// Local translation of one joint at one frame.
+    pub fn translation(&self, frame: usize, joint: usize) -> DVec3 {
+        self.translations[frame * self.joints + joint]
+    }
+
+    /// Copies frame `src` of `other` into frame `dst` of `self`.
+    pub fn copy_frame_from(&mut self, dst: usize, other: &Motion, src: usize) {
+        let j = self.joints;
+        self.rotations[dst * j..(dst + 1) * j].copy_from_slice(other.frame_rotations(src));
+        self.translations[dst * j..(dst + 1) * j].copy_from_slice(other.frame_translations(src));
+    }
+
+    /// A copy of the frames in `range`.
+    pub fn slice(&self, range: Range<usize>) -> Result<Motion> {
+        if range.start >= range.end || range.end > self.frames() {
+            return Err(Error::InvalidArgument(format!(
+                "frame range {range:?} outside 0..{}",
+                self.frames()
+            )));
+        }
+        let r = range.start * self.joints..range.end * self.joints;
+        Ok(Motion {
+            joints: self.joints,
+            frame_time: self.frame_time,
+            rotations: self.rotations[r.clone()].to_vec(),
+            translations: self.translations[r].to_vec(),
+        })
+    }
+
+    /// Whether every value is finite.
+    pub fn is_finite(&self) -> bool {
+        self.rotations.iter().all(|q| q.is_finite()) && self.translations.iter().all(|t| t.is_finite())
+    }
+}
+
+/// Which frames of a motion are known (kept as they are) and which are to be generated.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct KnownFrames {
+    known: Vec<bool>,
+}
+
+impl KnownFrames {
+    /// All `frames` frames known.
+    pub fn all(frames: usize) -> Self {
+        KnownFrames { known: vec![true; frames] }
+    }
+
+    /// From a per-frame flag (`true` = known).
+    pub fn from_mask(known: Vec<bool>) -> Self {
+        KnownFrames { known }
+    }
+
+    /// All frames known except the given half-open ranges. Ranges must lie inside `0..frames`
+    /// and must not overlap.
+    pub fn from_gaps(frames: usize, gaps: &[Range<usize>]) -> Result<Self> {
+        let mut known = vec![true; frames];
+        for g in gaps {
+            if g.start >= g.end || g.end > frames {
+                return Err(Error::InvalidArgument(format!(
+                    "gap {}..{} is empty or outside the clip's {frames} frames",
+                    g.start, g.end
+                )));
+            }
+            for f in g.clone() {
+                if !known[f] {
+                    return Err(Error::InvalidArgument(format!(
+                        "gap {}..{} overlaps another gap at frame {f}",
+                        g.start, g.end
+                    )));
+                }
+                known[f] = false;
+            }
+        }
+        Ok(KnownFrames { known })
+    }
+
+    /// Only the listed frames known; every other frame generated.
+    pub fn from_keyframes(frames: usize, keys: &[usize]) -> Result<Self> {
+        let mut known = vec![false; frames];
+        for &k in keys {
+            if k >= frames {
+                return Err(Error::InvalidArgument(format!(
+                    "keyframe {k} outside the clip's {frames} frames"
+                )));
+            }
+            known[k] = true;
+        }
+        Ok(KnownFrames { known })
+    }
+
+    /// Number of frames covered by the mask.
+    pub fn len(&self) -> usize {
+        self.known.len()
+    }
+
+    /// Whether the mask covers no frames.
+    pub fn is_empty(&self) -> bool {
+        self.known.is_empty()
+    }
+
+    /// Whether frame `f` is known.
+    pub fn is_known(&self, f: usize) -> bool {
+        self.known[f]
+    }
+
+    /// The per-frame flags.
+    pub fn as_slice(&self) -> &[bool] {
+        &self.known
+    }
+
+    /// Number of generated frames.
+    pub fn generated_count(&self) -> usize {
+        self.known.iter().filter(|k| !**k).count()
+    }
+
+    /// Maximal runs of generated frames, as half-open ranges, in order.
+    pub fn gaps(&self) -> Vec<Range<usize>> {
+        let mut out = Vec::new();
+        let mut f = 0;
+        while f < self.known.len() {
+            if self.known[f] {
+                f += 1;
+                continue;
+            }
+            let start = f;
+            while f < self.known.len() && !self.known[f] {
+                f += 1;
+            }
+            out.push(start..f);
+        }
+        out
+    }
+
+    /// The mask restricted to `range`.
+    pub fn slice(&self, range: Range<usize>) -> KnownFrames {
+        KnownFrames { known: self.known[range].to_vec() }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn gaps_round_trip() {
+        let k = KnownFrames::from_gaps(10, &[1..3, 6..9]).expect("valid");
+        assert_eq!(k.gaps(), vec![1..3, 6..9]);
+        assert_eq!(k.generated_count(), 5);
+        assert!(KnownFrames::from_gaps(10, &[1..3, 2..4]).is_err());
+        assert!(KnownFrames::from_gaps(10, &[8..11]).is_err());
+        let k = KnownFrames::from_keyframes(5, &[0, 4]).expect("valid");
+        assert_eq!(k.gaps(), vec![1..4]);
+    }
+}

@@ -1,0 +1,1 @@
+//! mib-view (work in progress).
