@@ -1,2 +1,50 @@
-//! Developer tasks (being written).
-fn main() {}
+//! Developer tasks for the mib workspace: `cargo xtask <task>`. One file per task; see `--help`.
+
+mod data;
+mod golden;
+mod parity_full;
+
+use anyhow::Result;
+use clap::{Parser, Subcommand};
+use std::path::PathBuf;
+
+#[derive(Debug, Parser)]
+#[command(name = "cargo xtask", about = "Developer tasks for mib")]
+struct Cli {
+    #[command(subcommand)]
+    task: Task,
+}
+
+#[derive(Debug, Subcommand)]
+enum Task {
+    /// Unpack the Bandai-Namco archive from ../shared/data into data/bandai2 (git-ignored).
+    Data {
+        /// The archive.
+        #[arg(long, default_value = "../shared/data/bandai2-trainval.tar.xz")]
+        archive: PathBuf,
+        /// Where to unpack (train/ and val/ appear inside).
+        #[arg(long, default_value = "data/bandai2")]
+        out: PathBuf,
+    },
+    /// Regenerate tests/golden with the PyTorch reference (needs weights_convert/.venv with torch).
+    Golden,
+    /// Full-size parity with PyTorch: make the report-size bundle + forward golden in
+    /// target/parity-full (needs torch), then compare on both backends.
+    ParityFull,
+}
+
+/// The workspace root (xtask lives one level below it).
+pub fn workspace_root() -> PathBuf {
+    let manifest = PathBuf::from(env!("CARGO_MANIFEST_DIR"));
+    manifest.parent().map(PathBuf::from).unwrap_or(manifest)
+}
+
+fn main() -> Result<()> {
+    let cli = Cli::parse();
+    std::env::set_current_dir(workspace_root())?;
+    match cli.task {
+        Task::Data { archive, out } => data::run(&archive, &out),
+        Task::Golden => golden::run(),
+        Task::ParityFull => parity_full::run(),
+    }
+}

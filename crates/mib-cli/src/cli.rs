@@ -101,7 +101,11 @@ pub struct EvalArgs {
 fn parse_vec3(s: &str) -> Result<[f64; 3], String> {
     let v: Vec<f64> = s
         .split(',')
-        .map(|x| x.trim().parse::<f64>().map_err(|_| format!("'{x}' is not a number")))
+        .map(|x| {
+            x.trim()
+                .parse::<f64>()
+                .map_err(|_| format!("'{x}' is not a number"))
+        })
         .collect::<Result<_, _>>()?;
     match v.as_slice() {
         [x, y, z] if (x * x + y * y + z * z) > 0.0 => Ok([*x, *y, *z]),

@@ -26,7 +26,9 @@ pub fn collect_bvh(inputs: &[PathBuf]) -> Result<Vec<PathBuf>> {
 }
 
 fn walk(dir: &Path, out: &mut Vec<PathBuf>) -> std::io::Result<()> {
-    let mut entries: Vec<PathBuf> = std::fs::read_dir(dir)?.filter_map(|e| e.ok().map(|e| e.path())).collect();
+    let mut entries: Vec<PathBuf> = std::fs::read_dir(dir)?
+        .filter_map(|e| e.ok().map(|e| e.path()))
+        .collect();
     entries.sort();
     for p in entries {
         if p.is_dir() {
@@ -41,7 +43,9 @@ fn walk(dir: &Path, out: &mut Vec<PathBuf>) -> std::io::Result<()> {
 /// A progress bar on stderr (hidden when stderr is not a terminal).
 pub fn progress(len: usize, what: &str) -> ProgressBar {
     let pb = ProgressBar::new(len as u64);
-    if let Ok(style) = ProgressStyle::with_template("{msg:>10} [{bar:40}] {pos}/{len} {elapsed_precise} eta {eta}") {
+    if let Ok(style) =
+        ProgressStyle::with_template("{msg:>10} [{bar:40}] {pos}/{len} {elapsed_precise} eta {eta}")
+    {
         pb.set_style(style.progress_chars("=> "));
     }
     pb.set_message(what.to_string());
@@ -61,13 +65,16 @@ pub fn load_all(paths: &[PathBuf], what: &str) -> Result<Vec<BvhClip>> {
 }
 
 /// Canonicalisation settings from the command-line options.
-pub fn canonical(skeleton: &Skeleton, joint: Option<&str>, axis: Option<[f64; 3]>, facing_frame: usize) -> Result<Canonical> {
+pub fn canonical(
+    skeleton: &Skeleton,
+    joint: Option<&str>,
+    axis: Option<[f64; 3]>,
+    facing_frame: usize,
+) -> Result<Canonical> {
     let trajectory_joint = match joint {
-        Some(name) => Some(
-            skeleton
-                .find(name)
-                .with_context(|| format!("--trajectory-joint: no joint named '{name}' in the skeleton"))?,
-        ),
+        Some(name) => Some(skeleton.find(name).with_context(|| {
+            format!("--trajectory-joint: no joint named '{name}' in the skeleton")
+        })?),
         None => None,
     };
     Ok(Canonical {
@@ -81,7 +88,11 @@ pub fn canonical(skeleton: &Skeleton, joint: Option<&str>, axis: Option<[f64; 3]
 pub fn check_topology(reference: &Skeleton, clip: &Skeleton, path: &Path) -> Result<()> {
     let diffs = reference.topology_differences(clip);
     if !diffs.is_empty() {
-        bail!("{}: skeleton differs from the first clip's ({})", path.display(), diffs.join("; "));
+        bail!(
+            "{}: skeleton differs from the first clip's ({})",
+            path.display(),
+            diffs.join("; ")
+        );
     }
     Ok(())
 }

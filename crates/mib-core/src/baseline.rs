@@ -91,8 +91,12 @@ mod tests {
     use glam::{DQuat, DVec3};
 
     fn ramp(frames: usize) -> Motion {
-        let rot = (0..frames).map(|f| DQuat::from_rotation_y(0.1 * f as f64)).collect();
-        let pos = (0..frames).map(|f| DVec3::new(f as f64, 0.0, 0.0)).collect();
+        let rot = (0..frames)
+            .map(|f| DQuat::from_rotation_y(0.1 * f as f64))
+            .collect();
+        let pos = (0..frames)
+            .map(|f| DVec3::new(f as f64, 0.0, 0.0))
+            .collect();
         Motion::new(1, 1.0 / 30.0, rot, pos).expect("valid")
     }
 
@@ -107,8 +111,15 @@ mod tests {
         for k in &masks {
             let out = interpolate(&m, k).expect("fills");
             for f in 0..12 {
-                assert!(out.translation(f, 0).abs_diff_eq(m.translation(f, 0), 1e-12), "{f}");
-                assert!(out.rotation(f, 0).dot(m.rotation(f, 0)).abs() > 1.0 - 1e-12, "{f}");
+                assert!(
+                    out.translation(f, 0)
+                        .abs_diff_eq(m.translation(f, 0), 1e-12),
+                    "{f}"
+                );
+                assert!(
+                    out.rotation(f, 0).dot(m.rotation(f, 0)).abs() > 1.0 - 1e-12,
+                    "{f}"
+                );
             }
         }
         // Gaps at the start and end hold the nearest known frame.
@@ -124,7 +135,8 @@ mod tests {
     fn slerp_takes_the_short_way() {
         let a = DQuat::from_rotation_y(0.0);
         let b = -DQuat::from_rotation_y(0.4);
-        let m = Motion::new(1, 0.1, vec![a, DQuat::IDENTITY, b], vec![DVec3::ZERO; 3]).expect("valid");
+        let m =
+            Motion::new(1, 0.1, vec![a, DQuat::IDENTITY, b], vec![DVec3::ZERO; 3]).expect("valid");
         let k = KnownFrames::from_gaps(3, &[1..2]).expect("valid");
         let out = interpolate(&m, &k).expect("fills");
         assert!(out.rotation(1, 0).dot(DQuat::from_rotation_y(0.2)).abs() > 1.0 - 1e-12);
@@ -139,7 +151,10 @@ mod tests {
             assert_eq!(out.translation(f, 0), m.translation(1, 0));
         }
         let k = KnownFrames::from_gaps(6, &[0..2]).expect("valid");
-        assert_eq!(zero_velocity(&m, &k).expect("fills").translation(0, 0), m.translation(2, 0));
+        assert_eq!(
+            zero_velocity(&m, &k).expect("fills").translation(0, 0),
+            m.translation(2, 0)
+        );
         assert!(interpolate(&m, &KnownFrames::from_gaps(6, &[0..6]).expect("valid")).is_err());
     }
 }

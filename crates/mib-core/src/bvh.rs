@@ -60,7 +60,10 @@ pub struct BvhClip {
 impl BvhClip {
     /// Loads a BVH file.
     pub fn load(path: &Path) -> Result<Self> {
-        let bytes = std::fs::read(path).map_err(|source| Error::Io { path: path.into(), source })?;
+        let bytes = std::fs::read(path).map_err(|source| Error::Io {
+            path: path.into(),
+            source,
+        })?;
         Self::parse(&bytes, path)
     }
 
@@ -116,7 +119,9 @@ fn f32_to_f64_decimal(x: f32) -> f64 {
 }
 
 fn first_token(line: &str) -> &str {
-    line.split(|c: char| c.is_ascii_whitespace() || c == ':').find(|t| !t.is_empty()).unwrap_or("")
+    line.split(|c: char| c.is_ascii_whitespace() || c == ':')
+        .find(|t| !t.is_empty())
+        .unwrap_or("")
 }
 
 /// Splits `Keyword: value` / `Keyword:value` / `Keyword value` after the given keyword words.
@@ -142,6 +147,33 @@ fn parse_bvh(bytes: &[u8], path: &Path) -> Result<BvhClip> {
         .position(|l| first_token(l) == "MOTION")
         .ok_or_else(|| Error::parse(path, Some(lines.len().max(1)), "missing MOTION section"))?;
 
+    // bvh_anim reserves memory for the channel count it reads before checking it; vet CHANNELS
+    // lines first so that a hostile count is an error rather than an allocation failure.
+    for (i, line) in lines[..motion_line].iter().enumerate() {
+        let mut toks = line.split_ascii_whitespace();
+        if toks.next() != Some("CHANNELS") {
+            continue;
+        }
+        let count = toks.next().and_then(|t| t.parse::<usize>().ok());
+        let listed = toks.count();
+        match count {
+            Some(n) if n == listed && n <= 6 => {}
+            Some(n) if n != listed => {
+                return Err(Error::parse(
+                    path,
+                    Some(i + 1),
+                    format!("CHANNELS announces {n} channels but lists {listed}"),
+                ));
+            }
+            _ => {
+                return Err(Error::parse(
+                    path,
+                    Some(i + 1),
+                    "CHANNELS needs a count (at most 6) and channel names",
+                ));
+            }
+        }
+    }
     // bvh_anim parses the hierarchy; the motion it sees is an empty placeholder.
     let mut hierarchy = lines[..motion_line].join("\n");
     hierarchy.push_str("\nMOTION\nFrames: 0\nFrame Time: 0.0333333\n");
@@ -165,21 +197,42 @@ fn parse_bvh(bytes: &[u8], path: &Path) -> Result<BvhClip> {
     for joint in bvh.joints() {
         let data = joint.data();
         let name = data.name().to_string();
-        let joint_channels: Vec<Channel> = data.channels().iter().map(|c| c.channel_type()).map(channel_of).collect();
+        let joint_channels: Vec<Channel> = data
+            .channels()
+            .iter()
+            .map(|c| c.channel_type())
+            .map(channel_of)
+            .collect();
         for c in data.channels() {
             if c.motion_index() != expected_channel {
-                return Err(Error::parse(path, None, format!("joint '{name}': unexpected channel layout")));
+                return Err(Error::parse(
+                    path,
+                    None,
+                    format!("joint '{name}': unexpected channel layout"),
+                ));
             }
             expected_channel += 1;
         }
         let o = data.offset();
-        let offset = DVec3::new(f32_to_f64_decimal(o.x), f32_to_f64_decimal(o.y), f32_to_f64_decimal(o.z));
+        let offset = DVec3::new(
+            f32_to_f64_decimal(o.x),
+            f32_to_f64_decimal(o.y),
+            f32_to_f64_decimal(o.z),
+        );
         if !offset.is_finite() {
-            return Err(Error::parse(path, None, format!("joint '{name}': offset is not finite")));
+            return Err(Error::parse(
+                path,
+                None,
+                format!("joint '{name}': offset is not finite"),
+            ));
         }
-        let end = data
-            .end_site()
-            .map(|e| DVec3::new(f32_to_f64_decimal(e.x), f32_to_f64_decimal(e.y), f32_to_f64_decimal(e.z)));
+        let end = data.end_site().map(|e| {
+            DVec3::new(
+                f32_to_f64_decimal(e.x),
+                f32_to_f64_decimal(e.y),
+                f32_to_f64_decimal(e.z),
+            )
+        });
         parents.push(data.parent_index());
         names.push(name);
         offsets.push(offset);
@@ -189,13 +242,20 @@ fn parse_bvh(bytes: &[u8], path: &Path) -> Result<BvhClip> {
     if names.is_empty() {
         return Err(Error::parse(path, None, "HIERARCHY has no joints"));
     }
-    let skeleton = Skeleton::new(names, parents, offsets, channels, end_sites).map_err(|e| match e {
-        Error::InvalidArgument(m) | Error::Mismatch(m) => Error::parse(path, None, format!("HIERARCHY: {m}")),
-        other => other,
-    })?;
+    let skeleton =
+        Skeleton::new(names, parents, offsets, channels, end_sites).map_err(|e| match e {
+            Error::InvalidArgument(m) | Error::Mismatch(m) => {
+                Error::parse(path, None, format!("HIERARCHY: {m}"))
+            }
+            other => other,
+        })?;
     let (source, frame_time) = parse_motion(&lines, motion_line, skeleton.channel_count(), path)?;
     let motion = motion_from_channels(&skeleton, &source, frame_time)?;
-    Ok(BvhClip { skeleton, motion, source })
+    Ok(BvhClip {
+        skeleton,
+        motion,
+        source,
+    })
 }
 
 struct MotionHeader {
@@ -203,11 +263,24 @@ struct MotionHeader {
     frame_time: f64,
 }
 
-fn parse_motion(lines: &[&str], motion_line: usize, channels: usize, path: &Path) -> Result<(ChannelData, f64)> {
-    let mut it = lines.iter().enumerate().skip(motion_line + 1).filter(|(_, l)| !l.trim().is_empty());
-    let (n_line, frames_line) = it
-        .next()
-        .ok_or_else(|| Error::parse(path, Some(lines.len()), "missing 'Frames:' line after MOTION"))?;
+fn parse_motion(
+    lines: &[&str],
+    motion_line: usize,
+    channels: usize,
+    path: &Path,
+) -> Result<(ChannelData, f64)> {
+    let mut it = lines
+        .iter()
+        .enumerate()
+        .skip(motion_line + 1)
+        .filter(|(_, l)| !l.trim().is_empty());
+    let (n_line, frames_line) = it.next().ok_or_else(|| {
+        Error::parse(
+            path,
+            Some(lines.len()),
+            "missing 'Frames:' line after MOTION",
+        )
+    })?;
     let frames: usize = header_value(frames_line, &["Frames"])
         .and_then(|v| v.parse().ok())
         .ok_or_else(|| Error::parse(path, Some(n_line + 1), "expected 'Frames: N'"))?;
@@ -218,13 +291,23 @@ fn parse_motion(lines: &[&str], motion_line: usize, channels: usize, path: &Path
         .and_then(|v| v.parse().ok())
         .ok_or_else(|| Error::parse(path, Some(t_line + 1), "expected 'Frame Time: SECONDS'"))?;
     if !(frame_time.is_finite() && frame_time > 0.0) {
-        return Err(Error::parse(path, Some(t_line + 1), format!("frame time {frame_time} is not positive")));
+        return Err(Error::parse(
+            path,
+            Some(t_line + 1),
+            format!("frame time {frame_time} is not positive"),
+        ));
     }
     let header = MotionHeader { frames, frame_time };
     if header.frames == 0 {
-        return Err(Error::parse(path, Some(n_line + 1), "the clip has zero frames"));
+        return Err(Error::parse(
+            path,
+            Some(n_line + 1),
+            "the clip has zero frames",
+        ));
     }
-    let mut values = Vec::with_capacity(header.frames * channels);
+    // Reserve for the frames the file can actually hold, not for what a hostile header claims.
+    let capacity = header.frames.min(lines.len()).saturating_mul(channels);
+    let mut values = Vec::with_capacity(capacity);
     let mut read = 0usize;
     for (i, line) in it {
         let line_no = i + 1;
@@ -232,16 +315,23 @@ fn parse_motion(lines: &[&str], motion_line: usize, channels: usize, path: &Path
             return Err(Error::parse(
                 path,
                 Some(line_no),
-                format!("more frame lines than the {} announced by 'Frames:'", header.frames),
+                format!(
+                    "more frame lines than the {} announced by 'Frames:'",
+                    header.frames
+                ),
             ));
         }
         let before = values.len();
         for tok in line.split_ascii_whitespace() {
-            let v: f64 = tok
-                .parse()
-                .map_err(|_| Error::parse(path, Some(line_no), format!("'{tok}' is not a number")))?;
+            let v: f64 = tok.parse().map_err(|_| {
+                Error::parse(path, Some(line_no), format!("'{tok}' is not a number"))
+            })?;
             if !v.is_finite() {
-                return Err(Error::parse(path, Some(line_no), format!("value '{tok}' is not finite")));
+                return Err(Error::parse(
+                    path,
+                    Some(line_no),
+                    format!("value '{tok}' is not finite"),
+                ));
             }
             values.push(v);
         }
@@ -250,7 +340,9 @@ fn parse_motion(lines: &[&str], motion_line: usize, channels: usize, path: &Path
             return Err(Error::parse(
                 path,
                 Some(line_no),
-                format!("frame {read} has {got} values, the hierarchy declares {channels} channels"),
+                format!(
+                    "frame {read} has {got} values, the hierarchy declares {channels} channels"
+                ),
             ));
         }
         read += 1;
@@ -259,7 +351,10 @@ fn parse_motion(lines: &[&str], motion_line: usize, channels: usize, path: &Path
         return Err(Error::parse(
             path,
             Some(lines.len()),
-            format!("truncated: 'Frames:' announces {} frames, the file has {read}", header.frames),
+            format!(
+                "truncated: 'Frames:' announces {} frames, the file has {read}",
+                header.frames
+            ),
         ));
     }
     Ok((ChannelData { channels, values }, header.frame_time))
@@ -285,7 +380,11 @@ fn joint_pose(skeleton: &Skeleton, j: usize, vals: &[f64]) -> (DQuat, DVec3) {
     (q, t)
 }
 
-fn motion_from_channels(skeleton: &Skeleton, data: &ChannelData, frame_time: f64) -> Result<Motion> {
+fn motion_from_channels(
+    skeleton: &Skeleton,
+    data: &ChannelData,
+    frame_time: f64,
+) -> Result<Motion> {
     let joints = skeleton.len();
     let frames = data.frames();
     let mut rotations = Vec::with_capacity(frames * joints);
@@ -350,7 +449,11 @@ fn write_hierarchy(out: &mut String, skeleton: &Skeleton) {
 /// reproduce the input: a joint's values at a frame are written verbatim when they decode to the
 /// same pose as `motion` has there; otherwise rotations are written on the Euler branch nearest to
 /// the reference (or, without one, to the previous frame), translations with 6 decimals.
-pub fn write_bvh_string(skeleton: &Skeleton, motion: &Motion, reference: Option<&ChannelData>) -> Result<String> {
+pub fn write_bvh_string(
+    skeleton: &Skeleton,
+    motion: &Motion,
+    reference: Option<&ChannelData>,
+) -> Result<String> {
     if motion.joints() != skeleton.len() {
         return Err(Error::Mismatch(format!(
             "motion has {} joints, skeleton {}",
@@ -359,12 +462,20 @@ pub fn write_bvh_string(skeleton: &Skeleton, motion: &Motion, reference: Option<
         )));
     }
     if !motion.is_finite() {
-        return Err(Error::InvalidArgument("motion contains non-finite values".into()));
+        return Err(Error::InvalidArgument(
+            "motion contains non-finite values".into(),
+        ));
     }
-    let reference = reference.filter(|r| r.frames() == motion.frames() && r.channels() == skeleton.channel_count());
+    let reference = reference
+        .filter(|r| r.frames() == motion.frames() && r.channels() == skeleton.channel_count());
     let mut out = String::with_capacity(1024 + motion.frames() * skeleton.channel_count() * 12);
     write_hierarchy(&mut out, skeleton);
-    let _ = writeln!(out, "MOTION\nFrames: {}\nFrame Time: {}", motion.frames(), motion.frame_time());
+    let _ = writeln!(
+        out,
+        "MOTION\nFrames: {}\nFrame Time: {}",
+        motion.frames(),
+        motion.frame_time()
+    );
     let mut prev_angles: Vec<Option<[f64; 3]>> = vec![None; skeleton.len()];
     for f in 0..motion.frames() {
         let mut k = 0;
@@ -411,7 +522,9 @@ pub fn write_bvh_string(skeleton: &Skeleton, motion: &Motion, reference: Option<
                 } else {
                     let a = c.axis().index();
                     match (refv, ref_t) {
-                        (Some(v), Some(rt)) if (rt[a] - t[a]).abs() <= 1e-12 * (1.0 + t[a].abs()) => {
+                        (Some(v), Some(rt))
+                            if (rt[a] - t[a]).abs() <= 1e-12 * (1.0 + t[a].abs()) =>
+                        {
                             fmt_num(&mut out, v[i], true)
                         }
                         _ => fmt_num(&mut out, t[a], false),
@@ -427,16 +540,30 @@ pub fn write_bvh_string(skeleton: &Skeleton, motion: &Motion, reference: Option<
 
 /// Writes `motion` on `skeleton` to `path` atomically (a temporary file in the same directory,
 /// then a rename), so a failure never leaves a half-written file. See [`write_bvh_string`].
-pub fn save_bvh(path: &Path, skeleton: &Skeleton, motion: &Motion, reference: Option<&ChannelData>) -> Result<()> {
+pub fn save_bvh(
+    path: &Path,
+    skeleton: &Skeleton,
+    motion: &Motion,
+    reference: Option<&ChannelData>,
+) -> Result<()> {
     let text = write_bvh_string(skeleton, motion, reference)?;
     write_atomic(path, text.as_bytes())
 }
 
 /// Writes bytes to `path` through a temporary file and a rename.
 pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
-    let io = |source| Error::Io { path: path.to_path_buf(), source };
-    let dir = path.parent().filter(|p| !p.as_os_str().is_empty()).unwrap_or(Path::new("."));
-    let name = path.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
+    let io = |source| Error::Io {
+        path: path.to_path_buf(),
+        source,
+    };
+    let dir = path
+        .parent()
+        .filter(|p| !p.as_os_str().is_empty())
+        .unwrap_or(Path::new("."));
+    let name = path
+        .file_name()
+        .map(|n| n.to_string_lossy().into_owned())
+        .unwrap_or_default();
     let tmp: PathBuf = dir.join(format!(".{name}.{}.tmp", std::process::id()));
     let result = (|| {
         let mut f = std::fs::File::create(&tmp)?;
@@ -490,17 +617,32 @@ mod tests {
     fn malformed_inputs_are_errors() {
         let cases: Vec<(String, &str)> = vec![
             (SIMPLE.replace("MOTION", "MOTON"), "missing MOTION"),
-            (SIMPLE.replace("5 6 7\r\n1.5", "5 6 x\r\n1.5"), "not a number"),
+            (
+                SIMPLE.replace("5 6 7\r\n1.5", "5 6 x\r\n1.5"),
+                "not a number",
+            ),
             (SIMPLE.replace("1.5 2.5 3.5", "1.5 2.5 NaN"), "not finite"),
             (SIMPLE.replace("1.5 2.5 3.5", "1.5 2.5 inf"), "not finite"),
-            (SIMPLE.replace(" 5 6 7\r\n1.5", " 5 6\r\n1.5"), "has 8 values"),
+            (
+                SIMPLE.replace(" 5 6 7\r\n1.5", " 5 6\r\n1.5"),
+                "has 8 values",
+            ),
             (SIMPLE.replace("Frames:\t2", "Frames:\t3"), "truncated"),
             (SIMPLE.replace("Frames:\t2", "Frames:\t0"), "zero frames"),
-            (SIMPLE.replace("Frames:\t2", "Frames:\t1"), "more frame lines"),
+            (
+                SIMPLE.replace("Frames:\t2", "Frames:\t1"),
+                "more frame lines",
+            ),
             (SIMPLE[..SIMPLE.len() / 3].to_string(), "MOTION"),
             (SIMPLE.replace("JOINT Leg", "JOINT"), ""),
-            (SIMPLE.replace("OFFSET 0 -10 0", "OFFSET 0 q 0"), "HIERARCHY"),
-            (SIMPLE.replace("CHANNELS 3 Zrotation", "CHANNELS 3 Wrotation"), "HIERARCHY"),
+            (
+                SIMPLE.replace("OFFSET 0 -10 0", "OFFSET 0 q 0"),
+                "HIERARCHY",
+            ),
+            (
+                SIMPLE.replace("CHANNELS 3 Zrotation", "CHANNELS 3 Wrotation"),
+                "HIERARCHY",
+            ),
             (String::new(), "MOTION"),
         ];
         for (text, want) in cases {

@@ -44,8 +44,16 @@ pub enum Error {
 }
 
 impl Error {
-    pub(crate) fn parse(path: &std::path::Path, line: Option<usize>, message: impl Into<String>) -> Self {
-        Error::Parse { path: path.to_path_buf(), line, message: message.into() }
+    pub(crate) fn parse(
+        path: &std::path::Path,
+        line: Option<usize>,
+        message: impl Into<String>,
+    ) -> Self {
+        Error::Parse {
+            path: path.to_path_buf(),
+            line,
+            message: message.into(),
+        }
     }
 }
 

@@ -71,7 +71,11 @@ pub fn forward_kinematics(skeleton: &Skeleton, motion: &Motion) -> GlobalPoses {
             &mut positions[r],
         );
     }
-    GlobalPoses { joints: j, rotations, positions }
+    GlobalPoses {
+        joints: j,
+        rotations,
+        positions,
+    }
 }
 
 #[cfg(test)]
@@ -86,7 +90,11 @@ mod tests {
         let s = Skeleton::new(
             vec!["root".into(), "a".into(), "b".into()],
             vec![None, Some(0), Some(1)],
-            vec![DVec3::ZERO, DVec3::new(0.0, 2.0, 0.0), DVec3::new(3.0, 0.0, 0.0)],
+            vec![
+                DVec3::ZERO,
+                DVec3::new(0.0, 2.0, 0.0),
+                DVec3::new(3.0, 0.0, 0.0),
+            ],
             vec![rot.clone(), rot.clone(), rot],
             vec![None, None, Some(DVec3::new(1.0, 0.0, 0.0))],
         )
@@ -103,7 +111,11 @@ mod tests {
         // a: root + Rz(90)·(0,2,0) = (1,0,0) + (-2,0,0) = (-1,0,0).
         assert!(g.positions[1].abs_diff_eq(DVec3::new(-1.0, 0.0, 0.0), 1e-12));
         // b: a + Rz(90)·Ry(90)·(3,0,0); Ry(90)·x = -z, Rz(90)·(-z) = -z → (-1,0,-3).
-        assert!(g.positions[2].abs_diff_eq(DVec3::new(-1.0, 0.0, -3.0), 1e-12), "{}", g.positions[2]);
+        assert!(
+            g.positions[2].abs_diff_eq(DVec3::new(-1.0, 0.0, -3.0), 1e-12),
+            "{}",
+            g.positions[2]
+        );
         let want = DQuat::from_rotation_z(FRAC_PI_2) * DQuat::from_rotation_y(FRAC_PI_2);
         assert!(g.rotations[2].abs_diff_eq(want, 1e-12));
     }

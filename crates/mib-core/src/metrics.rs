@@ -35,7 +35,11 @@ pub struct PosStatsBuilder {
 impl PosStatsBuilder {
     /// For a skeleton of `joints` joints.
     pub fn new(joints: usize) -> Self {
-        PosStatsBuilder { n: 0, mean: vec![0.0; joints * 3], m2: vec![0.0; joints * 3] }
+        PosStatsBuilder {
+            n: 0,
+            mean: vec![0.0; joints * 3],
+            m2: vec![0.0; joints * 3],
+        }
     }
 
     /// Adds every frame of a window.
@@ -64,7 +68,10 @@ impl PosStatsBuilder {
     /// The statistics.
     pub fn finish(&self) -> PosStats {
         let n = self.n.max(1) as f64;
-        PosStats { mean: self.mean.clone(), std: self.m2.iter().map(|m| (m / n).sqrt()).collect() }
+        PosStats {
+            mean: self.mean.clone(),
+            std: self.m2.iter().map(|m| (m / n).sqrt()).collect(),
+        }
     }
 }
 
@@ -96,7 +103,9 @@ pub fn evaluated_frames(known: &KnownFrames) -> Vec<usize> {
 }
 
 fn quat_dims(g: &GlobalPoses, f: usize) -> impl Iterator<Item = f64> + '_ {
-    g.frame_rotations(f).iter().flat_map(|q| [q.w, q.x, q.y, q.z])
+    g.frame_rotations(f)
+        .iter()
+        .flat_map(|q| [q.w, q.x, q.y, q.z])
 }
 
 /// Normalised cumulative power spectrum of one signal and its total power, with the real-part
@@ -108,7 +117,9 @@ fn cumulative_spectrum(x: &[f64]) -> (Vec<f64>, f64) {
             let re: f64 = x
                 .iter()
                 .enumerate()
-                .map(|(n, v)| v * (2.0 * std::f64::consts::PI * (k * n % t) as f64 / t as f64).cos())
+                .map(|(n, v)| {
+                    v * (2.0 * std::f64::consts::PI * (k * n % t) as f64 / t as f64).cos()
+                })
                 .sum();
             re * re
         })
@@ -133,9 +144,21 @@ impl MetricsAccumulator {
 
     /// Adds one window: ground truth and prediction (local motion, same canonical frame) and the
     /// frames to evaluate.
-    pub fn add(&mut self, skeleton: &Skeleton, truth: &Motion, pred: &Motion, frames: &[usize], stats: &PosStats) -> Result<()> {
-        if truth.frames() != pred.frames() || truth.joints() != pred.joints() || truth.joints() != skeleton.len() {
-            return Err(Error::Mismatch("truth and prediction differ in shape".into()));
+    pub fn add(
+        &mut self,
+        skeleton: &Skeleton,
+        truth: &Motion,
+        pred: &Motion,
+        frames: &[usize],
+        stats: &PosStats,
+    ) -> Result<()> {
+        if truth.frames() != pred.frames()
+            || truth.joints() != pred.joints()
+            || truth.joints() != skeleton.len()
+        {
+            return Err(Error::Mismatch(
+                "truth and prediction differ in shape".into(),
+            ));
         }
         if stats.std.len() != skeleton.len() * 3 {
             return Err(Error::Mismatch(format!(
@@ -145,15 +168,25 @@ impl MetricsAccumulator {
             )));
         }
         if frames.iter().any(|&f| f >= truth.frames()) {
-            return Err(Error::InvalidArgument("evaluated frame outside the window".into()));
+            return Err(Error::InvalidArgument(
+                "evaluated frame outside the window".into(),
+            ));
         }
         let gt = forward_kinematics(skeleton, truth);
         let pr = forward_kinematics(skeleton, pred);
         for &f in frames {
-            let dq: f64 = quat_dims(&gt, f).zip(quat_dims(&pr, f)).map(|(a, b)| (a - b).powi(2)).sum();
+            let dq: f64 = quat_dims(&gt, f)
+                .zip(quat_dims(&pr, f))
+                .map(|(a, b)| (a - b).powi(2))
+                .sum();
             self.l2q_sum += dq.sqrt();
             let mut dp = 0.0;
-            for (j, (a, b)) in gt.frame_positions(f).iter().zip(pr.frame_positions(f)).enumerate() {
+            for (j, (a, b)) in gt
+                .frame_positions(f)
+                .iter()
+                .zip(pr.frame_positions(f))
+                .enumerate()
+            {
                 for ax in 0..3 {
                     let s = stats.std[j * 3 + ax];
                     let s = if s > 0.0 { s } else { 1.0 };
@@ -201,7 +234,11 @@ impl MetricsAccumulator {
         Metrics {
             l2q: self.l2q_sum / n,
             l2p: self.l2p_sum / n,
-            npss: if self.npss_weight > 0.0 { self.npss_weighted / self.npss_weight } else { 0.0 },
+            npss: if self.npss_weight > 0.0 {
+                self.npss_weighted / self.npss_weight
+            } else {
+                0.0
+            },
         }
     }
 }
@@ -217,7 +254,14 @@ mod tests {
             vec!["r".into()],
             vec![None],
             vec![DVec3::ZERO],
-            vec![vec![Channel::Xposition, Channel::Yposition, Channel::Zposition, Channel::Zrotation, Channel::Xrotation, Channel::Yrotation]],
+            vec![vec![
+                Channel::Xposition,
+                Channel::Yposition,
+                Channel::Zposition,
+                Channel::Zrotation,
+                Channel::Xrotation,
+                Channel::Yrotation,
+            ]],
             vec![None],
         )
         .expect("valid")
@@ -226,10 +270,20 @@ mod tests {
     #[test]
     fn l2q_and_l2p_by_hand() {
         let s = one_joint();
-        let gt = Motion::new(1, 0.1, vec![DQuat::IDENTITY; 2], vec![DVec3::ZERO; 2]).expect("valid");
+        let gt =
+            Motion::new(1, 0.1, vec![DQuat::IDENTITY; 2], vec![DVec3::ZERO; 2]).expect("valid");
         let q = DQuat::from_rotation_z(1.0);
-        let pred = Motion::new(1, 0.1, vec![DQuat::IDENTITY, q], vec![DVec3::ZERO, DVec3::new(3.0, 4.0, 0.0)]).expect("valid");
-        let stats = PosStats { mean: vec![5.0; 3], std: vec![1.0, 2.0, 0.0] };
+        let pred = Motion::new(
+            1,
+            0.1,
+            vec![DQuat::IDENTITY, q],
+            vec![DVec3::ZERO, DVec3::new(3.0, 4.0, 0.0)],
+        )
+        .expect("valid");
+        let stats = PosStats {
+            mean: vec![5.0; 3],
+            std: vec![1.0, 2.0, 0.0],
+        };
         let mut acc = MetricsAccumulator::new();
         acc.add(&s, &gt, &pred, &[0, 1], &stats).expect("adds");
         let m = acc.finish();
@@ -245,27 +299,49 @@ mod tests {
         // x = [1, 0, 0, 0]: DFT is all ones, real part squared = 1 each → flat spectrum.
         let (cdf, total) = cumulative_spectrum(&[1.0, 0.0, 0.0, 0.0]);
         assert!((total - 4.0).abs() < 1e-12);
-        assert!(cdf.iter().zip([0.25, 0.5, 0.75, 1.0]).all(|(a, b)| (a - b).abs() < 1e-12));
+        assert!(
+            cdf.iter()
+                .zip([0.25, 0.5, 0.75, 1.0])
+                .all(|(a, b)| (a - b).abs() < 1e-12)
+        );
         // x = [0, 1, 0, 0]: DFT_k = exp(-iπk/2) → real parts 1, 0, -1, 0 → power 1, 0, 1, 0.
         // (|X|² would be flat; the real-part convention is not.)
         let (cdf, total) = cumulative_spectrum(&[0.0, 1.0, 0.0, 0.0]);
         assert!((total - 2.0).abs() < 1e-12);
-        assert!(cdf.iter().zip([0.5, 0.5, 1.0, 1.0]).all(|(a, b)| (a - b).abs() < 1e-12), "{cdf:?}");
+        assert!(
+            cdf.iter()
+                .zip([0.5, 0.5, 1.0, 1.0])
+                .all(|(a, b)| (a - b).abs() < 1e-12),
+            "{cdf:?}"
+        );
     }
 
     #[test]
     fn npss_by_hand_and_zero_for_identical() {
         // Truth signal in the w component only varies; prediction constant.
         let s = one_joint();
-        let gt_q: Vec<DQuat> = [0.0, 0.6, 1.2, 0.6].iter().map(|a| DQuat::from_rotation_x(*a)).collect();
+        let gt_q: Vec<DQuat> = [0.0, 0.6, 1.2, 0.6]
+            .iter()
+            .map(|a| DQuat::from_rotation_x(*a))
+            .collect();
         let gt = Motion::new(1, 0.1, gt_q.clone(), vec![DVec3::ZERO; 4]).expect("valid");
-        let stats = PosStats { mean: vec![0.0; 3], std: vec![1.0; 3] };
+        let stats = PosStats {
+            mean: vec![0.0; 3],
+            std: vec![1.0; 3],
+        };
         let mut same = MetricsAccumulator::new();
         same.add(&s, &gt, &gt, &[0, 1, 2, 3], &stats).expect("adds");
         assert_eq!(same.finish().npss, 0.0);
-        let pred = Motion::new(1, 0.1, vec![DQuat::from_rotation_x(0.3); 4], vec![DVec3::ZERO; 4]).expect("valid");
+        let pred = Motion::new(
+            1,
+            0.1,
+            vec![DQuat::from_rotation_x(0.3); 4],
+            vec![DVec3::ZERO; 4],
+        )
+        .expect("valid");
         let mut acc = MetricsAccumulator::new();
-        acc.add(&s, &gt, &pred, &[0, 1, 2, 3], &stats).expect("adds");
+        acc.add(&s, &gt, &pred, &[0, 1, 2, 3], &stats)
+            .expect("adds");
         // By hand: dimensions w and x of the truth; prediction is constant (all power at k=0).
         let mut num = 0.0;
         let mut den = 0.0;

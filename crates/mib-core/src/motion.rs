@@ -26,7 +26,10 @@ impl Motion {
         rotations: Vec<DQuat>,
         translations: Vec<DVec3>,
     ) -> Result<Self> {
-        if joints == 0 || rotations.len() != translations.len() || rotations.len() % joints != 0 {
+        if joints == 0
+            || rotations.len() != translations.len()
+            || !rotations.len().is_multiple_of(joints)
+        {
             return Err(Error::Mismatch(format!(
                 "motion arrays: {} rotations, {} translations, {joints} joints",
                 rotations.len(),
@@ -34,9 +37,16 @@ impl Motion {
             )));
         }
         if !(frame_time.is_finite() && frame_time > 0.0) {
-            return Err(Error::InvalidArgument(format!("frame time {frame_time} is not positive")));
+            return Err(Error::InvalidArgument(format!(
+                "frame time {frame_time} is not positive"
+            )));
         }
-        Ok(Motion { joints, frame_time, rotations, translations })
+        Ok(Motion {
+            joints,
+            frame_time,
+            rotations,
+            translations,
+        })
     }
 
     /// Number of joints.
@@ -120,7 +130,8 @@ impl Motion {
 
     /// Whether every value is finite.
     pub fn is_finite(&self) -> bool {
-        self.rotations.iter().all(|q| q.is_finite()) && self.translations.iter().all(|t| t.is_finite())
+        self.rotations.iter().all(|q| q.is_finite())
+            && self.translations.iter().all(|t| t.is_finite())
     }
 }
 
@@ -133,7 +144,9 @@ pub struct KnownFrames {
 impl KnownFrames {
     /// All `frames` frames known.
     pub fn all(frames: usize) -> Self {
-        KnownFrames { known: vec![true; frames] }
+        KnownFrames {
+            known: vec![true; frames],
+        }
     }
 
     /// From a per-frame flag (`true` = known).
@@ -224,7 +237,9 @@ impl KnownFrames {
 
     /// The mask restricted to `range`.
     pub fn slice(&self, range: Range<usize>) -> KnownFrames {
-        KnownFrames { known: self.known[range].to_vec() }
+        KnownFrames {
+            known: self.known[range].to_vec(),
+        }
     }
 }
 

@@ -41,7 +41,9 @@ impl std::str::FromStr for ProtocolKind {
         match s {
             "seed" => Ok(ProtocolKind::Seed),
             "lafan1" => Ok(ProtocolKind::Lafan1),
-            _ => Err(Error::InvalidArgument(format!("unknown protocol '{s}' (seed, lafan1)"))),
+            _ => Err(Error::InvalidArgument(format!(
+                "unknown protocol '{s}' (seed, lafan1)"
+            ))),
         }
     }
 }
@@ -104,7 +106,13 @@ impl Protocol {
                 }
             })
             .collect::<Result<Vec<_>>>()?;
-        Ok(Protocol { kind, window, offset, facing_frame: 9, cases })
+        Ok(Protocol {
+            kind,
+            window,
+            offset,
+            facing_frame: 9,
+            cases,
+        })
     }
 
     /// Window start frames in a clip of `frames` frames.

@@ -121,7 +121,11 @@ pub fn quat_to_euler_deg(order: EulerOrder, q: DQuat, hint: Option<[f64; 3]>) ->
     let principal = [a, b, c].map(f64::to_degrees);
     let Some(hint) = hint else { return principal };
     // The other branch of an intrinsic Tait–Bryan decomposition: (a + 180, 180 - b, c + 180).
-    let other = [principal[0] + 180.0, 180.0 - principal[1], principal[2] + 180.0];
+    let other = [
+        principal[0] + 180.0,
+        180.0 - principal[1],
+        principal[2] + 180.0,
+    ];
     let wrap = |angles: [f64; 3]| -> [f64; 3] {
         std::array::from_fn(|i| {
             let d = angles[i] - hint[i];
@@ -137,7 +141,9 @@ pub fn quat_to_euler_deg(order: EulerOrder, q: DQuat, hint: Option<[f64; 3]>) ->
 /// `[R00, R10, R20, R01, R11, R21]`.
 pub fn quat_to_ortho6d(q: DQuat) -> [f64; 6] {
     let m = DMat3::from_quat(q);
-    [m.x_axis.x, m.x_axis.y, m.x_axis.z, m.y_axis.x, m.y_axis.y, m.y_axis.z]
+    [
+        m.x_axis.x, m.x_axis.y, m.x_axis.z, m.y_axis.x, m.y_axis.y, m.y_axis.z,
+    ]
 }
 
 /// The rotation of an ortho6D vector, by Gram–Schmidt on its two columns. Any input that is not
@@ -146,8 +152,12 @@ pub fn quat_to_ortho6d(q: DQuat) -> [f64; 6] {
 pub fn ortho6d_to_quat(v: [f64; 6]) -> DQuat {
     let a0 = DVec3::new(v[0], v[1], v[2]);
     let a1 = DVec3::new(v[3], v[4], v[5]);
-    let Some(b0) = a0.try_normalize() else { return DQuat::IDENTITY };
-    let Some(b1) = (a1 - b0 * b0.dot(a1)).try_normalize() else { return DQuat::IDENTITY };
+    let Some(b0) = a0.try_normalize() else {
+        return DQuat::IDENTITY;
+    };
+    let Some(b1) = (a1 - b0 * b0.dot(a1)).try_normalize() else {
+        return DQuat::IDENTITY;
+    };
     let b2 = b0.cross(b1);
     DQuat::from_mat3(&DMat3::from_cols(b0, b1, b2)).normalize()
 }
@@ -213,7 +223,10 @@ mod tests {
                     * axis_matrix(axes[1], angles[1])
                     * axis_matrix(axes[2], angles[2]);
                 let got = DMat3::from_quat(quat_from_euler_deg(order, angles));
-                assert!(got.abs_diff_eq(want, 1e-12), "{order:?} {angles:?}: {got} vs {want}");
+                assert!(
+                    got.abs_diff_eq(want, 1e-12),
+                    "{order:?} {angles:?}: {got} vs {want}"
+                );
             }
         }
     }
@@ -226,7 +239,10 @@ mod tests {
                 // With the original as hint, the original angles come back.
                 let back = quat_to_euler_deg(order, q, Some(angles));
                 for i in 0..3 {
-                    assert!((back[i] - angles[i]).abs() < 1e-9, "{order:?} {angles:?} -> {back:?}");
+                    assert!(
+                        (back[i] - angles[i]).abs() < 1e-9,
+                        "{order:?} {angles:?} -> {back:?}"
+                    );
                 }
                 // Without a hint, an equivalent rotation comes back.
                 let principal = quat_to_euler_deg(order, q, None);

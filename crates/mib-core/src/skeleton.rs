@@ -35,7 +35,10 @@ impl Channel {
 
     /// Whether this is a rotation channel.
     pub fn is_rotation(self) -> bool {
-        matches!(self, Channel::Xrotation | Channel::Yrotation | Channel::Zrotation)
+        matches!(
+            self,
+            Channel::Xrotation | Channel::Yrotation | Channel::Zrotation
+        )
     }
 
     /// The name used on BVH CHANNELS lines.
@@ -78,10 +81,14 @@ impl Skeleton {
     ) -> Result<Self> {
         let n = names.len();
         if n == 0 {
-            return Err(Error::InvalidArgument("a skeleton needs at least one joint".into()));
+            return Err(Error::InvalidArgument(
+                "a skeleton needs at least one joint".into(),
+            ));
         }
         if parents.len() != n || offsets.len() != n || channels.len() != n || end_sites.len() != n {
-            return Err(Error::Mismatch("skeleton arrays have different lengths".into()));
+            return Err(Error::Mismatch(
+                "skeleton arrays have different lengths".into(),
+            ));
         }
         let mut rotation_orders = Vec::with_capacity(n);
         for j in 0..n {
@@ -104,7 +111,10 @@ impl Skeleton {
                 _ => {}
             }
             if names[..j].contains(&names[j]) {
-                return Err(Error::InvalidArgument(format!("joint name '{}' repeats", names[j])));
+                return Err(Error::InvalidArgument(format!(
+                    "joint name '{}' repeats",
+                    names[j]
+                )));
             }
             let chans = &channels[j];
             for (i, c) in chans.iter().enumerate() {
@@ -116,7 +126,11 @@ impl Skeleton {
                     )));
                 }
             }
-            let rot: Vec<Axis> = chans.iter().filter(|c| c.is_rotation()).map(|c| c.axis()).collect();
+            let rot: Vec<Axis> = chans
+                .iter()
+                .filter(|c| c.is_rotation())
+                .map(|c| c.axis())
+                .collect();
             let order = match rot.len() {
                 0 => None,
                 3 => EulerOrder::from_axes([rot[0], rot[1], rot[2]]),
@@ -129,7 +143,14 @@ impl Skeleton {
             };
             rotation_orders.push(order);
         }
-        Ok(Skeleton { names, parents, offsets, channels, end_sites, rotation_orders })
+        Ok(Skeleton {
+            names,
+            parents,
+            offsets,
+            channels,
+            end_sites,
+            rotation_orders,
+        })
     }
 
     /// Number of joints.
@@ -154,7 +175,10 @@ impl Skeleton {
 
     /// Parent indices with `-1` for the root, as PyTorch code stores them.
     pub fn parents_i64(&self) -> Vec<i64> {
-        self.parents.iter().map(|p| p.map_or(-1, |p| p as i64)).collect()
+        self.parents
+            .iter()
+            .map(|p| p.map_or(-1, |p| p as i64))
+            .collect()
     }
 
     /// Rest offset of each joint from its parent.
@@ -215,7 +239,10 @@ impl Skeleton {
         }
         for j in 0..self.len().min(other.len()) {
             if self.names[j] != other.names[j] {
-                out.push(format!("joint {j}: '{}' vs '{}'", self.names[j], other.names[j]));
+                out.push(format!(
+                    "joint {j}: '{}' vs '{}'",
+                    self.names[j], other.names[j]
+                ));
             } else if self.parents[j] != other.parents[j] {
                 out.push(format!("joint '{}': different parent", self.names[j]));
             }

@@ -27,22 +27,35 @@ pub struct Rigid {
 
 impl Rigid {
     /// The identity transform.
-    pub const IDENTITY: Rigid = Rigid { rot: DQuat::IDENTITY, pos: DVec3::ZERO };
-
-    /// `self ∘ other` (apply `other` first).
-    pub fn mul(self, other: Rigid) -> Rigid {
-        Rigid { rot: self.rot * other.rot, pos: self.rot * other.pos + self.pos }
-    }
+    pub const IDENTITY: Rigid = Rigid {
+        rot: DQuat::IDENTITY,
+        pos: DVec3::ZERO,
+    };
 
     /// The inverse transform.
     pub fn inverse(self) -> Rigid {
         let inv = self.rot.inverse();
-        Rigid { rot: inv, pos: -(inv * self.pos) }
+        Rigid {
+            rot: inv,
+            pos: -(inv * self.pos),
+        }
     }
 
     /// Applies the transform to a point.
     pub fn transform_point(self, p: DVec3) -> DVec3 {
         self.rot * p + self.pos
+    }
+}
+
+impl std::ops::Mul for Rigid {
+    type Output = Rigid;
+
+    /// `self ∘ other` (apply `other` first).
+    fn mul(self, other: Rigid) -> Rigid {
+        Rigid {
+            rot: self.rot * other.rot,
+            pos: self.rot * other.pos + self.pos,
+        }
     }
 }
 
@@ -61,7 +74,11 @@ pub struct Canonical {
 
 impl Default for Canonical {
     fn default() -> Self {
-        Canonical { trajectory_joint: None, forward_axis: None, facing_frame: 9 }
+        Canonical {
+            trajectory_joint: None,
+            forward_axis: None,
+            facing_frame: 9,
+        }
     }
 }
 
@@ -90,22 +107,35 @@ pub fn detect_trajectory_joint(motion: &Motion) -> usize {
 impl Canonical {
     /// Makes the automatic choices for `motion`.
     pub fn resolve(&self, skeleton: &Skeleton, motion: &Motion) -> Result<ResolvedCanonical> {
-        let trajectory_joint = self.trajectory_joint.unwrap_or_else(|| detect_trajectory_joint(motion));
+        let trajectory_joint = self
+            .trajectory_joint
+            .unwrap_or_else(|| detect_trajectory_joint(motion));
         if trajectory_joint >= skeleton.len() {
             return Err(Error::InvalidArgument(format!(
                 "trajectory joint {trajectory_joint} outside the skeleton's {} joints",
                 skeleton.len()
             )));
         }
-        let forward_axis = self
-            .forward_axis
-            .unwrap_or(if trajectory_joint == 0 { DVec3::Y } else { DVec3::Z });
-        Ok(ResolvedCanonical { trajectory_joint, forward_axis, facing_frame: self.facing_frame })
+        let forward_axis = self.forward_axis.unwrap_or(if trajectory_joint == 0 {
+            DVec3::Y
+        } else {
+            DVec3::Z
+        });
+        Ok(ResolvedCanonical {
+            trajectory_joint,
+            forward_axis,
+            facing_frame: self.facing_frame,
+        })
     }
 }
 
 /// Global pose of `joint` and of its parent at frame `f`.
-fn joint_and_parent_global(skeleton: &Skeleton, motion: &Motion, f: usize, joint: usize) -> (Rigid, Rigid) {
+fn joint_and_parent_global(
+    skeleton: &Skeleton,
+    motion: &Motion,
+    f: usize,
+    joint: usize,
+) -> (Rigid, Rigid) {
     // Walk the chain root → joint.
     let mut chain = vec![joint];
     while let Some(p) = skeleton.parents()[*chain.last().unwrap_or(&0)] {
@@ -115,13 +145,20 @@ fn joint_and_parent_global(skeleton: &Skeleton, motion: &Motion, f: usize, joint
     let mut g = Rigid::IDENTITY;
     for &j in chain.iter().rev() {
         parent = g;
-        g = g.mul(Rigid { rot: motion.rotation(f, j), pos: motion.translation(f, j) });
+        g = g * Rigid {
+            rot: motion.rotation(f, j),
+            pos: motion.translation(f, j),
+        };
     }
     (g, parent)
 }
 
 /// The canonicalising transform of a window (see the module docs).
-pub fn canonical_transform(skeleton: &Skeleton, window: &Motion, c: &ResolvedCanonical) -> Result<Rigid> {
+pub fn canonical_transform(
+    skeleton: &Skeleton,
+    window: &Motion,
+    c: &ResolvedCanonical,
+) -> Result<Rigid> {
     if c.facing_frame >= window.frames() {
         return Err(Error::InvalidArgument(format!(
             "facing frame {} outside the window's {} frames",
@@ -146,24 +183,39 @@ pub fn canonical_transform(skeleton: &Skeleton, window: &Motion, c: &ResolvedCan
         DQuat::IDENTITY
     };
     let centre = DVec3::new(mean.x, 0.0, mean.z);
-    Ok(Rigid { rot, pos: -(rot * centre) })
+    Ok(Rigid {
+        rot,
+        pos: -(rot * centre),
+    })
 }
 
 /// Applies a rigid transform of the whole character to `motion`, folded into the trajectory
 /// joint's local pose.
-pub fn apply_to_trajectory(skeleton: &Skeleton, motion: &mut Motion, trajectory_joint: usize, t: Rigid) {
+pub fn apply_to_trajectory(
+    skeleton: &Skeleton,
+    motion: &mut Motion,
+    trajectory_joint: usize,
+    t: Rigid,
+) {
     let j = motion.joints();
     for f in 0..motion.frames() {
         let (_, parent) = joint_and_parent_global(skeleton, motion, f, trajectory_joint);
-        let local = Rigid { rot: motion.rotation(f, trajectory_joint), pos: motion.translation(f, trajectory_joint) };
-        let new = parent.inverse().mul(t).mul(parent).mul(local);
+        let local = Rigid {
+            rot: motion.rotation(f, trajectory_joint),
+            pos: motion.translation(f, trajectory_joint),
+        };
+        let new = parent.inverse() * t * parent * local;
         motion.rotations_mut()[f * j + trajectory_joint] = new.rot;
         motion.translations_mut()[f * j + trajectory_joint] = new.pos;
     }
 }
 
 /// Canonicalises a window in place and returns the transform applied (its inverse undoes it).
-pub fn canonicalize(skeleton: &Skeleton, window: &mut Motion, c: &ResolvedCanonical) -> Result<Rigid> {
+pub fn canonicalize(
+    skeleton: &Skeleton,
+    window: &mut Motion,
+    c: &ResolvedCanonical,
+) -> Result<Rigid> {
     let t = canonical_transform(skeleton, window, c)?;
     apply_to_trajectory(skeleton, window, c.trajectory_joint, t);
     Ok(t)
@@ -177,7 +229,10 @@ pub fn window_starts(frames: usize, window: usize, offset: usize) -> Vec<usize> 
     if window == 0 || offset == 0 {
         return Vec::new();
     }
-    (0..).map(|i| i * offset).take_while(|s| s + window < frames).collect()
+    (0..)
+        .map(|i| i * offset)
+        .take_while(|s| s + window < frames)
+        .collect()
 }
 
 /// Cuts canonicalised windows out of a clip.
@@ -203,7 +258,13 @@ pub fn frame_global_positions(skeleton: &Skeleton, motion: &Motion, f: usize) ->
     let j = skeleton.len();
     let mut r = vec![DQuat::IDENTITY; j];
     let mut p = vec![DVec3::ZERO; j];
-    forward_kinematics_frame(skeleton.parents(), motion.frame_rotations(f), motion.frame_translations(f), &mut r, &mut p);
+    forward_kinematics_frame(
+        skeleton.parents(),
+        motion.frame_rotations(f),
+        motion.frame_translations(f),
+        &mut r,
+        &mut p,
+    );
     p
 }
 
@@ -225,7 +286,11 @@ mod tests {
         let s = Skeleton::new(
             vec!["static".into(), "hips".into(), "spine".into()],
             vec![None, Some(0), Some(1)],
-            vec![DVec3::ZERO, DVec3::new(0.0, 90.0, 0.0), DVec3::new(0.0, 10.0, 0.0)],
+            vec![
+                DVec3::ZERO,
+                DVec3::new(0.0, 90.0, 0.0),
+                DVec3::new(0.0, 10.0, 0.0),
+            ],
             vec![six.clone(), six.clone(), six],
             vec![None, None, Some(DVec3::Y)],
         )
@@ -235,8 +300,16 @@ mod tests {
         let mut pos = Vec::new();
         for f in 0..frames {
             let a = 0.3 + 0.02 * f as f64;
-            rot.extend([DQuat::IDENTITY, DQuat::from_rotation_y(a), DQuat::from_rotation_x(0.1 * a)]);
-            pos.extend([DVec3::ZERO, DVec3::new(100.0 + f as f64, 90.0, -50.0 + 2.0 * f as f64), DVec3::new(0.0, 10.0, 0.0)]);
+            rot.extend([
+                DQuat::IDENTITY,
+                DQuat::from_rotation_y(a),
+                DQuat::from_rotation_x(0.1 * a),
+            ]);
+            pos.extend([
+                DVec3::ZERO,
+                DVec3::new(100.0 + f as f64, 90.0, -50.0 + 2.0 * f as f64),
+                DVec3::new(0.0, 10.0, 0.0),
+            ]);
         }
         (s, Motion::new(3, 1.0 / 30.0, rot, pos).expect("valid"))
     }
@@ -251,7 +324,10 @@ mod tests {
         let t = canonicalize(&s, &mut w, &c).expect("canon");
         let after = forward_kinematics(&s, &w);
         // Centred: mean XZ of hips is 0.
-        let mean: DVec3 = (0..w.frames()).map(|f| after.positions[f * 3 + 1]).sum::<DVec3>() / w.frames() as f64;
+        let mean: DVec3 = (0..w.frames())
+            .map(|f| after.positions[f * 3 + 1])
+            .sum::<DVec3>()
+            / w.frames() as f64;
         assert!(mean.x.abs() < 1e-9 && mean.z.abs() < 1e-9, "{mean}");
         // Facing: hips' +Z projected on XZ points to +X at frame 9.
         let fwd = after.rotations[9 * 3 + 1] * DVec3::Z;

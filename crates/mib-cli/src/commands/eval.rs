@@ -7,8 +7,8 @@ use anyhow::{Context, Result, bail};
 use mib_core::metrics::evaluated_frames;
 use mib_core::window::{canonical_windows, window_starts};
 use mib_core::{
-    BvhClip, Motion, MetricsAccumulator, PosStats, PosStatsBuilder, Protocol, ProtocolKind, ResolvedCanonical,
-    Skeleton, baseline,
+    BvhClip, MetricsAccumulator, Motion, PosStats, PosStatsBuilder, Protocol, ProtocolKind,
+    ResolvedCanonical, Skeleton, baseline,
 };
 use serde_json::json;
 use std::path::Path;
@@ -25,7 +25,9 @@ impl Method {
         match s.trim() {
             "interp" | "interpolation" => Ok(Method::Interp),
             "zerovel" | "zero-velocity" => Ok(Method::ZeroVel),
-            "model" => bail!("--methods model: the model method is not available in this build yet (baselines: interp, zerovel)"),
+            "model" => bail!(
+                "--methods model: the model method is not available in this build yet (baselines: interp, zerovel)"
+            ),
             other => bail!("unknown method '{other}' (interp, zerovel, model)"),
         }
     }
@@ -49,7 +51,8 @@ impl Method {
 pub fn read_stats(path: &Path) -> Result<PosStats> {
     let bytes = std::fs::read(path).with_context(|| format!("{}", path.display()))?;
     if path.extension().is_some_and(|e| e == "json") {
-        let v: serde_json::Value = serde_json::from_slice(&bytes).with_context(|| format!("{}: not JSON", path.display()))?;
+        let v: serde_json::Value = serde_json::from_slice(&bytes)
+            .with_context(|| format!("{}: not JSON", path.display()))?;
         return stats_from_json(&v).with_context(|| format!("{}", path.display()));
     }
     let st = safetensors::SafeTensors::deserialize(&bytes)
@@ -59,16 +62,27 @@ pub fn read_stats(path: &Path) -> Result<PosStats> {
             if t.dtype() != safetensors::Dtype::F64 {
                 bail!("{}: pos_mean/pos_std must be F64", path.display());
             }
-            Ok(t.data().chunks_exact(8).map(|c| f64::from_le_bytes(c.try_into().unwrap_or([0; 8]))).collect())
+            Ok(t.data()
+                .chunks_exact(8)
+                .map(|c| f64::from_le_bytes(c.try_into().unwrap_or([0; 8])))
+                .collect())
         };
-        return Ok(PosStats { mean: f64s(m)?, std: f64s(s)? });
+        return Ok(PosStats {
+            mean: f64s(m)?,
+            std: f64s(s)?,
+        });
     }
     let (_, header) = safetensors::SafeTensors::read_metadata(&bytes)?;
     let meta = header
         .metadata()
         .as_ref()
         .and_then(|m| m.get("mib_bundle"))
-        .with_context(|| format!("{}: neither pos_mean/pos_std tensors nor mib_bundle metadata", path.display()))?;
+        .with_context(|| {
+            format!(
+                "{}: neither pos_mean/pos_std tensors nor mib_bundle metadata",
+                path.display()
+            )
+        })?;
     let v: serde_json::Value = serde_json::from_str(meta)?;
     stats_from_json(&v["stats"]).with_context(|| format!("{}: bundle statistics", path.display()))
 }
@@ -78,14 +92,24 @@ fn stats_from_json(v: &serde_json::Value) -> Result<PosStats> {
         v[k].as_array()
             .with_context(|| format!("missing '{k}'"))?
             .iter()
-            .map(|x| x.as_f64().with_context(|| format!("'{k}' holds a non-number")))
+            .map(|x| {
+                x.as_f64()
+                    .with_context(|| format!("'{k}' holds a non-number"))
+            })
             .collect()
     };
-    Ok(PosStats { mean: arr("pos_mean")?, std: arr("pos_std")? })
+    Ok(PosStats {
+        mean: arr("pos_mean")?,
+        std: arr("pos_std")?,
+    })
 }
 
 /// L2P statistics of training clips: every 50-frame window every 20 frames, canonicalised.
-pub fn stats_from_dir(dir: &Path, skeleton: &Skeleton, c: &ResolvedCanonical) -> Result<(PosStats, usize)> {
+pub fn stats_from_dir(
+    dir: &Path,
+    skeleton: &Skeleton,
+    c: &ResolvedCanonical,
+) -> Result<(PosStats, usize)> {
     let paths = collect_bvh(&[dir.to_path_buf()])?;
     let pb = progress(paths.len(), "stats");
     let mut b = PosStatsBuilder::new(skeleton.len());
@@ -108,15 +132,24 @@ pub fn stats_from_dir(dir: &Path, skeleton: &Skeleton, c: &ResolvedCanonical) ->
 pub fn run(args: EvalArgs) -> Result<()> {
     let kind: ProtocolKind = args.protocol.parse()?;
     let protocol = Protocol::new(kind, args.gaps.as_deref())?;
-    let methods: Vec<Method> = args.methods.iter().map(|m| Method::parse(m)).collect::<Result<_>>()?;
+    let methods: Vec<Method> = args
+        .methods
+        .iter()
+        .map(|m| Method::parse(m))
+        .collect::<Result<_>>()?;
     if methods.is_empty() {
         bail!("--methods is empty");
     }
     let paths = collect_bvh(&args.inputs)?;
     let clips = load_all(&paths, "load")?;
     let skeleton = clips[0].skeleton.clone();
-    let resolved = canonical(&skeleton, args.trajectory_joint.as_deref(), args.forward_axis, protocol.facing_frame)?
-        .resolve(&skeleton, &clips[0].motion)?;
+    let resolved = canonical(
+        &skeleton,
+        args.trajectory_joint.as_deref(),
+        args.forward_axis,
+        protocol.facing_frame,
+    )?
+    .resolve(&skeleton, &clips[0].motion)?;
     let (stats, stats_source) = match (&args.stats, &args.stats_from) {
         (Some(p), _) => (read_stats(p)?, p.display().to_string()),
         (None, Some(dir)) => {
@@ -128,19 +161,32 @@ pub fn run(args: EvalArgs) -> Result<()> {
         ),
     };
     if stats.std.len() != skeleton.len() * 3 {
-        bail!("L2P statistics have {} dimensions; this skeleton needs {}", stats.std.len(), skeleton.len() * 3);
+        bail!(
+            "L2P statistics have {} dimensions; this skeleton needs {}",
+            stats.std.len(),
+            skeleton.len() * 3
+        );
     }
     let mut windows = Vec::new();
     for (clip, path) in clips.iter().zip(&paths) {
         check_topology(&skeleton, &clip.skeleton, path)?;
         let starts = protocol.window_starts(clip.motion.frames());
-        windows.extend(canonical_windows(&skeleton, &clip.motion, &starts, protocol.window, &resolved)?);
+        windows.extend(canonical_windows(
+            &skeleton,
+            &clip.motion,
+            &starts,
+            protocol.window,
+            &resolved,
+        )?);
     }
     if let Some(limit) = args.limit {
         windows.truncate(limit);
     }
     if windows.is_empty() {
-        bail!("no clip is long enough for a {}-frame window", protocol.window);
+        bail!(
+            "no clip is long enough for a {}-frame window",
+            protocol.window
+        );
     }
     let pb = progress(protocol.cases.len() * methods.len() * windows.len(), "eval");
     let mut results = Vec::new();
@@ -166,7 +212,10 @@ pub fn run(args: EvalArgs) -> Result<()> {
         clips.len(),
         stats_source
     );
-    println!("{:<10} {:>4} {:>9} {:>9} {:>9}", "method", "gap", "L2Q", "L2P", "NPSS");
+    println!(
+        "{:<10} {:>4} {:>9} {:>9} {:>9}",
+        "method", "gap", "L2Q", "L2P", "NPSS"
+    );
     for r in &results {
         println!(
             "{:<10} {:>4} {:>9.5} {:>9.5} {:>9.5}",

@@ -27,13 +27,20 @@ fn bytes_f64(v: &[f64]) -> Vec<u8> {
 pub fn run(args: ExportArgs) -> Result<()> {
     let start = Instant::now();
     if args.output.exists() && !args.force {
-        bail!("{}: already exists (use --force to overwrite)", args.output.display());
+        bail!(
+            "{}: already exists (use --force to overwrite)",
+            args.output.display()
+        );
     }
     if args.window == 0 || args.offset == 0 {
         bail!("--window and --offset must be positive");
     }
     if args.facing_frame >= args.window {
-        bail!("--facing-frame {} is outside the {}-frame window", args.facing_frame, args.window);
+        bail!(
+            "--facing-frame {} is outside the {}-frame window",
+            args.facing_frame,
+            args.window
+        );
     }
     let paths = collect_bvh(&args.inputs)?;
     let root = common_root(&paths);
@@ -49,14 +56,25 @@ pub fn run(args: ExportArgs) -> Result<()> {
     let mut traj_disagreements = 0usize;
     for path in &paths {
         let clip = BvhClip::load(path)?;
-        let rel = path.strip_prefix(&root).unwrap_or(path).display().to_string();
+        let rel = path
+            .strip_prefix(&root)
+            .unwrap_or(path)
+            .display()
+            .to_string();
         if first.is_none() {
-            let c = canonical(&clip.skeleton, args.trajectory_joint.as_deref(), args.forward_axis, args.facing_frame)?;
+            let c = canonical(
+                &clip.skeleton,
+                args.trajectory_joint.as_deref(),
+                args.forward_axis,
+                args.facing_frame,
+            )?;
             let resolved = c.resolve(&clip.skeleton, &clip.motion)?;
             stats = Some(PosStatsBuilder::new(clip.skeleton.len()));
             first = Some((clip.skeleton.clone(), resolved, clip.motion.frame_time()));
         }
-        let Some((skeleton, resolved, _)) = first.as_ref() else { unreachable!("set above") };
+        let Some((skeleton, resolved, _)) = first.as_ref() else {
+            unreachable!("set above")
+        };
         check_topology(skeleton, &clip.skeleton, path)?;
         if args.trajectory_joint.is_none()
             && mib_core::window::detect_trajectory_joint(&clip.motion) != resolved.trajectory_joint
@@ -70,8 +88,9 @@ pub fn run(args: ExportArgs) -> Result<()> {
             pb.inc(1);
             continue;
         }
-        let windows = canonical_windows(&clip.skeleton, &clip.motion, &starts, args.window, resolved)
-            .with_context(|| path.display().to_string())?;
+        let windows =
+            canonical_windows(&clip.skeleton, &clip.motion, &starts, args.window, resolved)
+                .with_context(|| path.display().to_string())?;
         let clip_index = clips_meta.len() as i64;
         clips_meta.push(rel);
         for (w, s) in windows.iter().zip(&starts) {
@@ -93,7 +112,10 @@ pub fn run(args: ExportArgs) -> Result<()> {
     };
     let n_windows = win_clip.len();
     if n_windows == 0 {
-        bail!("every clip is shorter than the {}-frame window; nothing to export", args.window);
+        bail!(
+            "every clip is shorter than the {}-frame window; nothing to export",
+            args.window
+        );
     }
     let stats = stats.finish();
     let j = skeleton.len();
@@ -119,10 +141,22 @@ pub fn run(args: ExportArgs) -> Result<()> {
     let (mb, db) = (bytes_f64(&stats.mean), bytes_f64(&stats.std));
     let n = args.window;
     let tensors = vec![
-        ("Q", TensorView::new(Dtype::F32, vec![n_windows, n, j, 6], &qb)?),
-        ("X", TensorView::new(Dtype::F32, vec![n_windows, n, j, 3], &xb)?),
-        ("window_clip", TensorView::new(Dtype::I64, vec![n_windows], &cb)?),
-        ("window_start", TensorView::new(Dtype::I64, vec![n_windows], &sb)?),
+        (
+            "Q",
+            TensorView::new(Dtype::F32, vec![n_windows, n, j, 6], &qb)?,
+        ),
+        (
+            "X",
+            TensorView::new(Dtype::F32, vec![n_windows, n, j, 3], &xb)?,
+        ),
+        (
+            "window_clip",
+            TensorView::new(Dtype::I64, vec![n_windows], &cb)?,
+        ),
+        (
+            "window_start",
+            TensorView::new(Dtype::I64, vec![n_windows], &sb)?,
+        ),
         ("pos_mean", TensorView::new(Dtype::F64, vec![j * 3], &mb)?),
         ("pos_std", TensorView::new(Dtype::F64, vec![j * 3], &db)?),
     ];
@@ -147,7 +181,11 @@ pub fn run(args: ExportArgs) -> Result<()> {
     if n_skipped > 0 {
         eprintln!("skipped {n_skipped} clip(s) too short for one window:");
         for s in meta["skipped"].as_array().into_iter().flatten() {
-            eprintln!("  {} ({} frames)", s["path"].as_str().unwrap_or("?"), s["frames"]);
+            eprintln!(
+                "  {} ({} frames)",
+                s["path"].as_str().unwrap_or("?"),
+                s["frames"]
+            );
         }
     }
     if traj_disagreements > 0 {
@@ -162,7 +200,9 @@ pub fn run(args: ExportArgs) -> Result<()> {
 
 /// The longest common directory of the paths (clip paths in the metadata are relative to it).
 fn common_root(paths: &[std::path::PathBuf]) -> std::path::PathBuf {
-    let Some(first) = paths.first() else { return Default::default() };
+    let Some(first) = paths.first() else {
+        return Default::default();
+    };
     let mut root = first.parent().map(|p| p.to_path_buf()).unwrap_or_default();
     for p in paths {
         while !p.starts_with(&root) {

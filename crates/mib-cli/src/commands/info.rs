@@ -15,7 +15,10 @@ pub fn run(args: InfoArgs) -> Result<()> {
         let m = &clip.motion;
         let traj = detect_trajectory_joint(m);
         let g = forward_kinematics(s, m);
-        let (mut lo, mut hi) = (glam::DVec3::splat(f64::INFINITY), glam::DVec3::splat(f64::NEG_INFINITY));
+        let (mut lo, mut hi) = (
+            glam::DVec3::splat(f64::INFINITY),
+            glam::DVec3::splat(f64::NEG_INFINITY),
+        );
         for f in 0..g.frames() {
             let p = g.positions[f * s.len() + traj];
             lo = lo.min(p);
@@ -46,7 +49,12 @@ pub fn run(args: InfoArgs) -> Result<()> {
             continue;
         }
         println!("{}", path.display());
-        println!("  joints:   {} (root {}, trajectory {})", s.len(), s.names()[0], s.names()[traj]);
+        println!(
+            "  joints:   {} (root {}, trajectory {})",
+            s.len(),
+            s.names()[0],
+            s.names()[traj]
+        );
         println!(
             "  frames:   {} at {:.2} fps ({:.2} s, frame time {})",
             m.frames(),
@@ -65,7 +73,11 @@ pub fn run(args: InfoArgs) -> Result<()> {
         }
         println!("  channels: {} per frame", s.channel_count());
         for (names, n) in layouts {
-            let desc = if names.is_empty() { "(none)".to_string() } else { names.join(" ") };
+            let desc = if names.is_empty() {
+                "(none)".to_string()
+            } else {
+                names.join(" ")
+            };
             println!("            {n} joint(s) × {}: {desc}", names.len());
         }
         let size = hi - lo;
