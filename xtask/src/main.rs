@@ -3,6 +3,7 @@
 mod data;
 mod golden;
 mod parity_full;
+mod train;
 
 use anyhow::Result;
 use clap::{Parser, Subcommand};
@@ -31,6 +32,9 @@ enum Task {
     /// Full-size parity with PyTorch: make the report-size bundle + forward golden in
     /// target/parity-full (needs torch), then compare on both backends.
     ParityFull,
+    /// Train the default model from the BVH archive to a bundle (about an hour on a CPU; see
+    /// MODEL_CARD.md).
+    Train(train::TrainArgs),
 }
 
 /// The workspace root (xtask lives one level below it).
@@ -45,6 +49,7 @@ fn main() -> Result<()> {
     match cli.task {
         Task::Data { archive, out } => data::run(&archive, &out),
         Task::Golden => golden::run(),
+        Task::Train(a) => train::train(&a),
         Task::ParityFull => parity_full::run(),
     }
 }

@@ -15,12 +15,58 @@ pub struct Cli {
 /// The subcommands.
 #[derive(Debug, Subcommand)]
 pub enum Command {
+    /// Generate the missing frames of a BVH clip (no arguments: a demo on the bundled sample clip).
+    Fill(FillArgs),
     /// Describe BVH files: joints, frames, frame rate, channel layout, root trajectory extent.
     Info(InfoArgs),
     /// Turn BVH clips into training tensors (.safetensors) for weights_convert/train.py.
     Export(ExportArgs),
     /// Evaluate methods with L2Q, L2P and NPSS on a set of clips (seed or LaFAN1 protocol).
     Eval(EvalArgs),
+}
+
+/// `mib fill`.
+#[derive(Debug, Args)]
+#[command(after_help = "Frame numbers are 0-based. A gap A..B generates frames A to B, both included; \
+it must keep the clip's first and last frames and fit the model's longest gap. Without INPUT, mib fills \
+a 15-frame gap in the middle of the bundled sample clip (Bandai-Namco-2, CC BY-NC 4.0).")]
+pub struct FillArgs {
+    /// The BVH clip to fill [default: the bundled sample clip].
+    #[arg(value_name = "IN.bvh")]
+    pub input: Option<PathBuf>,
+    /// Output BVH; a sidecar OUT.bvh.mask.json records which frames were generated.
+    #[arg(short, long, value_name = "OUT.bvh", default_value = "filled.bvh")]
+    pub output: PathBuf,
+    /// Frames to generate, A..B with both ends included (repeatable).
+    #[arg(long = "gap", value_name = "A..B", conflicts_with = "keyframes")]
+    pub gaps: Vec<String>,
+    /// Keep only these frames and generate the rest: comma-separated frames or A..B ranges.
+    #[arg(long, value_name = "LIST")]
+    pub keyframes: Option<String>,
+    /// Model bundle (.mib.safetensors) [default: the embedded default model].
+    #[arg(long, value_name = "BUNDLE")]
+    pub model: Option<PathBuf>,
+    /// Sampler: ddim (deterministic, fast) or ddpm (the report's 1000-step sampler).
+    #[arg(long, default_value = "ddim", value_parser = ["ddim", "ddpm"])]
+    pub sampler: String,
+    /// DDIM steps (network evaluations); DDPM always runs every step of the schedule.
+    #[arg(long, default_value_t = 50)]
+    pub steps: usize,
+    /// Seed of the sampler's noise; the same seed gives the same output.
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// Source of the root trajectory on generated frames: lstm (the model's) or interp.
+    #[arg(long, value_parser = ["lstm", "interp"])]
+    pub root: Option<String>,
+    /// burn CPU backend.
+    #[arg(long, default_value = "flex", value_parser = ["flex", "ndarray"])]
+    pub backend: String,
+    /// Print a machine-readable JSON summary on stdout instead of text.
+    #[arg(long)]
+    pub json: bool,
+    /// Overwrite OUT.bvh if it exists.
+    #[arg(long)]
+    pub force: bool,
 }
 
 /// `mib info`.
@@ -75,7 +121,7 @@ pub struct EvalArgs {
     /// Gap (transition) lengths, comma-separated [default: 5,10,15 for seed; 5,15,30,45 for lafan1].
     #[arg(long, value_delimiter = ',')]
     pub gaps: Option<Vec<usize>>,
-    /// Methods, comma-separated: interp, zerovel, model.
+    /// Methods, comma-separated: interp, zerovel, model (the model runs with --sampler/--steps).
     #[arg(long, value_delimiter = ',', default_value = "interp,zerovel")]
     pub methods: Vec<String>,
     /// L2P statistics: an export .safetensors, a model bundle, or a JSON {"pos_mean", "pos_std"}.
@@ -84,6 +130,21 @@ pub struct EvalArgs {
     /// Compute L2P statistics from these training clips (50-frame windows every 20 frames).
     #[arg(long, value_name = "DIR")]
     pub stats_from: Option<PathBuf>,
+    /// Model bundle for the "model" method [default: the embedded default model].
+    #[arg(long, value_name = "BUNDLE")]
+    pub model: Option<PathBuf>,
+    /// Sampler of the "model" method: ddim or ddpm.
+    #[arg(long, default_value = "ddim", value_parser = ["ddim", "ddpm"])]
+    pub sampler: String,
+    /// DDIM steps of the "model" method.
+    #[arg(long, default_value_t = 50)]
+    pub steps: usize,
+    /// Seed of the "model" method.
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// burn CPU backend of the "model" method.
+    #[arg(long, default_value = "flex", value_parser = ["flex", "ndarray"])]
+    pub backend: String,
     /// Evaluate only the first N windows.
     #[arg(long)]
     pub limit: Option<usize>,

@@ -4,6 +4,7 @@
 mod cli;
 mod commands;
 mod files;
+mod model;
 
 use clap::Parser;
 use std::process::ExitCode;
@@ -11,6 +12,7 @@ use std::process::ExitCode;
 fn main() -> ExitCode {
     let args = cli::Cli::parse();
     let result = match args.command {
+        cli::Command::Fill(a) => commands::fill::run(a),
         cli::Command::Info(a) => commands::info::run(a),
         cli::Command::Export(a) => commands::export::run(a),
         cli::Command::Eval(a) => commands::eval::run(a),

@@ -1,1 +1,27 @@
-//! mib-view (work in progress).
+//! # mib-view
+//!
+//! A skeleton player for mib's in-betweens: it plays BVH clips with bones drawn as solid
+//! octahedra and joints as spheres over a ground grid, colours the frames mib generated (from the
+//! `OUT.bvh.mask.json` sidecar, `docs/FORMATS.md` §4) apart from kept keyframes, overlays a
+//! reference clip with its per-frame position error, plots root trajectories, fills selected
+//! ranges in a background thread, and renders PNG, GIF and contact sheets without a window.
+//!
+//! The window ([`app`], eframe + egui) and headless output ([`headless`]) draw through the same
+//! [`render::Renderer`] into an offscreen [`render::Target`]; [`scene`] turns [`track::Track`]s
+//! into instance lists and has no GPU code, so its logic is tested without an adapter.
+//!
+//! Software rendering works on Mesa's lavapipe (`apt-get install mesa-vulkan-drivers`); without
+//! any adapter, headless calls return [`Error::NoAdapter`].
+
+pub mod app;
+mod error;
+pub mod fill;
+pub mod fixture;
+pub mod headless;
+pub mod mask;
+pub mod render;
+pub mod scene;
+pub mod track;
+
+pub use error::{Error, Result};
+pub use track::Track;

@@ -18,6 +18,7 @@ use std::path::Path;
 enum Method {
     Interp,
     ZeroVel,
+    Model,
 }
 
 impl Method {
@@ -25,9 +26,7 @@ impl Method {
         match s.trim() {
             "interp" | "interpolation" => Ok(Method::Interp),
             "zerovel" | "zero-velocity" => Ok(Method::ZeroVel),
-            "model" => bail!(
-                "--methods model: the model method is not available in this build yet (baselines: interp, zerovel)"
-            ),
+            "model" => Ok(Method::Model),
             other => bail!("unknown method '{other}' (interp, zerovel, model)"),
         }
     }
@@ -36,13 +35,7 @@ impl Method {
         match self {
             Method::Interp => "interp",
             Method::ZeroVel => "zerovel",
-        }
-    }
-
-    fn fill(self, w: &Motion, known: &mib_core::KnownFrames) -> mib_core::Result<Motion> {
-        match self {
-            Method::Interp => baseline::interpolate(w, known),
-            Method::ZeroVel => baseline::zero_velocity(w, known),
+            Method::Model => "model",
         }
     }
 }
@@ -188,20 +181,49 @@ pub fn run(args: EvalArgs) -> Result<()> {
             protocol.window
         );
     }
+    let model = if methods.contains(&Method::Model) {
+        let (m, name) = crate::model::load(args.model.as_deref())?;
+        m.check_skeleton(&skeleton)
+            .map_err(|e| anyhow::anyhow!("the clips' skeleton does not match the model ({e})"))?;
+        let opts = crate::model::options(&args.sampler, args.steps, args.seed, None, &args.backend, &m)?;
+        let (sampler, steps) = crate::model::sampler_name(&opts, &m);
+        eprintln!("model {name}: {sampler} {steps} steps, seed {}, backend {}", args.seed, opts.backend.name());
+        Some((m, opts))
+    } else {
+        None
+    };
     let pb = progress(protocol.cases.len() * methods.len() * windows.len(), "eval");
     let mut results = Vec::new();
     for case in &protocol.cases {
         let frames = evaluated_frames(&case.known);
+        let crops: Vec<Motion> = windows.iter().map(|w| w.slice(0..case.frames)).collect::<mib_core::Result<_>>()?;
         for &method in &methods {
+            let preds: Vec<Motion> = match (method, &model) {
+                (Method::Interp, _) => crops.iter().map(|c| baseline::interpolate(c, &case.known)).collect::<mib_core::Result<_>>()?,
+                (Method::ZeroVel, _) => crops.iter().map(|c| baseline::zero_velocity(c, &case.known)).collect::<mib_core::Result<_>>()?,
+                (Method::Model, Some((m, opts))) => {
+                    let masks = vec![case.known.clone(); crops.len()];
+                    let base = pb.position();
+                    let preds = m.fill_many(&crops, &masks, opts, &mut |done| pb.set_position(base + done as u64))?;
+                    pb.set_position(base);
+                    preds
+                }
+                (Method::Model, None) => unreachable!("the model is loaded when the method is requested"),
+            };
             let mut acc = MetricsAccumulator::new();
-            for w in &windows {
-                let crop = w.slice(0..case.frames)?;
-                let pred = method.fill(&crop, &case.known)?;
-                acc.add(&skeleton, &crop, &pred, &frames, &stats)?;
+            for (c, p) in crops.iter().zip(&preds) {
+                acc.add(&skeleton, c, p, &frames, &stats)?;
                 pb.inc(1);
             }
             let m = acc.finish();
-            results.push(json!({"method": method.name(), "gap": case.gap, "l2q": m.l2q, "l2p": m.l2p, "npss": m.npss}));
+            let name = match (method, &model) {
+                (Method::Model, Some((mm, opts))) => {
+                    let (s, n) = crate::model::sampler_name(opts, mm);
+                    format!("model-{s}{n}")
+                }
+                _ => method.name().to_string(),
+            };
+            results.push(json!({"method": name, "gap": case.gap, "l2q": m.l2q, "l2p": m.l2p, "npss": m.npss}));
         }
     }
     pb.finish_and_clear();

@@ -2,4 +2,5 @@
 
 pub mod eval;
 pub mod export;
+pub mod fill;
 pub mod info;

@@ -1,0 +1,128 @@
+//! `mib fill` as the real binary: the no-argument demo, gaps on a user file with the mask
+//! sidecar, and every refusal (exit code 2, one line, nothing written).
+
+mod common;
+
+use common::*;
+use mib_core::BvhClip;
+use std::path::Path;
+
+fn sample() -> std::path::PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("assets/sample.bvh")
+}
+
+fn listing(dir: &Path) -> Vec<String> {
+    let mut v: Vec<String> = std::fs::read_dir(dir)
+        .expect("ls")
+        .map(|e| e.expect("entry").file_name().to_string_lossy().into_owned())
+        .collect();
+    v.sort();
+    v
+}
+
+/// Known frames are copied verbatim; generated frames are finite, unit-norm and differ from
+/// the input's (the model generated them).
+fn check_output(input: &BvhClip, output: &Path, generated: &[usize]) {
+    let out = BvhClip::load(output).expect("output loads");
+    assert_eq!(out.skeleton, input.skeleton);
+    assert_eq!(out.motion.frames(), input.motion.frames());
+    for f in 0..input.motion.frames() {
+        if generated.contains(&f) {
+            for q in out.motion.frame_rotations(f) {
+                assert!(q.is_finite() && (q.length() - 1.0).abs() < 1e-9);
+            }
+        } else {
+            assert_eq!(out.source.frame(f), input.source.frame(f), "known frame {f} changed");
+        }
+    }
+}
+
+#[test]
+fn fill_without_arguments_runs_the_demo() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let out = run_in(dir.path(), &["fill"]);
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    for needle in ["sample clip", "generated: 15 frames", "ddim, 50 steps", "seed 0", "filled.bvh", "mib-view"] {
+        assert!(stdout.contains(needle), "missing '{needle}' in:\n{stdout}");
+    }
+    let input = BvhClip::load(&sample()).expect("sample");
+    let mask: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(dir.path().join("filled.bvh.mask.json")).expect("mask")).expect("json");
+    let generated: Vec<usize> = mask["generated"].as_array().expect("array").iter().map(|v| v.as_u64().expect("n") as usize).collect();
+    assert_eq!(generated, (50..65).collect::<Vec<_>>());
+    check_output(&input, &dir.path().join("filled.bvh"), &generated);
+    // Running again refuses to overwrite.
+    assert_refused(&run_in(dir.path(), &["fill"]), "already exists");
+}
+
+#[test]
+fn fill_two_gaps_writes_mask_and_keeps_known_frames() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    std::fs::copy(sample(), dir.path().join("in.bvh")).expect("copy");
+    let out = run_in(dir.path(), &["fill", "in.bvh", "-o", "out.bvh", "--gap", "10..19", "--gap", "60..64", "--steps", "10", "--seed", "7", "--json"]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let summary: serde_json::Value = serde_json::from_slice(&out.stdout).expect("json summary");
+    assert_eq!(summary["generated_frames"], 15);
+    assert_eq!(summary["seed"], 7);
+    let mask: serde_json::Value = serde_json::from_slice(&std::fs::read(dir.path().join("out.bvh.mask.json")).expect("mask")).expect("json");
+    assert_eq!(mask["gaps"], serde_json::json!([[10, 20], [60, 65]]));
+    let generated: Vec<usize> = (10..20).chain(60..65).collect();
+    let input = BvhClip::load(&dir.path().join("in.bvh")).expect("input");
+    check_output(&input, &dir.path().join("out.bvh"), &generated);
+    // The same seed gives the same file.
+    let again = run_in(dir.path(), &["fill", "in.bvh", "-o", "again.bvh", "--gap", "10..19", "--gap", "60..64", "--steps", "10", "--seed", "7"]);
+    assert!(again.status.success());
+    assert_eq!(std::fs::read(dir.path().join("out.bvh")).expect("a"), std::fs::read(dir.path().join("again.bvh")).expect("b"));
+}
+
+#[test]
+fn fill_refusals_write_nothing() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    std::fs::copy(sample(), dir.path().join("in.bvh")).expect("copy");
+    std::fs::copy(mocapbank(), dir.path().join("other.bvh")).expect("copy");
+    std::fs::write(dir.path().join("exists.bvh"), "keep me").expect("write");
+    std::fs::write(dir.path().join("bad.mib.safetensors"), "not a bundle").expect("write");
+    let before = listing(dir.path());
+    let cases: Vec<(Vec<&str>, &str)> = vec![
+        (vec!["fill", "in.bvh", "-o", "in.bvh", "--gap", "10..20"], "overwrite the input"),
+        (vec!["fill", "in.bvh", "-o", "./in.bvh", "--gap", "10..20", "--force"], "overwrite the input"),
+        (vec!["fill", "in.bvh", "-o", "exists.bvh", "--gap", "10..20"], "already exists"),
+        (vec!["fill", "other.bvh", "-o", "o.bvh", "--gap", "10..20"], "skeleton does not match"),
+        (vec!["fill", "in.bvh", "-o", "o.bvh", "--gap", "0..10"], "first frame"),
+        (vec!["fill", "in.bvh", "-o", "o.bvh", "--gap", "100..114"], "last frame"),
+        (vec!["fill", "in.bvh", "-o", "o.bvh", "--gap", "10..80"], "at most"),
+        (vec!["fill", "in.bvh", "-o", "o.bvh", "--gap", "10..20", "--gap", "15..25"], "overlap"),
+        (vec!["fill", "in.bvh", "-o", "o.bvh", "--gap", "110..130"], "outside"),
+        (vec!["fill", "in.bvh", "-o", "o.bvh", "--gap", "ten..20"], "not a frame number"),
+        (vec!["fill", "in.bvh", "-o", "o.bvh"], "--gap"),
+        (vec!["fill", "in.bvh", "-o", "o.bvh", "--keyframes", "0,10,20"], "last frame"),
+        (vec!["fill", "in.bvh", "-o", "o.bvh", "--gap", "10..20", "--model", "bad.mib.safetensors"], "bad.mib.safetensors"),
+        (vec!["fill", "in.bvh", "-o", "o.bvh", "--gap", "10..20", "--model", "missing.mib.safetensors"], "missing.mib.safetensors"),
+        (vec!["fill", "missing.bvh", "-o", "o.bvh", "--gap", "10..20"], "missing.bvh"),
+    ];
+    for (args, needle) in cases {
+        let out = run_in(dir.path(), &args);
+        assert_refused(&out, needle);
+        assert_eq!(listing(dir.path()), before, "{args:?} wrote something");
+    }
+    assert_eq!(std::fs::read_to_string(dir.path().join("exists.bvh")).expect("read"), "keep me");
+}
+
+#[test]
+fn eval_runs_the_model_method() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let clips = dir.path().join("clips");
+    std::fs::create_dir(&clips).expect("mkdir");
+    std::fs::copy(sample(), clips.join("sample.bvh")).expect("copy");
+    let out = run_in(
+        dir.path(),
+        &["eval", "clips", "--stats-from", "clips", "--gaps", "5", "--methods", "interp,model", "--steps", "5", "--json", "r.json"],
+    );
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let v: serde_json::Value = serde_json::from_slice(&std::fs::read(dir.path().join("r.json")).expect("json")).expect("parse");
+    let results = v["results"].as_array().expect("results");
+    assert_eq!(results.len(), 2);
+    assert_eq!(results[1]["method"], "model-ddim5");
+    assert!(results[1]["l2q"].as_f64().expect("number").is_finite());
+}

@@ -1,0 +1,499 @@
+//! Model bundles (FORMATS.md §2): one safetensors file holding the rotation UNet (`unet.*`) and
+//! optionally the position LSTM (`lstm.*`) under their PyTorch names, with the architecture,
+//! schedule, skeleton and canonicalisation in the `mib_bundle` metadata JSON.
+//!
+//! Loading checks everything a bundle claims: the metadata parses and is consistent, every
+//! tensor the configured networks need exists with the right shape, nothing else is stored, and
+//! no value is NaN or infinite. Every error names the field or tensor.
+
+use std::path::Path;
+
+use burn::tensor::Device;
+use serde::{Deserialize, Serialize};
+
+use crate::error::{Error, Result};
+use crate::lstm::{LstmConfig, PositionLstm};
+use crate::schedule::{Schedule, ScheduleConfig};
+use crate::unet::{Prediction, SimpleUnet, UnetConfig, UnetVariant};
+use crate::weights::Weights;
+
+/// The `__metadata__` key holding the bundle JSON.
+pub const BUNDLE_KEY: &str = "mib_bundle";
+
+/// The bundle format version this crate reads.
+pub const FORMAT_VERSION: u32 = 1;
+
+/// `"unet"` in the bundle metadata: the rotation UNet's architecture.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct UnetMeta {
+    /// `"angles"` or `"cond"`.
+    pub variant: UnetVariant,
+    /// Joints `J`.
+    pub n_joints: usize,
+    /// Window `N`.
+    pub window: usize,
+    /// Time-embedding width.
+    pub time_emb_dim: usize,
+    /// Down-path channels.
+    pub down_channels: Vec<usize>,
+    /// Convolution kernel.
+    pub kernel_size: usize,
+    /// Residual-from-interpolation option.
+    #[serde(default)]
+    pub residual: bool,
+    /// Scale of the residual (`residual` only); absent means 1.0.
+    #[serde(default = "one")]
+    pub residual_scale: f64,
+    /// What the output is; absent means `epsilon`.
+    #[serde(default)]
+    pub prediction: Prediction,
+}
+
+fn one() -> f64 {
+    1.0
+}
+
+impl UnetMeta {
+    /// The network configuration.
+    pub fn config(&self) -> UnetConfig {
+        UnetConfig::new()
+            .with_variant(self.variant)
+            .with_n_joints(self.n_joints)
+            .with_window(self.window)
+            .with_time_emb_dim(self.time_emb_dim)
+            .with_down_channels(self.down_channels.clone())
+            .with_kernel_size(self.kernel_size)
+            .with_residual(self.residual)
+            .with_residual_scale(self.residual_scale)
+            .with_prediction(self.prediction)
+    }
+}
+
+/// `"lstm"` in the bundle metadata: the position LSTM's architecture.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct LstmMeta {
+    /// Joints `J`.
+    pub n_joints: usize,
+    /// Window `N`.
+    pub window: usize,
+    /// Hidden size.
+    pub hidden: usize,
+    /// Layers.
+    pub num_layers: usize,
+    /// Residual-from-interpolation option.
+    #[serde(default)]
+    pub residual: bool,
+}
+
+impl LstmMeta {
+    /// The network configuration.
+    pub fn config(&self) -> LstmConfig {
+        LstmConfig::new()
+            .with_n_joints(self.n_joints)
+            .with_window(self.window)
+            .with_hidden(self.hidden)
+            .with_num_layers(self.num_layers)
+            .with_residual(self.residual)
+    }
+}
+
+/// `"skeleton"`: the skeleton the model was trained for.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct SkeletonMeta {
+    /// Joint names in file order.
+    pub names: Vec<String>,
+    /// Parent index of each joint, −1 for the root.
+    pub parents: Vec<i64>,
+    /// Rest offset of each joint, in the file's units.
+    #[serde(default)]
+    pub offsets: Vec<[f32; 3]>,
+}
+
+/// `"canonical"`: how training windows were canonicalised (FORMATS.md §1).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct CanonicalMeta {
+    /// Joint carrying the trajectory.
+    pub trajectory_joint: usize,
+    /// Its local forward axis.
+    pub forward_axis: [f32; 3],
+    /// Frame at which the forward axis is turned to +X.
+    pub facing_frame: usize,
+}
+
+/// `"stats"`: L2P normalisation statistics of the training split.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct StatsMeta {
+    /// Mean of global positions, `J*3`.
+    pub pos_mean: Vec<f64>,
+    /// Population std of global positions, `J*3` (0 means "use 1").
+    pub pos_std: Vec<f64>,
+}
+
+/// The whole `mib_bundle` metadata document.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct BundleMeta {
+    /// Must be [`FORMAT_VERSION`].
+    pub format_version: u32,
+    /// Rotation UNet architecture.
+    pub unet: UnetMeta,
+    /// Position LSTM architecture; `null` when the bundle has none.
+    #[serde(default)]
+    pub lstm: Option<LstmMeta>,
+    /// Diffusion schedule.
+    #[serde(default)]
+    pub schedule: ScheduleConfig,
+    /// Skeleton the model was trained for (required to fill motions).
+    #[serde(default)]
+    pub skeleton: Option<SkeletonMeta>,
+    /// Canonicalisation of training windows (required to fill motions).
+    #[serde(default)]
+    pub canonical: Option<CanonicalMeta>,
+    /// L2P statistics.
+    #[serde(default)]
+    pub stats: Option<StatsMeta>,
+    /// Longest gap the model was trained for.
+    #[serde(default)]
+    pub max_gap: Option<usize>,
+    /// Where the weights come from (free-form JSON).
+    #[serde(default)]
+    pub provenance: serde_json::Value,
+}
+
+impl BundleMeta {
+    /// Parses the JSON document and checks it for consistency.
+    pub fn from_json(json: &str) -> Result<Self> {
+        let meta: BundleMeta = serde_json::from_str(json).map_err(|e| Error::Metadata {
+            key: BUNDLE_KEY.to_string(),
+            message: e.to_string(),
+        })?;
+        meta.validate()?;
+        Ok(meta)
+    }
+
+    fn validate(&self) -> Result<()> {
+        let bad = |message: String| {
+            Err(Error::Metadata {
+                key: BUNDLE_KEY.to_string(),
+                message,
+            })
+        };
+        if self.format_version != FORMAT_VERSION {
+            return bad(format!(
+                "format_version {} is not supported (this build reads {FORMAT_VERSION})",
+                self.format_version
+            ));
+        }
+        self.unet.config().validate()?;
+        Schedule::new(&self.schedule)?;
+        if let Some(l) = &self.lstm {
+            l.config().validate()?;
+            if l.n_joints != self.unet.n_joints || l.window != self.unet.window {
+                return bad(format!(
+                    "lstm (n_joints {}, window {}) disagrees with unet (n_joints {}, window {})",
+                    l.n_joints, l.window, self.unet.n_joints, self.unet.window
+                ));
+            }
+        }
+        if let Some(s) = &self.skeleton {
+            let j = self.unet.n_joints;
+            if s.names.len() != j || s.parents.len() != j {
+                return bad(format!(
+                    "skeleton has {} names and {} parents, unet.n_joints is {j}",
+                    s.names.len(),
+                    s.parents.len()
+                ));
+            }
+            if !s.offsets.is_empty() && s.offsets.len() != j {
+                return bad(format!(
+                    "skeleton has {} offsets, unet.n_joints is {j}",
+                    s.offsets.len()
+                ));
+            }
+            for (i, &p) in s.parents.iter().enumerate() {
+                let ok = if i == 0 {
+                    p == -1
+                } else {
+                    p >= 0 && (p as usize) < i
+                };
+                if !ok {
+                    return bad(format!(
+                        "skeleton.parents[{i}] = {p}: parents must come before children, root -1"
+                    ));
+                }
+            }
+        }
+        if let Some(c) = &self.canonical {
+            if c.trajectory_joint >= self.unet.n_joints || c.facing_frame >= self.unet.window {
+                return bad(format!(
+                    "canonical.trajectory_joint {} / facing_frame {} out of range \
+                     ({} joints, window {})",
+                    c.trajectory_joint, c.facing_frame, self.unet.n_joints, self.unet.window
+                ));
+            }
+        }
+        if let Some(s) = &self.stats {
+            let n = 3 * self.unet.n_joints;
+            if s.pos_mean.len() != n || s.pos_std.len() != n {
+                return bad(format!(
+                    "stats.pos_mean/pos_std have {}/{} values, expected {n}",
+                    s.pos_mean.len(),
+                    s.pos_std.len()
+                ));
+            }
+        }
+        Ok(())
+    }
+}
+
+/// A loaded model bundle: networks on one device, plus metadata and schedule.
+#[derive(Debug)]
+pub struct Bundle {
+    /// The metadata.
+    pub meta: BundleMeta,
+    /// The rotation UNet.
+    pub unet: SimpleUnet,
+    /// The position LSTM, if the bundle has one.
+    pub lstm: Option<PositionLstm>,
+    /// The diffusion schedule.
+    pub schedule: Schedule,
+}
+
+impl Bundle {
+    /// Loads a bundle from its bytes onto `device`.
+    pub fn from_bytes(bytes: &[u8], device: &Device) -> Result<Self> {
+        Self::from_weights(Weights::from_bytes(bytes, device)?, |_| false)
+    }
+
+    /// Reads and loads a bundle file.
+    pub fn from_file(path: impl AsRef<Path>, device: &Device) -> Result<Self> {
+        let path = path.as_ref();
+        let bytes = std::fs::read(path).map_err(|source| Error::Io {
+            path: path.to_path_buf(),
+            source,
+        })?;
+        Self::from_bytes(&bytes, device)
+    }
+
+    /// Loads from parsed tensors; tensors for which `ignore` is true may be present without
+    /// being used (golden fixtures keep their `golden.*` case tensors in the same file).
+    pub fn from_weights(mut weights: Weights, ignore: impl Fn(&str) -> bool) -> Result<Self> {
+        let json = weights.metadata().get(BUNDLE_KEY).cloned().ok_or_else(|| {
+            let mut found: Vec<String> = weights.metadata().keys().cloned().collect();
+            found.sort();
+            Error::MissingMetadata {
+                key: BUNDLE_KEY.to_string(),
+                found,
+            }
+        })?;
+        let meta = BundleMeta::from_json(&json)?;
+        let unet = meta.unet.config().load(&mut weights, "unet.")?;
+        let lstm = match &meta.lstm {
+            Some(l) => Some(l.config().load(&mut weights, "lstm.")?),
+            None => None,
+        };
+        weights.finish(ignore)?;
+        let schedule = Schedule::new(&meta.schedule)?;
+        Ok(Self {
+            meta,
+            unet,
+            lstm,
+            schedule,
+        })
+    }
+}
+
+/// Bytes aligned to 256, for embedding a bundle with `include_bytes!` so that readers wanting
+/// aligned tensor data (burn's burnpack, zero-copy loaders) can use it in place. Build one with
+/// [`include_bundle!`](crate::include_bundle).
+#[repr(C, align(256))]
+pub struct Aligned256<T: ?Sized>(pub T);
+
+/// Embeds a bundle file as a 256-byte aligned `&'static [u8]`.
+///
+/// ```ignore
+/// static DEFAULT: &[u8] = mib_model::include_bundle!("../models/default.mib.safetensors");
+/// ```
+#[macro_export]
+macro_rules! include_bundle {
+    ($path:expr) => {{
+        static ALIGNED: &$crate::bundle::Aligned256<[u8]> =
+            &$crate::bundle::Aligned256(*include_bytes!($path));
+        &ALIGNED.0
+    }};
+}
+
+#[cfg(test)]
+pub(crate) mod tests {
+    use super::*;
+    use crate::backend::Backend;
+    use crate::weights::{HostTensor, synthetic_tensors};
+    use std::collections::HashMap;
+
+    /// A small, valid bundle metadata document (3 joints).
+    pub(crate) fn small_meta(with_lstm: bool) -> serde_json::Value {
+        serde_json::json!({
+            "format_version": 1,
+            "unet": {"variant": "angles", "n_joints": 3, "window": 50, "time_emb_dim": 8,
+                     "down_channels": [8, 16, 32], "kernel_size": 5, "residual": false},
+            "lstm": if with_lstm {
+                serde_json::json!({"n_joints": 3, "window": 50, "hidden": 4, "num_layers": 2,
+                                   "residual": false})
+            } else { serde_json::Value::Null },
+            "schedule": {"kind": "linear", "steps": 20, "beta_start": 1e-4, "beta_end": 0.02},
+            "skeleton": {"names": ["root", "a", "b"], "parents": [-1, 0, 1],
+                         "offsets": [[0, 0, 0], [0, 1, 0], [0, 1, 0]]},
+            "canonical": {"trajectory_joint": 0, "forward_axis": [0, 1, 0], "facing_frame": 9},
+            "max_gap": 15,
+            "provenance": {}
+        })
+    }
+
+    /// Serialises synthetic weights for `meta` into safetensors bytes.
+    pub(crate) fn small_bundle_bytes(meta: &serde_json::Value) -> Vec<u8> {
+        bundle_bytes(meta, meta)
+    }
+
+    /// Synthetic weights for the networks of `tensors_for`, written with metadata `meta`.
+    pub(crate) fn bundle_bytes(
+        tensors_for: &serde_json::Value,
+        meta: &serde_json::Value,
+    ) -> Vec<u8> {
+        let m: BundleMeta = serde_json::from_value(tensors_for.clone()).expect("valid meta");
+        let mut shapes: Vec<(String, Vec<usize>)> = m
+            .unet
+            .config()
+            .tensor_shapes()
+            .into_iter()
+            .map(|(n, s)| (format!("unet.{n}"), s))
+            .collect();
+        if let Some(l) = &m.lstm {
+            shapes.extend(
+                l.config()
+                    .tensor_shapes()
+                    .into_iter()
+                    .map(|(n, s)| (format!("lstm.{n}"), s)),
+            );
+        }
+        encode(&synthetic_tensors(&shapes, 11, 0.2), meta)
+    }
+
+    pub(crate) fn encode(tensors: &[(String, HostTensor)], meta: &serde_json::Value) -> Vec<u8> {
+        let bytes: Vec<(String, Vec<u8>, Vec<usize>)> = tensors
+            .iter()
+            .map(|(n, t)| {
+                (
+                    n.clone(),
+                    t.data.iter().flat_map(|v| v.to_le_bytes()).collect(),
+                    t.shape.clone(),
+                )
+            })
+            .collect();
+        let views: Vec<(String, safetensors::tensor::TensorView<'_>)> = bytes
+            .iter()
+            .map(|(n, b, s)| {
+                (
+                    n.clone(),
+                    safetensors::tensor::TensorView::new(safetensors::Dtype::F32, s.clone(), b)
+                        .expect("consistent view"),
+                )
+            })
+            .collect();
+        let md: HashMap<String, String> = [(BUNDLE_KEY.to_string(), meta.to_string())].into();
+        safetensors::serialize(views, Some(md)).expect("serialisable")
+    }
+
+    #[test]
+    fn a_small_bundle_loads_with_and_without_lstm() {
+        let device = Backend::Flex.device();
+        for with_lstm in [false, true] {
+            let meta = small_meta(with_lstm);
+            let b = Bundle::from_bytes(&small_bundle_bytes(&meta), &device).expect("loads");
+            assert_eq!(b.lstm.is_some(), with_lstm);
+            assert_eq!(b.schedule.steps(), 20);
+            assert_eq!(b.unet.config().n_joints, 3);
+        }
+    }
+
+    #[test]
+    fn bad_bundles_give_errors_not_panics() {
+        let device = Backend::Flex.device();
+        let good = small_bundle_bytes(&small_meta(true));
+        // Garbage and truncations.
+        assert!(matches!(
+            Bundle::from_bytes(b"not a bundle", &device),
+            Err(Error::Safetensors(_))
+        ));
+        for cut in [0, 7, 8, 100, good.len() / 2, good.len() - 1] {
+            assert!(
+                Bundle::from_bytes(&good[..cut], &device).is_err(),
+                "cut {cut}"
+            );
+        }
+        // Byte flips in the header never panic.
+        for i in (0..200.min(good.len())).step_by(3) {
+            let mut b = good.clone();
+            b[i] ^= 0x5a;
+            let _ = Bundle::from_bytes(&b, &device);
+        }
+        // Tensors for an LSTM the metadata does not declare are unused.
+        let e = Bundle::from_bytes(
+            &bundle_bytes(&small_meta(true), &small_meta(false)),
+            &device,
+        )
+        .expect_err("unused tensors");
+        assert!(matches!(&e, Error::UnusedTensors { .. }), "{e}");
+        assert!(
+            e.to_string()
+                .contains("lstm.temporal_processing.weight_ih_l0"),
+            "{e}"
+        );
+        // Metadata errors name the field.
+        let mut meta = small_meta(false);
+        meta["unet"]["variant"] = "sideways".into();
+        let e = BundleMeta::from_json(&meta.to_string()).expect_err("unknown variant");
+        assert!(e.to_string().contains("sideways"), "{e}");
+        let mut meta = small_meta(false);
+        meta["unet"]["dilation"] = 2.into();
+        let e = BundleMeta::from_json(&meta.to_string()).expect_err("unknown field");
+        assert!(e.to_string().contains("dilation"), "{e}");
+        let mut meta = small_meta(false);
+        meta["format_version"] = 2.into();
+        assert!(BundleMeta::from_json(&meta.to_string()).is_err());
+        let mut meta = small_meta(false);
+        meta["skeleton"]["parents"] = serde_json::json!([-1, 2, 0]);
+        let e = BundleMeta::from_json(&meta.to_string()).expect_err("bad parents");
+        assert!(e.to_string().contains("parents[1]"), "{e}");
+        // No metadata at all.
+        let empty = safetensors::serialize(
+            Vec::<(&str, safetensors::tensor::TensorView<'_>)>::new(),
+            None,
+        )
+        .expect("serialisable");
+        let e = Bundle::from_bytes(&empty, &device).expect_err("no metadata");
+        assert!(matches!(e, Error::MissingMetadata { .. }), "{e}");
+    }
+
+    #[test]
+    fn f16_tensors_are_upcast() {
+        let device = Backend::Flex.device();
+        let vals = [1.5f32, -0.25, 65504.0];
+        let raw: Vec<u8> = vals
+            .iter()
+            .flat_map(|v| half::f16::from_f32(*v).to_le_bytes())
+            .collect();
+        let view = safetensors::tensor::TensorView::new(safetensors::Dtype::F16, vec![3], &raw)
+            .expect("view");
+        let bytes = safetensors::serialize([("x", view)], None).expect("serialise");
+        let mut w = Weights::from_bytes(&bytes, &device).expect("parses");
+        assert_eq!(w.take("x", &[3]).expect("present").data, vals.to_vec());
+    }
+
+    #[test]
+    fn the_alignment_wrapper_aligns() {
+        static A: &Aligned256<[u8]> = &Aligned256(*b"abc");
+        assert_eq!((&A.0 as *const [u8] as *const u8 as usize) % 256, 0);
+        assert_eq!(&A.0, b"abc");
+    }
+}

@@ -1,0 +1,85 @@
+//! mib-model: the networks of mib — the rotation denoiser [`SimpleUnet`] and the position model
+//! [`PositionLstm`] of Arellano García's "Motion In-betweening using Diffusion Models" — in burn
+//! 0.22 on its CPU backends, the DDPM and DDIM samplers, model bundles, and the
+//! [`Inbetweener`] API that fills missing frames of a [`mib_core`] motion.
+//!
+//! The PyTorch reference in `weights_convert/` is the ground truth: tensor names are the PyTorch
+//! state-dict names, the samplers implement `docs/FORMATS.md` "Sampling" exactly, and the golden
+//! tests in `tests/` compare every layer and both samplers against tensors PyTorch wrote.
+//!
+//! # Layout surgery
+//! PyTorch and burn store two things differently, and each difference is handled in one place:
+//! matrices of `y = x Wᵀ` layers (Linear, LSTM) are transposed at load time in
+//! [`weights::Weights::transposed`]; the LSTM's four packed gates (PyTorch order i, f, g, o) are
+//! split in [`lstm::Lstm::split_gates`]. Everything else (Conv1d, ConvTranspose1d, BatchNorm) has
+//! the same layout in both.
+//!
+//! # Backends
+//! [`Backend::Flex`] (default) and [`Backend::Ndarray`] are chosen at run time; burn 0.22 carries
+//! the backend in the [`burn::tensor::Device`], so the networks are written once.
+//!
+//! # Example
+//! Fill a 15-frame gap of a motion with a model bundle (file I/O is the caller's: the API takes
+//! bytes).
+//! ```no_run
+//! use mib_core::{BvhClip, KnownFrames};
+//! use mib_model::{FillOptions, Inbetweener, SamplerKind};
+//!
+//! # fn main() -> Result<(), Box<dyn std::error::Error>> {
+//! let model = Inbetweener::from_bytes(std::fs::read("model.mib.safetensors")?)?;
+//! let clip = BvhClip::parse(&std::fs::read("walk.bvh")?, "walk.bvh".as_ref())?;
+//! model.check_skeleton(&clip.skeleton)?;
+//! let known = KnownFrames::from_gaps(clip.motion.frames(), &[40..55])?;
+//! let opts = FillOptions { sampler: SamplerKind::Ddim { steps: 50 }, seed: 7, ..FillOptions::default() };
+//! let filled = model.fill(&clip.motion, &known, &opts)?;
+//! assert_eq!(filled.frame_rotations(0), clip.motion.frame_rotations(0)); // known: bit-identical
+//! # Ok(())
+//! # }
+//! ```
+//!
+//! The networks can also be run directly:
+//! ```no_run
+//! use mib_model::{Backend, Bundle};
+//! use mib_model::burn::tensor::Tensor;
+//!
+//! # fn main() -> Result<(), mib_model::Error> {
+//! let device = Backend::Flex.device();
+//! let bundle = Bundle::from_file("model.mib.safetensors", &device)?;
+//! let cfg = bundle.unet.config();
+//! // Predict the noise of a batch of two windows at diffusion step 999.
+//! let x = Tensor::<3>::zeros([2, cfg.in_channels(), cfg.window], &device);
+//! let eps = bundle.unet.forward(x, &[999.0, 999.0]);
+//! assert_eq!(eps.dims(), [2, cfg.x_channels(), cfg.window]);
+//! # Ok(())
+//! # }
+//! ```
+//!
+//! # The embedded default model
+//! `Inbetweener::default()` will embed the trained default bundle with
+//! [`include_bundle!`] (256-byte aligned) once it exists; until then build one from bytes.
+
+pub mod backend;
+mod batch;
+pub mod bundle;
+pub mod default_model;
+pub mod error;
+pub mod inbetweener;
+pub mod lstm;
+pub mod rng;
+pub mod sampler;
+pub mod schedule;
+pub mod time_embedding;
+pub mod unet;
+pub mod weights;
+
+pub use backend::Backend;
+pub use bundle::{Bundle, BundleMeta};
+pub use error::{Error, Result};
+pub use inbetweener::{FillOptions, Inbetweener, Progress, RootSource};
+pub use lstm::{LstmConfig, PositionLstm};
+pub use sampler::{Ddim, Ddpm, Noise, Sampler, SamplerKind};
+pub use schedule::{Schedule, ScheduleConfig};
+pub use unet::{Prediction, SimpleUnet, UnetConfig, UnetVariant};
+
+/// burn, re-exported so that users name the same `Tensor` and `Device` types.
+pub use burn;

@@ -1,0 +1,70 @@
+//! The one error type of mib-view's library: loading clips and masks, setting up the GPU,
+//! rendering and encoding pictures, each with the context (file, frame, adapter) needed to act.
+
+use std::path::PathBuf;
+
+/// Errors returned by mib-view.
+#[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
+pub enum Error {
+    /// Reading or processing motion failed in mib-core (bad BVH, mismatched mask, …).
+    #[error(transparent)]
+    Core(#[from] mib_core::Error),
+    /// A file could not be read or written.
+    #[error("{path}: {source}")]
+    Io {
+        /// The file.
+        path: PathBuf,
+        /// The operating-system error.
+        source: std::io::Error,
+    },
+    /// A mask sidecar (`*.mask.json`) is malformed or does not fit its clip.
+    #[error("{path}: {message}")]
+    Mask {
+        /// The sidecar file.
+        path: PathBuf,
+        /// What was wrong.
+        message: String,
+    },
+    /// No graphics adapter is available (no GPU and no software driver).
+    #[error(
+        "no graphics adapter found ({0}); install a Vulkan driver, e.g. Mesa's software \
+         renderer lavapipe (`apt-get install mesa-vulkan-drivers`), or run on a machine with a GPU"
+    )]
+    NoAdapter(String),
+    /// The adapter exists but a device could not be created or a GPU operation failed.
+    #[error("GPU: {0}")]
+    Gpu(String),
+    /// Encoding or writing a PNG/GIF failed.
+    #[error("{path}: {message}")]
+    Image {
+        /// The output file.
+        path: PathBuf,
+        /// What went wrong.
+        message: String,
+    },
+    /// An argument is outside its valid range (frame number, image size, …).
+    #[error("invalid argument: {0}")]
+    InvalidArgument(String),
+    /// Two clips that must agree do not (skeleton topology, frame count).
+    #[error("mismatch: {0}")]
+    Mismatch(String),
+}
+
+impl Error {
+    /// Whether the error is the user's input (bad file or argument) rather than the machine's,
+    /// so that `main` can exit with code 2.
+    pub fn is_bad_input(&self) -> bool {
+        matches!(
+            self,
+            Error::Core(_)
+                | Error::Io { .. }
+                | Error::Mask { .. }
+                | Error::InvalidArgument(_)
+                | Error::Mismatch(_)
+        )
+    }
+}
+
+/// Result alias for mib-view.
+pub type Result<T, E = Error> = std::result::Result<T, E>;

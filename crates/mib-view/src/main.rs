@@ -1,0 +1,263 @@
+//! `mib-view`: the command line of the skeleton player. With `--png`, `--gif` or
+//! `--contact-sheet` it renders without a window and exits; otherwise it opens the player.
+//! Exit codes: 0 success, 1 failure, 2 bad input or no graphics adapter.
+
+use anyhow::Context as _;
+use clap::Parser;
+use mib_view::fill::FillMethod;
+use mib_view::headless::{Headless, HeadlessOptions, save_png};
+use mib_view::scene::{CompareMode, SceneOptions};
+use mib_view::{Error, Track};
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+/// Play BVH clips and mib's in-betweens; render them to PNG/GIF without a window.
+#[derive(Debug, Parser)]
+#[command(name = "mib-view", version)]
+struct Args {
+    /// BVH files to open. A `FILE.mask.json` sidecar beside a file marks its generated frames.
+    files: Vec<PathBuf>,
+    /// Mask sidecar for the first file (instead of `FILE.mask.json`).
+    #[arg(long, value_name = "MASK.json")]
+    mask: Option<PathBuf>,
+    /// Reference clip to compare against: ghost overlay and per-frame position error.
+    #[arg(long, value_name = "REF.bvh")]
+    compare: Option<PathBuf>,
+    /// Show the reference beside the clips instead of overlaid.
+    #[arg(long)]
+    side_by_side: bool,
+    /// Draw several files on top of each other instead of side by side.
+    #[arg(long)]
+    overlay: bool,
+    /// Camera follows the first clip's root.
+    #[arg(long)]
+    follow: bool,
+    /// No ground grid.
+    #[arg(long)]
+    no_grid: bool,
+    /// Camera yaw in degrees (rotation about the vertical axis).
+    #[arg(long, default_value_t = 35.0, allow_negative_numbers = true)]
+    yaw: f32,
+    /// Camera elevation in degrees.
+    #[arg(long, default_value_t = 18.0, allow_negative_numbers = true)]
+    pitch: f32,
+    /// MSAA samples: 1 or 4.
+    #[arg(long, default_value_t = 4, value_parser = parse_msaa)]
+    msaa: u32,
+
+    /// Headless: write frame `--frame` as PNG.
+    #[arg(long, value_name = "OUT.png")]
+    png: Option<PathBuf>,
+    /// Headless: write an animated GIF (frames `--from`..`--to`, every `--step`-th).
+    #[arg(long, value_name = "OUT.gif")]
+    gif: Option<PathBuf>,
+    /// Headless: write a grid of `--tiles` evenly spaced frames.
+    #[arg(long, value_name = "OUT.png")]
+    contact_sheet: Option<PathBuf>,
+    /// Frame for `--png`; the window starts at it.
+    #[arg(long, default_value_t = 0)]
+    frame: usize,
+    /// First GIF frame.
+    #[arg(long, default_value_t = 0)]
+    from: usize,
+    /// End of the GIF (exclusive); default: the last frame.
+    #[arg(long)]
+    to: Option<usize>,
+    /// GIF frame step.
+    #[arg(long, default_value_t = 1)]
+    step: usize,
+    /// Contact sheet tiles.
+    #[arg(long, default_value_t = 12)]
+    tiles: usize,
+    /// Contact sheet columns.
+    #[arg(long, default_value_t = 4)]
+    cols: usize,
+    /// Picture size for headless output (per tile for contact sheets), or window size.
+    #[arg(long, value_name = "WxH", value_parser = parse_size)]
+    size: Option<(u32, u32)>,
+
+    /// Window: start playing.
+    #[arg(long)]
+    play: bool,
+    /// Window: preselect a fill range `A:B` (half-open).
+    #[arg(long, value_name = "A:B", value_parser = parse_range)]
+    select: Option<std::ops::Range<usize>>,
+    /// Window: fill the `--select` range with this method as soon as it opens.
+    #[arg(long, value_name = "METHOD", value_parser = parse_method)]
+    fill: Option<FillMethod>,
+    /// Window: show the root-trajectory plots.
+    #[arg(long)]
+    plots: bool,
+    /// Window: print the frame rate to stderr once a second.
+    #[arg(long)]
+    fps_log: bool,
+}
+
+fn parse_size(s: &str) -> Result<(u32, u32), String> {
+    let (w, h) = s
+        .split_once(['x', 'X'])
+        .ok_or("expected WxH, e.g. 640x480")?;
+    let w: u32 = w.trim().parse().map_err(|e| format!("width: {e}"))?;
+    let h: u32 = h.trim().parse().map_err(|e| format!("height: {e}"))?;
+    if w == 0 || h == 0 || w > 8192 || h > 8192 {
+        return Err(format!("{w}x{h} outside 1..=8192"));
+    }
+    Ok((w, h))
+}
+
+fn parse_msaa(s: &str) -> Result<u32, String> {
+    match s.trim() {
+        "1" => Ok(1),
+        "4" => Ok(4),
+        _ => Err(format!("'{s}': MSAA samples must be 1 or 4")),
+    }
+}
+
+fn parse_range(s: &str) -> Result<std::ops::Range<usize>, String> {
+    let (a, b) = s.split_once(':').ok_or("expected A:B, e.g. 40:55")?;
+    let a: usize = a.trim().parse().map_err(|e| format!("start: {e}"))?;
+    let b: usize = b.trim().parse().map_err(|e| format!("end: {e}"))?;
+    if a >= b {
+        return Err(format!("empty range {a}:{b}"));
+    }
+    Ok(a..b)
+}
+
+fn parse_method(s: &str) -> Result<FillMethod, String> {
+    FillMethod::ALL
+        .into_iter()
+        .find(|m| m.name() == s)
+        .ok_or_else(|| {
+            let names: Vec<_> = FillMethod::ALL.iter().map(|m| m.name()).collect();
+            format!("unknown method '{s}' (available: {})", names.join(", "))
+        })
+}
+
+fn main() -> ExitCode {
+    let args = Args::parse();
+    match run(args) {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            let chain: Vec<String> = e.chain().map(ToString::to_string).collect();
+            eprintln!("mib-view: error: {}", chain.join(": "));
+            let bad_input = e.chain().any(|c| {
+                c.downcast_ref::<Error>()
+                    .is_some_and(|e| e.is_bad_input() || matches!(e, Error::NoAdapter(_)))
+            });
+            ExitCode::from(if bad_input { 2 } else { 1 })
+        }
+    }
+}
+
+fn load(args: &Args) -> anyhow::Result<(Vec<Track>, Option<Track>)> {
+    let mut tracks = Vec::new();
+    for (i, f) in args.files.iter().enumerate() {
+        let mask = if i == 0 { args.mask.as_deref() } else { None };
+        tracks.push(Track::load(f, mask).with_context(|| format!("loading {}", f.display()))?);
+    }
+    if args.mask.is_some() && args.files.is_empty() {
+        anyhow::bail!(Error::InvalidArgument("--mask needs a BVH file".into()));
+    }
+    let reference = match &args.compare {
+        Some(r) => Some(
+            Track::load(r, None).with_context(|| format!("loading reference {}", r.display()))?,
+        ),
+        None => None,
+    };
+    Ok((tracks, reference))
+}
+
+fn run(args: Args) -> anyhow::Result<()> {
+    let (tracks, reference) = load(&args)?;
+    let scene = SceneOptions {
+        compare: if args.side_by_side {
+            CompareMode::SideBySide
+        } else {
+            CompareMode::Ghost
+        },
+        spread: !args.overlay,
+        grid: !args.no_grid,
+        ..SceneOptions::default()
+    };
+    let camera = mib_view::scene::Camera {
+        yaw: args.yaw.to_radians(),
+        pitch: args.pitch.to_radians(),
+        ..Default::default()
+    };
+    let headless = args.png.is_some() || args.gif.is_some() || args.contact_sheet.is_some();
+    if headless {
+        let (width, height) = args.size.unwrap_or((640, 480));
+        let opts = HeadlessOptions {
+            width,
+            height,
+            samples: args.msaa,
+            scene,
+            follow: args.follow,
+            camera,
+        };
+        let refs: Vec<&Track> = tracks.iter().collect();
+        let mut h = Headless::new(refs, reference.as_ref(), opts)?;
+        if let Some(p) = &args.png {
+            h.write_png(args.frame, p)?;
+            eprintln!(
+                "wrote {} (frame {}, {})",
+                p.display(),
+                args.frame,
+                h.adapter()
+            );
+        }
+        if let Some(p) = &args.gif {
+            let to = args.to.unwrap_or(h.frames());
+            let n = h.write_gif(args.from..to, args.step, p)?;
+            eprintln!("wrote {} ({n} frames, {})", p.display(), h.adapter());
+        }
+        if let Some(p) = &args.contact_sheet {
+            let sheet = h.contact_sheet(args.tiles, args.cols)?;
+            save_png(&sheet, p)?;
+            eprintln!(
+                "wrote {} ({} tiles, {})",
+                p.display(),
+                args.tiles.min(h.frames()),
+                h.adapter()
+            );
+        }
+        return Ok(());
+    }
+
+    if args.fill.is_some() && args.select.is_none() {
+        anyhow::bail!(Error::InvalidArgument("--fill needs --select A:B".into()));
+    }
+    let opts = mib_view::app::ViewerOptions {
+        play: args.play,
+        frame: args.frame,
+        follow: args.follow,
+        side_by_side: args.side_by_side,
+        select: args.select.clone(),
+        fill_on_start: args.fill,
+        fps_log: args.fps_log,
+        plots: args.plots,
+        samples: args.msaa,
+        camera,
+    };
+    let (w, h) = args.size.unwrap_or((1024, 768));
+    let native = eframe::NativeOptions {
+        viewport: eframe::egui::ViewportBuilder::default()
+            .with_title("mib-view")
+            .with_inner_size([w as f32, h as f32])
+            .with_drag_and_drop(true),
+        ..Default::default()
+    };
+    let mut app = Some(mib_view::app::ViewerApp::new(tracks, reference, opts));
+    eframe::run_native(
+        "mib-view",
+        native,
+        Box::new(move |_cc| {
+            let app = app.take().ok_or("the app was already created")?;
+            Ok(Box::new(app))
+        }),
+    )
+    .map_err(|e| anyhow::anyhow!("{e}"))
+    .context(
+        "opening the window (for pictures without a display use --png, --gif or --contact-sheet)",
+    )
+}

@@ -1,0 +1,113 @@
+//! `Inbetweener::fill` on a real motion-capture clip (the Bandai sample shipped with the CLI)
+//! with the embedded default model: known frames come back bit for bit, generated frames have
+//! finite unit-norm rotations, the result is deterministic per seed, and it stays near the
+//! motion (a sanity bound against the interpolation baseline, not a quality claim).
+
+use mib_core::{BvhClip, KnownFrames, Motion, baseline};
+use mib_model::{Backend, FillOptions, Inbetweener, RootSource, SamplerKind};
+
+fn sample_clip() -> BvhClip {
+    let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("../crates/mib-cli/assets/sample.bvh");
+    let bytes = std::fs::read(&path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+    BvhClip::parse(&bytes, &path).expect("the sample clip parses")
+}
+
+fn assert_filled(input: &Motion, known: &KnownFrames, out: &Motion) {
+    assert_eq!(out.frames(), input.frames());
+    for f in 0..input.frames() {
+        for j in 0..input.joints() {
+            let (q, t) = (out.rotation(f, j), out.translation(f, j));
+            if known.is_known(f) {
+                assert_eq!(
+                    q.to_array().map(f64::to_bits),
+                    input.rotation(f, j).to_array().map(f64::to_bits),
+                    "known frame {f} joint {j}: rotation changed"
+                );
+                assert_eq!(
+                    t.to_array().map(f64::to_bits),
+                    input.translation(f, j).to_array().map(f64::to_bits),
+                    "known frame {f} joint {j}: translation changed"
+                );
+            } else {
+                assert!(
+                    q.is_finite() && t.is_finite(),
+                    "frame {f} joint {j} not finite"
+                );
+                assert!(
+                    (q.length() - 1.0).abs() < 1e-6,
+                    "frame {f} joint {j}: |q| = {}",
+                    q.length()
+                );
+            }
+        }
+    }
+}
+
+/// Mean angle (radians) between the local rotations of two motions over the generated frames.
+fn mean_angle(a: &Motion, b: &Motion, known: &KnownFrames) -> f64 {
+    let mut sum = 0.0;
+    let mut n = 0;
+    for f in (0..a.frames()).filter(|&f| !known.is_known(f)) {
+        for j in 0..a.joints() {
+            let d = a.rotation(f, j).dot(b.rotation(f, j)).abs().min(1.0);
+            sum += 2.0 * d.acos();
+            n += 1;
+        }
+    }
+    sum / n as f64
+}
+
+#[test]
+fn fill_a_real_clip_with_the_default_model() {
+    let clip = sample_clip();
+    let model = Inbetweener::default_model().expect("the embedded model loads");
+    model
+        .check_skeleton(&clip.skeleton)
+        .expect("the sample clip has the model's skeleton");
+    let m = &clip.motion;
+    let mid = m.frames() / 2;
+    let known = KnownFrames::from_gaps(m.frames(), &[mid - 7..mid + 8]).expect("valid gap");
+    let interp = baseline::interpolate(m, &known).expect("interpolates");
+    for backend in Backend::ALL {
+        let opts = FillOptions {
+            sampler: SamplerKind::Ddim { steps: 10 },
+            seed: 1,
+            backend,
+            ..FillOptions::default()
+        };
+        let out = model.fill(m, &known, &opts).expect("fills");
+        assert_filled(m, &known, &out);
+        let again = model.fill(m, &known, &opts).expect("fills");
+        assert_eq!(out, again, "{backend}: same seed, same bits");
+        let drift = mean_angle(&out, &interp, &known);
+        eprintln!("{backend}: mean local-rotation angle to interpolation {drift:.4} rad");
+        assert!(
+            drift < 0.5,
+            "{backend}: generated rotations are far from the motion ({drift} rad)"
+        );
+    }
+}
+
+#[test]
+fn several_gaps_keyframes_and_interpolated_root() {
+    let clip = sample_clip();
+    let model = Inbetweener::default_model().expect("the embedded model loads");
+    let m = &clip.motion;
+    let n = m.frames();
+    let opts = FillOptions {
+        sampler: SamplerKind::Ddim { steps: 5 },
+        seed: 3,
+        root: RootSource::Interpolation,
+        ..FillOptions::default()
+    };
+    let gaps = KnownFrames::from_gaps(n, &[10..20, 50..55, 90..104]).expect("valid");
+    assert_filled(m, &gaps, &model.fill(m, &gaps, &opts).expect("fills"));
+    let keys =
+        KnownFrames::from_keyframes(n, &(0..n).step_by(12).collect::<Vec<_>>()).expect("valid");
+    assert_filled(m, &keys, &model.fill(m, &keys, &opts).expect("fills"));
+    // A clip shorter than the model's window.
+    let short = m.slice(0..30).expect("slice");
+    let k = KnownFrames::from_gaps(30, &[12..18]).expect("valid");
+    assert_filled(&short, &k, &model.fill(&short, &k, &opts).expect("fills"));
+}

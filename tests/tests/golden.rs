@@ -1,0 +1,239 @@
+//! Golden tests: mib-model against tensors written by the seeded PyTorch reference
+//! (`weights_convert/golden.py`, FORMATS.md §3), on both burn backends.
+//!
+//! - UNet forward (`unet_angles`, `unet_cond`, `unet_residual`): the time embedding, every
+//!   intermediate and the output within 1e-4 max abs.
+//! - LSTM forward within 1e-4, and every wrong gate order detected.
+//! - DDPM and DDIM with the supplied noise: the first step and the final sample within 1e-3.
+//!
+//! Run with `cargo test -p mib-tests --test golden -- --nocapture` to see every max difference.
+
+use mib_model::Backend;
+use mib_model::burn::tensor::Tensor;
+use mib_model::lstm::{Gate, GateOrder, TORCH_GATE_ORDER};
+use mib_model::sampler::{self, Noise, SamplerKind};
+use mib_model::unet::assemble_input;
+use mib_tests::{Golden, assert_close, compare, host};
+
+const FORWARD_ATOL: f32 = 1e-4;
+const SAMPLER_ATOL: f32 = 1e-3;
+
+fn unet_case(name: &str) {
+    let g = Golden::open(name);
+    for backend in Backend::ALL {
+        let device = backend.device();
+        let bundle = g
+            .bundle(&device)
+            .unwrap_or_else(|e| panic!("{name}: bundle does not load: {e}"));
+        let cfg = bundle.unet.config().clone();
+        let input: Tensor<3> = g.tensor("input", &device);
+        assert_eq!(input.dims()[1], cfg.in_channels(), "{name}: input channels");
+        let t = g.host("t").data;
+        let tr = bundle.unet.forward_trace(input, &t);
+        let mut checks: Vec<(String, mib_model::weights::HostTensor)> = vec![
+            ("time_emb".into(), host(tr.time_emb)),
+            ("conv0".into(), host(tr.conv0)),
+        ];
+        for (i, d) in tr.downs.into_iter().enumerate() {
+            checks.push((format!("downs.{i}"), host(d)));
+        }
+        for (i, u) in tr.ups.into_iter().enumerate() {
+            checks.push((format!("ups.{i}"), host(u)));
+        }
+        checks.push(("output_conv".into(), host(tr.output_conv)));
+        checks.push(("output".into(), host(tr.output)));
+        for (key, got) in &checks {
+            let want = g.host(key);
+            let d = assert_close(&format!("{name}/{backend}/{key}"), got, &want, FORWARD_ATOL);
+            eprintln!("{name:<14} {backend:<8} {key:<12} max abs diff {d:.3e}");
+        }
+    }
+}
+
+#[test]
+fn unet_angles_forward_matches_pytorch() {
+    unet_case("unet_angles");
+}
+
+#[test]
+fn unet_cond_forward_matches_pytorch() {
+    unet_case("unet_cond");
+}
+
+#[test]
+fn unet_residual_forward_matches_pytorch() {
+    unet_case("unet_residual");
+}
+
+#[test]
+fn lstm_forward_matches_pytorch() {
+    let g = Golden::open("lstm");
+    for backend in Backend::ALL {
+        let device = backend.device();
+        let bundle = g.bundle(&device).expect("lstm fixture loads");
+        let lstm = bundle.lstm.expect("the lstm fixture has an LSTM");
+        let out = lstm.forward(g.tensor("input", &device));
+        let d = assert_close(
+            &format!("lstm/{backend}/output"),
+            &host(out),
+            &g.host("output"),
+            FORWARD_ATOL,
+        );
+        eprintln!("lstm           {backend:<8} output       max abs diff {d:.3e}");
+    }
+}
+
+/// Every one of the 23 wrong gate orders loads and runs, and the golden comparison rejects it:
+/// the test above would catch a gate-layout bug.
+#[test]
+fn every_wrong_lstm_gate_order_fails_the_golden_comparison() {
+    let g = Golden::open("lstm");
+    let device = Backend::Flex.device();
+    let want = g.host("output");
+    let gates = [Gate::Input, Gate::Forget, Gate::Cell, Gate::Output];
+    let mut wrong = 0;
+    for a in gates {
+        for b in gates {
+            for c in gates {
+                for d in gates {
+                    let Some(order) = GateOrder::new([a, b, c, d]) else {
+                        continue;
+                    };
+                    if order == TORCH_GATE_ORDER {
+                        continue;
+                    }
+                    let lstm = g
+                        .bundle(&device)
+                        .expect("lstm fixture loads")
+                        .lstm
+                        .expect("has an LSTM")
+                        .with_gate_order(order);
+                    let got = host(lstm.forward(g.tensor("input", &device)));
+                    let cmp = compare(&got, &want).expect("same shape");
+                    assert!(
+                        cmp.max_abs > FORWARD_ATOL,
+                        "gate order {:?} passes the golden comparison ({cmp})",
+                        order.gates()
+                    );
+                    wrong += 1;
+                }
+            }
+        }
+    }
+    assert_eq!(wrong, 23);
+}
+
+fn sampler_case(name: &str, ddim: bool) {
+    let g = Golden::open(name);
+    for backend in Backend::ALL {
+        let device = backend.device();
+        let bundle = g.bundle(&device).expect("sampler fixture loads");
+        let x0: Tensor<3> = g.tensor("x0", &device);
+        let [b, c, n] = x0.dims();
+        let known_frames: Vec<bool> = g.host("known").data.iter().map(|v| *v > 0.5).collect();
+        assert_eq!(known_frames.len(), n);
+        let known_bn: Vec<bool> = (0..b).flat_map(|_| known_frames.iter().copied()).collect();
+        let known = sampler::known_mask(&known_bn, [b, c, n], &device).expect("mask fits");
+        let pre: Option<Tensor<3>> = g.has("cond_pre").then(|| g.tensor("cond_pre", &device));
+        let post: Option<Tensor<3>> = g.has("cond_post").then(|| g.tensor("cond_post", &device));
+        let cfg = bundle.unet.config().clone();
+        assert_eq!(
+            pre.is_some(),
+            cfg.cond_pre_channels() > 0,
+            "{name}: cond_pre"
+        );
+        assert_eq!(
+            post.is_some(),
+            cfg.cond_post_channels() > 0,
+            "{name}: cond_post"
+        );
+        let steps = if ddim {
+            Vec::new()
+        } else {
+            let z: Tensor<4> = g.tensor("z_steps", &device);
+            let s = z.dims()[0];
+            (0..s)
+                .map(|k| z.clone().narrow(0, k, 1).reshape([b, c, n]))
+                .collect()
+        };
+        let mut noise = Noise::Supplied {
+            init: g.tensor("z_init", &device),
+            steps,
+        };
+        let kind = if ddim {
+            let s = g.scalar_i64("ddim_steps");
+            SamplerKind::Ddim {
+                steps: usize::try_from(s).expect("positive step count"),
+            }
+        } else {
+            SamplerKind::Ddpm
+        };
+        let sampler = kind.build(&bundle.schedule).expect("valid sampler");
+        let unet = &bundle.unet;
+        let mut denoise = |x: Tensor<3>, t: usize| {
+            let input = assemble_input(pre.as_ref(), x, post.as_ref());
+            unet.forward(input, &vec![t as f32; b])
+        };
+        let mut first = None;
+        let out = sampler::sample(
+            sampler.as_ref(),
+            cfg.prediction,
+            &mut denoise,
+            &x0,
+            &known,
+            &mut noise,
+            &mut |i, x| {
+                if i == 0 {
+                    first = Some(x.clone());
+                }
+            },
+        )
+        .expect("sampling runs");
+        let d1 = assert_close(
+            &format!("{name}/{backend}/x_after_1"),
+            &host(first.expect("at least one step")),
+            &g.host("x_after_1"),
+            SAMPLER_ATOL,
+        );
+        let d = assert_close(
+            &format!("{name}/{backend}/final"),
+            &host(out),
+            &g.host("final"),
+            SAMPLER_ATOL,
+        );
+        eprintln!("{name:<14} {backend:<8} x_after_1    max abs diff {d1:.3e}");
+        eprintln!("{name:<14} {backend:<8} final        max abs diff {d:.3e}");
+    }
+}
+
+#[test]
+fn ddpm_with_supplied_noise_matches_pytorch() {
+    sampler_case("sampler_ddpm", false);
+}
+
+#[test]
+fn ddim_with_supplied_noise_matches_pytorch() {
+    sampler_case("sampler_ddim", true);
+}
+
+/// The fixtures themselves carry what the tests assume: every UNet case's config matches its
+/// input, and the golden bundles load strictly (no tensor besides `golden.*` left over).
+#[test]
+fn golden_bundles_are_complete() {
+    let device = Backend::Flex.device();
+    for name in [
+        "unet_angles",
+        "unet_cond",
+        "unet_residual",
+        "lstm",
+        "sampler_ddpm",
+        "sampler_ddim",
+    ] {
+        let g = Golden::open(name);
+        g.bundle(&device).unwrap_or_else(|e| panic!("{name}: {e}"));
+        // Without the `golden.*` allowance the same file is rejected, naming a case tensor.
+        let e = mib_model::Bundle::from_bytes(g.bytes(), &device)
+            .expect_err("golden tensors are not bundle tensors");
+        assert!(e.to_string().contains("golden."), "{name}: {e}");
+    }
+}
