@@ -1,5 +1,6 @@
 //! Developer tasks for the mib workspace: `cargo xtask <task>`. One file per task; see `--help`.
 
+mod bench_vs_torch;
 mod data;
 mod golden;
 mod parity_full;
@@ -35,6 +36,8 @@ enum Task {
     /// Train the default model from the BVH archive to a bundle (about an hour on a CPU; see
     /// MODEL_CARD.md).
     Train(train::TrainArgs),
+    /// Benchmark mib against PyTorch (same bundle, inputs, steps, threads), alternating rounds.
+    BenchVsTorch(bench_vs_torch::BenchArgs),
 }
 
 /// The workspace root (xtask lives one level below it).
@@ -51,5 +54,6 @@ fn main() -> Result<()> {
         Task::Golden => golden::run(),
         Task::Train(a) => train::train(&a),
         Task::ParityFull => parity_full::run(),
+        Task::BenchVsTorch(a) => bench_vs_torch::run(&a),
     }
 }

@@ -45,36 +45,77 @@ fn run(cmd: &mut Command) -> Result<()> {
 pub fn train(args: &TrainArgs) -> Result<()> {
     let python = Path::new("weights_convert/.venv/bin/python");
     if !python.exists() {
-        bail!("{} not found: python3 -m venv weights_convert/.venv && weights_convert/.venv/bin/pip install -r weights_convert/requirements.txt", python.display());
+        bail!(
+            "{} not found: python3 -m venv weights_convert/.venv && weights_convert/.venv/bin/pip install -r weights_convert/requirements.txt",
+            python.display()
+        );
     }
-    crate::data::run(Path::new("../shared/data/bandai2-trainval.tar.xz"), Path::new("data/bandai2"))?;
+    crate::data::run(
+        Path::new("../shared/data/bandai2-trainval.tar.xz"),
+        Path::new("data/bandai2"),
+    )?;
     run(Command::new("cargo").args(["build", "--release", "-p", "mib-cli"]))?;
     let exports = Path::new("target/train-data");
     std::fs::create_dir_all(exports)?;
     for split in ["train", "val"] {
         let out = exports.join(format!("{split}.safetensors"));
         if !out.exists() {
-            run(Command::new("target/release/mib").arg("export").arg(format!("data/bandai2/{split}")).arg("-o").arg(&out))?;
+            run(Command::new("target/release/mib")
+                .arg("export")
+                .arg(format!("data/bandai2/{split}"))
+                .arg("-o")
+                .arg(&out))?;
         }
     }
     std::fs::create_dir_all(&args.run_dir)?;
     let abs = |p: &Path| std::fs::canonicalize(p).unwrap_or_else(|_| p.to_path_buf());
     let common = |net: &str| -> Command {
         let mut c = Command::new(abs(python));
-        c.current_dir("weights_convert").arg("train.py").args(["--net", net]);
-        c.arg("--train").arg(abs(&exports.join("train.safetensors")));
+        c.current_dir("weights_convert")
+            .arg("train.py")
+            .args(["--net", net]);
+        c.arg("--train")
+            .arg(abs(&exports.join("train.safetensors")));
         c.arg("--val").arg(abs(&exports.join("val.safetensors")));
         c.arg("--run-dir").arg(abs(&args.run_dir));
-        c.args(["--residual", "--max-gap", "30", "--batch", "192", "--bf16", "--ckpt-every-min", "4"]);
-        c.args(["--threads", &args.threads.to_string(), "--device", &args.device]);
+        c.args([
+            "--residual",
+            "--max-gap",
+            "30",
+            "--batch",
+            "192",
+            "--bf16",
+            "--ckpt-every-min",
+            "4",
+        ]);
+        c.args([
+            "--threads",
+            &args.threads.to_string(),
+            "--device",
+            &args.device,
+        ]);
         c
     };
     run(common("lstm")
         .args(["--lstm-hidden", "256", "--lstm-layers", "3", "--lr", "1e-3"])
         .args(["--time-budget-min", &args.lstm_minutes.to_string()]))?;
     run(common("unet")
-        .args(["--variant", "angles", "--prediction", "x0", "--residual-scale", "32"])
-        .args(["--down-channels", "96,192,384", "--kernel-size", "5", "--time-emb-dim", "32"])
+        .args([
+            "--variant",
+            "angles",
+            "--prediction",
+            "x0",
+            "--residual-scale",
+            "32",
+        ])
+        .args([
+            "--down-channels",
+            "96,192,384",
+            "--kernel-size",
+            "5",
+            "--time-emb-dim",
+            "32",
+        ])
         .args(["--lr", "5e-4", "--ema", "0.999"])
         .args(["--time-budget-min", &args.unet_minutes.to_string()]))?;
     let bundle = args.run_dir.join("model.mib.safetensors");

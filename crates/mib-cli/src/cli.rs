@@ -27,9 +27,11 @@ pub enum Command {
 
 /// `mib fill`.
 #[derive(Debug, Args)]
-#[command(after_help = "Frame numbers are 0-based. A gap A..B generates frames A to B, both included; \
+#[command(
+    after_help = "Frame numbers are 0-based. A gap A..B generates frames A to B, both included; \
 it must keep the clip's first and last frames and fit the model's longest gap. Without INPUT, mib fills \
-a 15-frame gap in the middle of the bundled sample clip (Bandai-Namco-2, CC BY-NC 4.0).")]
+a 15-frame gap in the middle of the bundled sample clip (Bandai-Namco-2, CC BY-NC 4.0)."
+)]
 pub struct FillArgs {
     /// The BVH clip to fill [default: the bundled sample clip].
     #[arg(value_name = "IN.bvh")]
@@ -145,7 +147,10 @@ pub struct EvalArgs {
     /// burn CPU backend of the "model" method.
     #[arg(long, default_value = "flex", value_parser = ["flex", "ndarray"])]
     pub backend: String,
-    /// Evaluate only the first N windows.
+    /// Evaluate only every K-th window (a spread-out subset for slow methods such as DDPM).
+    #[arg(long, value_name = "K", default_value_t = 1)]
+    pub every: usize,
+    /// Evaluate only the first N windows (after --every).
     #[arg(long)]
     pub limit: Option<usize>,
     /// Also write the results as JSON to this file.

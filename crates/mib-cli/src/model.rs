@@ -13,7 +13,8 @@ pub fn load(path: Option<&Path>) -> Result<(Inbetweener, String)> {
             "default".to_string(),
         )),
         Some(p) => {
-            let bytes = std::fs::read(p).with_context(|| format!("model bundle {}", p.display()))?;
+            let bytes =
+                std::fs::read(p).with_context(|| format!("model bundle {}", p.display()))?;
             let m = Inbetweener::from_bytes(bytes)
                 .with_context(|| format!("model bundle {}", p.display()))?;
             Ok((m, p.display().to_string()))
@@ -22,7 +23,14 @@ pub fn load(path: Option<&Path>) -> Result<(Inbetweener, String)> {
 }
 
 /// Fill options from the command-line strings.
-pub fn options(sampler: &str, steps: usize, seed: u64, root: Option<&str>, backend: &str, model: &Inbetweener) -> Result<FillOptions> {
+pub fn options(
+    sampler: &str,
+    steps: usize,
+    seed: u64,
+    root: Option<&str>,
+    backend: &str,
+    model: &Inbetweener,
+) -> Result<FillOptions> {
     let sampler = match sampler {
         "ddpm" => SamplerKind::Ddpm,
         "ddim" => {
@@ -46,7 +54,13 @@ pub fn options(sampler: &str, steps: usize, seed: u64, root: Option<&str>, backe
         Some(other) => bail!("unknown root source '{other}' (lstm, interp)"),
     };
     let backend: Backend = backend.parse().map_err(anyhow::Error::msg)?;
-    Ok(FillOptions { sampler, seed, root, backend, ..FillOptions::default() })
+    Ok(FillOptions {
+        sampler,
+        seed,
+        root,
+        backend,
+        ..FillOptions::default()
+    })
 }
 
 /// Short description of the sampler for summaries.

@@ -32,7 +32,11 @@ fn check_output(input: &BvhClip, output: &Path, generated: &[usize]) {
                 assert!(q.is_finite() && (q.length() - 1.0).abs() < 1e-9);
             }
         } else {
-            assert_eq!(out.source.frame(f), input.source.frame(f), "known frame {f} changed");
+            assert_eq!(
+                out.source.frame(f),
+                input.source.frame(f),
+                "known frame {f} changed"
+            );
         }
     }
 }
@@ -42,14 +46,32 @@ fn fill_without_arguments_runs_the_demo() {
     let dir = tempfile::tempdir().expect("tempdir");
     let out = run_in(dir.path(), &["fill"]);
     let stdout = String::from_utf8_lossy(&out.stdout);
-    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
-    for needle in ["sample clip", "generated: 15 frames", "ddim, 50 steps", "seed 0", "filled.bvh", "mib-view"] {
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    for needle in [
+        "sample clip",
+        "generated: 15 frames",
+        "ddim, 50 steps",
+        "seed 0",
+        "filled.bvh",
+        "mib-view",
+    ] {
         assert!(stdout.contains(needle), "missing '{needle}' in:\n{stdout}");
     }
     let input = BvhClip::load(&sample()).expect("sample");
-    let mask: serde_json::Value =
-        serde_json::from_slice(&std::fs::read(dir.path().join("filled.bvh.mask.json")).expect("mask")).expect("json");
-    let generated: Vec<usize> = mask["generated"].as_array().expect("array").iter().map(|v| v.as_u64().expect("n") as usize).collect();
+    let mask: serde_json::Value = serde_json::from_slice(
+        &std::fs::read(dir.path().join("filled.bvh.mask.json")).expect("mask"),
+    )
+    .expect("json");
+    let generated: Vec<usize> = mask["generated"]
+        .as_array()
+        .expect("array")
+        .iter()
+        .map(|v| v.as_u64().expect("n") as usize)
+        .collect();
     assert_eq!(generated, (50..65).collect::<Vec<_>>());
     check_output(&input, &dir.path().join("filled.bvh"), &generated);
     // Running again refuses to overwrite.
@@ -60,20 +82,51 @@ fn fill_without_arguments_runs_the_demo() {
 fn fill_two_gaps_writes_mask_and_keeps_known_frames() {
     let dir = tempfile::tempdir().expect("tempdir");
     std::fs::copy(sample(), dir.path().join("in.bvh")).expect("copy");
-    let out = run_in(dir.path(), &["fill", "in.bvh", "-o", "out.bvh", "--gap", "10..19", "--gap", "60..64", "--steps", "10", "--seed", "7", "--json"]);
-    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let out = run_in(
+        dir.path(),
+        &[
+            "fill", "in.bvh", "-o", "out.bvh", "--gap", "10..19", "--gap", "60..64", "--steps",
+            "10", "--seed", "7", "--json",
+        ],
+    );
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
     let summary: serde_json::Value = serde_json::from_slice(&out.stdout).expect("json summary");
     assert_eq!(summary["generated_frames"], 15);
     assert_eq!(summary["seed"], 7);
-    let mask: serde_json::Value = serde_json::from_slice(&std::fs::read(dir.path().join("out.bvh.mask.json")).expect("mask")).expect("json");
+    let mask: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(dir.path().join("out.bvh.mask.json")).expect("mask"))
+            .expect("json");
     assert_eq!(mask["gaps"], serde_json::json!([[10, 20], [60, 65]]));
     let generated: Vec<usize> = (10..20).chain(60..65).collect();
     let input = BvhClip::load(&dir.path().join("in.bvh")).expect("input");
     check_output(&input, &dir.path().join("out.bvh"), &generated);
     // The same seed gives the same file.
-    let again = run_in(dir.path(), &["fill", "in.bvh", "-o", "again.bvh", "--gap", "10..19", "--gap", "60..64", "--steps", "10", "--seed", "7"]);
+    let again = run_in(
+        dir.path(),
+        &[
+            "fill",
+            "in.bvh",
+            "-o",
+            "again.bvh",
+            "--gap",
+            "10..19",
+            "--gap",
+            "60..64",
+            "--steps",
+            "10",
+            "--seed",
+            "7",
+        ],
+    );
     assert!(again.status.success());
-    assert_eq!(std::fs::read(dir.path().join("out.bvh")).expect("a"), std::fs::read(dir.path().join("again.bvh")).expect("b"));
+    assert_eq!(
+        std::fs::read(dir.path().join("out.bvh")).expect("a"),
+        std::fs::read(dir.path().join("again.bvh")).expect("b")
+    );
 }
 
 #[test]
@@ -85,28 +138,95 @@ fn fill_refusals_write_nothing() {
     std::fs::write(dir.path().join("bad.mib.safetensors"), "not a bundle").expect("write");
     let before = listing(dir.path());
     let cases: Vec<(Vec<&str>, &str)> = vec![
-        (vec!["fill", "in.bvh", "-o", "in.bvh", "--gap", "10..20"], "overwrite the input"),
-        (vec!["fill", "in.bvh", "-o", "./in.bvh", "--gap", "10..20", "--force"], "overwrite the input"),
-        (vec!["fill", "in.bvh", "-o", "exists.bvh", "--gap", "10..20"], "already exists"),
-        (vec!["fill", "other.bvh", "-o", "o.bvh", "--gap", "10..20"], "skeleton does not match"),
-        (vec!["fill", "in.bvh", "-o", "o.bvh", "--gap", "0..10"], "first frame"),
-        (vec!["fill", "in.bvh", "-o", "o.bvh", "--gap", "100..114"], "last frame"),
-        (vec!["fill", "in.bvh", "-o", "o.bvh", "--gap", "10..80"], "at most"),
-        (vec!["fill", "in.bvh", "-o", "o.bvh", "--gap", "10..20", "--gap", "15..25"], "overlap"),
-        (vec!["fill", "in.bvh", "-o", "o.bvh", "--gap", "110..130"], "outside"),
-        (vec!["fill", "in.bvh", "-o", "o.bvh", "--gap", "ten..20"], "not a frame number"),
+        (
+            vec!["fill", "in.bvh", "-o", "in.bvh", "--gap", "10..20"],
+            "overwrite the input",
+        ),
+        (
+            vec![
+                "fill", "in.bvh", "-o", "./in.bvh", "--gap", "10..20", "--force",
+            ],
+            "overwrite the input",
+        ),
+        (
+            vec!["fill", "in.bvh", "-o", "exists.bvh", "--gap", "10..20"],
+            "already exists",
+        ),
+        (
+            vec!["fill", "other.bvh", "-o", "o.bvh", "--gap", "10..20"],
+            "skeleton does not match",
+        ),
+        (
+            vec!["fill", "in.bvh", "-o", "o.bvh", "--gap", "0..10"],
+            "first frame",
+        ),
+        (
+            vec!["fill", "in.bvh", "-o", "o.bvh", "--gap", "100..114"],
+            "last frame",
+        ),
+        (
+            vec!["fill", "in.bvh", "-o", "o.bvh", "--gap", "10..80"],
+            "at most",
+        ),
+        (
+            vec![
+                "fill", "in.bvh", "-o", "o.bvh", "--gap", "10..20", "--gap", "15..25",
+            ],
+            "overlap",
+        ),
+        (
+            vec!["fill", "in.bvh", "-o", "o.bvh", "--gap", "110..130"],
+            "outside",
+        ),
+        (
+            vec!["fill", "in.bvh", "-o", "o.bvh", "--gap", "ten..20"],
+            "not a frame number",
+        ),
         (vec!["fill", "in.bvh", "-o", "o.bvh"], "--gap"),
-        (vec!["fill", "in.bvh", "-o", "o.bvh", "--keyframes", "0,10,20"], "last frame"),
-        (vec!["fill", "in.bvh", "-o", "o.bvh", "--gap", "10..20", "--model", "bad.mib.safetensors"], "bad.mib.safetensors"),
-        (vec!["fill", "in.bvh", "-o", "o.bvh", "--gap", "10..20", "--model", "missing.mib.safetensors"], "missing.mib.safetensors"),
-        (vec!["fill", "missing.bvh", "-o", "o.bvh", "--gap", "10..20"], "missing.bvh"),
+        (
+            vec!["fill", "in.bvh", "-o", "o.bvh", "--keyframes", "0,10,20"],
+            "last frame",
+        ),
+        (
+            vec![
+                "fill",
+                "in.bvh",
+                "-o",
+                "o.bvh",
+                "--gap",
+                "10..20",
+                "--model",
+                "bad.mib.safetensors",
+            ],
+            "bad.mib.safetensors",
+        ),
+        (
+            vec![
+                "fill",
+                "in.bvh",
+                "-o",
+                "o.bvh",
+                "--gap",
+                "10..20",
+                "--model",
+                "missing.mib.safetensors",
+            ],
+            "missing.mib.safetensors",
+        ),
+        (
+            vec!["fill", "missing.bvh", "-o", "o.bvh", "--gap", "10..20"],
+            "missing.bvh",
+        ),
     ];
     for (args, needle) in cases {
         let out = run_in(dir.path(), &args);
         assert_refused(&out, needle);
         assert_eq!(listing(dir.path()), before, "{args:?} wrote something");
     }
-    assert_eq!(std::fs::read_to_string(dir.path().join("exists.bvh")).expect("read"), "keep me");
+    assert_eq!(
+        std::fs::read_to_string(dir.path().join("exists.bvh")).expect("read"),
+        "keep me"
+    );
 }
 
 #[test]
@@ -117,10 +237,29 @@ fn eval_runs_the_model_method() {
     std::fs::copy(sample(), clips.join("sample.bvh")).expect("copy");
     let out = run_in(
         dir.path(),
-        &["eval", "clips", "--stats-from", "clips", "--gaps", "5", "--methods", "interp,model", "--steps", "5", "--json", "r.json"],
+        &[
+            "eval",
+            "clips",
+            "--stats-from",
+            "clips",
+            "--gaps",
+            "5",
+            "--methods",
+            "interp,model",
+            "--steps",
+            "5",
+            "--json",
+            "r.json",
+        ],
     );
-    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
-    let v: serde_json::Value = serde_json::from_slice(&std::fs::read(dir.path().join("r.json")).expect("json")).expect("parse");
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let v: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(dir.path().join("r.json")).expect("json"))
+            .expect("parse");
     let results = v["results"].as_array().expect("results");
     assert_eq!(results.len(), 2);
     assert_eq!(results[1]["method"], "model-ddim5");

@@ -224,14 +224,14 @@ impl BundleMeta {
                 }
             }
         }
-        if let Some(c) = &self.canonical {
-            if c.trajectory_joint >= self.unet.n_joints || c.facing_frame >= self.unet.window {
-                return bad(format!(
-                    "canonical.trajectory_joint {} / facing_frame {} out of range \
-                     ({} joints, window {})",
-                    c.trajectory_joint, c.facing_frame, self.unet.n_joints, self.unet.window
-                ));
-            }
+        if let Some(c) = &self.canonical
+            && (c.trajectory_joint >= self.unet.n_joints || c.facing_frame >= self.unet.window)
+        {
+            return bad(format!(
+                "canonical.trajectory_joint {} / facing_frame {} out of range \
+                 ({} joints, window {})",
+                c.trajectory_joint, c.facing_frame, self.unet.n_joints, self.unet.window
+            ));
         }
         if let Some(s) = &self.stats {
             let n = 3 * self.unet.n_joints;

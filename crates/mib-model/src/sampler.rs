@@ -169,6 +169,8 @@ impl SamplerKind {
 
 /// Where the sampler's noise comes from.
 #[derive(Debug)]
+// One value per fill; boxing the supplied tensors would buy nothing.
+#[allow(clippy::large_enum_variant)]
 pub enum Noise {
     /// Drawn from the seeded generator, row-major over `[B, C, N]`: first the initial state,
     /// then one tensor per noisy step.

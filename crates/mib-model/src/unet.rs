@@ -176,7 +176,7 @@ impl UnetConfig {
                 self.n_joints, self.window
             ));
         }
-        if self.time_emb_dim < 4 || self.time_emb_dim % 2 != 0 {
+        if self.time_emb_dim < 4 || !self.time_emb_dim.is_multiple_of(2) {
             return err(format!(
                 "time_emb_dim must be even and at least 4, got {}",
                 self.time_emb_dim
@@ -194,7 +194,7 @@ impl UnetConfig {
                 self.residual_scale
             ));
         }
-        if self.kernel_size % 2 == 0 {
+        if self.kernel_size.is_multiple_of(2) {
             return err(format!("kernel_size must be odd, got {}", self.kernel_size));
         }
         let out = self.lengths(self.window).last().copied().unwrap_or(0);
@@ -602,7 +602,7 @@ impl SimpleUnet {
             }
         }
         let h = self.output.forward(h);
-        if let Some(tr) = trace.as_deref_mut() {
+        if let Some(tr) = trace {
             tr.output_conv = h.clone();
         }
         // The per-frame Linear: [B, C, N] → [B, N, C] → Linear → [B, C, N].

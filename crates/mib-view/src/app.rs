@@ -1,14 +1,16 @@
 //! The interactive player (eframe + egui): transport and timeline, the 3D view drawn by the
 //! shared [`Renderer`] into an offscreen target shown as an egui texture, the track list,
-//! root-trajectory plots, the `--compare` overlay and error curve, and the fill panel.
+//! root-trajectory plots, the `--compare` overlay and error curve, and the fill panel (baselines
+//! and the learned model with its sampler settings).
 
-use crate::fill::{FillJob, FillMethod, fill_masks};
+use crate::fill::{FillJob, FillMethod, FillRequest, ModelFill, fill_masks};
 use crate::mask::{self, FillProvenance};
 use crate::render::{Renderer, Target};
 use crate::scene::{Camera, CompareMode, SceneOptions, build_scene, layout, scene_bounds};
 use crate::track::{Track, position_error};
 use eframe::egui::{self, Color32, Pos2, Rect, Sense, Stroke, Vec2};
 use eframe::{egui_wgpu, wgpu};
+use mib_model::SamplerKind;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
@@ -27,6 +29,8 @@ pub struct ViewerOptions {
     pub select: Option<std::ops::Range<usize>>,
     /// Run this fill on the selection once the window opens.
     pub fill_on_start: Option<FillMethod>,
+    /// The learned model and its initial sampler settings; `None` leaves only the baselines.
+    pub model: Option<ModelFill>,
     /// Print the frame rate to stderr once a second.
     pub fps_log: bool,
     /// Show the trajectory plots.
@@ -90,7 +94,11 @@ pub struct ViewerApp {
     selection: Option<(usize, usize)>,
     drag_anchor: Option<usize>,
     method: FillMethod,
-    job: Option<(FillJob, usize, std::ops::Range<usize>, FillMethod)>,
+    /// The model and the sampler settings the panel edits.
+    model: Option<ModelFill>,
+    /// DDIM steps, remembered while DDPM is selected.
+    ddim_steps: usize,
+    job: Option<(FillJob, usize, std::ops::Range<usize>, FillRequest)>,
     fill_on_start: Option<FillMethod>,
     open_path: String,
     save_path: String,
@@ -128,7 +136,16 @@ impl ViewerApp {
                 .select
                 .map(|r| (r.start, r.end.saturating_sub(1).max(r.start))),
             drag_anchor: None,
-            method: FillMethod::Interpolation,
+            method: if opts.model.is_some() {
+                FillMethod::Model
+            } else {
+                FillMethod::Interpolation
+            },
+            ddim_steps: match opts.model.as_ref().map(|m| m.sampler) {
+                Some(SamplerKind::Ddim { steps }) => steps,
+                _ => 50,
+            },
+            model: opts.model,
             job: None,
             fill_on_start: opts.fill_on_start,
             open_path: String::new(),
@@ -222,22 +239,39 @@ impl ViewerApp {
                 return;
             }
         };
+        let request = FillRequest {
+            method: self.method,
+            model: (self.method == FillMethod::Model)
+                .then(|| self.model.clone())
+                .flatten(),
+        };
+        // A clip the model was not trained for is refused here, before any work starts.
+        if let Err(e) = request.check(&track.skeleton) {
+            self.status = format!("cannot fill {}: {e}", track.name);
+            return;
+        }
         let ctx = ctx.clone();
         let label = format!("{} {}–{}", self.method.name(), a, b);
-        match FillJob::spawn(self.method, track.motion.clone(), input, label, move || {
-            ctx.request_repaint()
-        }) {
-            Ok(job) => self.job = Some((job, self.active, range, self.method)),
+        match FillJob::spawn(
+            request.clone(),
+            track.skeleton.clone(),
+            track.motion.clone(),
+            input,
+            label,
+            move || ctx.request_repaint(),
+        ) {
+            Ok(job) => self.job = Some((job, self.active, range, request)),
             Err(e) => self.status = e.to_string(),
         }
     }
 
     fn poll_fill(&mut self) {
-        let Some((job, index, range, method)) = &self.job else {
+        let Some((job, index, range, request)) = &self.job else {
             return;
         };
         let Some(result) = job.try_take() else { return };
-        let (index, range, method) = (*index, range.clone(), *method);
+        let (index, range, request) = (*index, range.clone(), request.clone());
+        let method = request.method;
         self.job = None;
         let Some(src) = self.tracks.get(index) else {
             return;
@@ -257,7 +291,23 @@ impl ViewerApp {
         match outcome {
             Ok(mut t) => {
                 t.path = src.path.clone();
-                self.status = format!("filled {} frames with {}", range.len(), method.name());
+                let model = request.model.as_ref().map(ModelFill::provenance);
+                self.status = match &model {
+                    Some(m) => format!(
+                        "filled {} frames with the {} model ({} {} steps, seed {})",
+                        range.len(),
+                        m.model,
+                        m.sampler,
+                        m.steps,
+                        m.seed
+                    ),
+                    None => format!("filled {} frames with {}", range.len(), method.name()),
+                };
+                t.fill = Some(FillProvenance {
+                    input: String::new(),
+                    method: method.name().into(),
+                    model,
+                });
                 self.tracks.push(t);
                 self.active = self.tracks.len() - 1;
                 self.after_tracks_changed();
@@ -284,14 +334,23 @@ impl ViewerApp {
                     .as_ref()
                     .and_then(|p| p.file_name())
                     .map(|n| n.to_string_lossy().into_owned());
-                let method = if t.known.generated_count() == 0 {
-                    "none"
-                } else {
-                    self.method.name()
-                };
-                let prov = FillProvenance {
-                    input: input.unwrap_or_default(),
-                    method: method.into(),
+                let prov = match &t.fill {
+                    Some(made) => FillProvenance {
+                        input: input.unwrap_or_default(),
+                        ..made.clone()
+                    },
+                    None => FillProvenance {
+                        input: input.unwrap_or_default(),
+                        // A clip loaded with its own sidecar: the method that made it is not
+                        // known here.
+                        method: if t.known.generated_count() == 0 {
+                            "none"
+                        } else {
+                            "unknown"
+                        }
+                        .into(),
+                        model: None,
+                    },
                 };
                 mask::write_mask(&path, &t.known, &prov)
             });
@@ -474,16 +533,24 @@ impl ViewerApp {
             }
         });
         ui.small("Select on the timeline with shift-drag or right-drag.");
+        let has_model = self.model.is_some();
         ui.horizontal(|ui| {
             ui.label("method");
             egui::ComboBox::from_id_salt("fill method")
                 .selected_text(self.method.name())
                 .show_ui(ui, |ui| {
                     for m in FillMethod::ALL {
-                        ui.selectable_value(&mut self.method, m, m.name());
+                        let enabled = m != FillMethod::Model || has_model;
+                        ui.add_enabled_ui(enabled, |ui| {
+                            ui.selectable_value(&mut self.method, m, m.name())
+                                .on_disabled_hover_text("no model loaded (see --model)");
+                        });
                     }
                 });
         });
+        if self.method == FillMethod::Model {
+            self.model_settings(ui);
+        }
         let running = self.job.is_some();
         let can_fill = !running && self.selection.is_some() && !self.tracks.is_empty();
         if ui
@@ -494,11 +561,12 @@ impl ViewerApp {
             self.start_fill(&ctx);
         }
         if let Some((job, ..)) = &self.job {
-            ui.add(
-                egui::ProgressBar::new(job.progress())
-                    .show_percentage()
-                    .text(job.label.clone()),
-            );
+            let p = job.progress();
+            let text = match p.describe() {
+                Some(d) => format!("{} · {d}", job.label),
+                None => job.label.clone(),
+            };
+            ui.add(egui::ProgressBar::new(p.fraction).text(text));
         }
         ui.add_space(6.0);
         ui.label("Save active clip as BVH (+ .mask.json):");
@@ -509,6 +577,48 @@ impl ViewerApp {
         {
             self.save_active();
         }
+    }
+
+    /// Sampler, steps and seed of the model, and what the model is.
+    fn model_settings(&mut self, ui: &mut egui::Ui) {
+        let Some(m) = self.model.as_mut() else {
+            ui.small("no model loaded");
+            return;
+        };
+        let schedule = m.model.meta().schedule.steps.max(1);
+        ui.horizontal(|ui| {
+            ui.label("sampler");
+            let mut ddim = matches!(m.sampler, SamplerKind::Ddim { .. });
+            ui.selectable_value(&mut ddim, true, "DDIM");
+            ui.selectable_value(&mut ddim, false, "DDPM")
+                .on_hover_text(format!("all {schedule} steps of the schedule (slow)"));
+            if ddim {
+                ui.add(
+                    egui::DragValue::new(&mut self.ddim_steps)
+                        .range(1..=schedule)
+                        .suffix(" steps"),
+                );
+                m.sampler = SamplerKind::Ddim {
+                    steps: self.ddim_steps,
+                };
+            } else {
+                m.sampler = SamplerKind::Ddpm;
+                ui.label(format!("{schedule} steps"));
+            }
+        });
+        ui.horizontal(|ui| {
+            ui.label("seed");
+            ui.add(egui::DragValue::new(&mut m.seed));
+        });
+        let gap = m
+            .model
+            .max_gap()
+            .map_or_else(String::new, |g| format!(" · gaps up to {g}"));
+        ui.small(format!(
+            "model: {} · window {}{gap}",
+            m.name,
+            m.model.window()
+        ));
     }
 
     fn transport(&mut self, ui: &mut egui::Ui) {

@@ -1,5 +1,6 @@
-//! The one error type of mib-view's library: loading clips and masks, setting up the GPU,
-//! rendering and encoding pictures, each with the context (file, frame, adapter) needed to act.
+//! The one error type of mib-view's library: loading clips and masks, loading and running the
+//! model, setting up the GPU, rendering and encoding pictures, each with the context (file,
+//! frame, adapter) needed to act.
 
 use std::path::PathBuf;
 
@@ -10,6 +11,9 @@ pub enum Error {
     /// Reading or processing motion failed in mib-core (bad BVH, mismatched mask, …).
     #[error(transparent)]
     Core(#[from] mib_core::Error),
+    /// Loading or running the learned model failed in mib-model (bad bundle, skeleton mismatch).
+    #[error("model: {0}")]
+    Model(#[from] mib_model::Error),
     /// A file could not be read or written.
     #[error("{path}: {source}")]
     Io {
@@ -55,14 +59,20 @@ impl Error {
     /// Whether the error is the user's input (bad file or argument) rather than the machine's,
     /// so that `main` can exit with code 2.
     pub fn is_bad_input(&self) -> bool {
-        matches!(
-            self,
+        match self {
+            // A bad bundle or a motion the model cannot fill is the user's; a failing tensor
+            // backend is the machine's.
+            Error::Model(e) => !matches!(
+                e,
+                mib_model::Error::Backend(_) | mib_model::Error::NoiseExhausted { .. }
+            ),
             Error::Core(_)
-                | Error::Io { .. }
-                | Error::Mask { .. }
-                | Error::InvalidArgument(_)
-                | Error::Mismatch(_)
-        )
+            | Error::Io { .. }
+            | Error::Mask { .. }
+            | Error::InvalidArgument(_)
+            | Error::Mismatch(_) => true,
+            Error::NoAdapter(_) | Error::Gpu(_) | Error::Image { .. } => false,
+        }
     }
 }
 

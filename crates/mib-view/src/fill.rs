@@ -1,14 +1,16 @@
 //! Filling a frame range from the viewer: the available methods, and a job that runs the fill
 //! on a background thread, reports progress, and hands back the filled motion.
 //!
-//! The methods are mib-core's baselines. A learned model plugs in as another [`FillMethod`]
-//! variant whose `run` calls `mib_model::Inbetweener::fill` and reports its sampler progress.
+//! The baselines come from mib-core; [`FillMethod::Model`] runs a learned
+//! [`mib_model::Inbetweener`] with the sampler settings of a [`ModelFill`] and reports its
+//! sampler steps as they finish.
 
 use crate::error::{Error, Result};
-use mib_core::{KnownFrames, Motion, baseline};
-use std::sync::Arc;
-use std::sync::atomic::{AtomicU32, Ordering};
+use crate::mask::ModelProvenance;
+use mib_core::{KnownFrames, Motion, Skeleton, baseline};
+use mib_model::{FillOptions, Inbetweener, Progress, SamplerKind};
 use std::sync::mpsc::{Receiver, TryRecvError};
+use std::sync::{Arc, Mutex};
 
 /// How missing frames are generated.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -17,34 +19,162 @@ pub enum FillMethod {
     Interpolation,
     /// Each gap holds the last known frame before it.
     ZeroVelocity,
+    /// The learned model (diffusion UNet for rotations, LSTM or interpolation for the root).
+    Model,
 }
 
 impl FillMethod {
     /// Every method this build offers.
-    pub const ALL: [FillMethod; 2] = [FillMethod::Interpolation, FillMethod::ZeroVelocity];
+    pub const ALL: [FillMethod; 3] = [
+        FillMethod::Model,
+        FillMethod::Interpolation,
+        FillMethod::ZeroVelocity,
+    ];
 
-    /// The name used in the UI and the mask sidecar's `method` field.
+    /// The name used in the UI, on the command line and in the mask sidecar's `method` field.
     pub fn name(self) -> &'static str {
         match self {
             FillMethod::Interpolation => "interpolation",
             FillMethod::ZeroVelocity => "zero-velocity",
+            FillMethod::Model => "model",
+        }
+    }
+}
+
+/// A loaded model and how to sample it: what [`FillMethod::Model`] needs.
+#[derive(Debug, Clone)]
+pub struct ModelFill {
+    /// The model, shared with the window (loading it takes a moment, so it is loaded once).
+    pub model: Arc<Inbetweener>,
+    /// Name for the sidecar's `model` field: `"default"` or the bundle's file name.
+    pub name: String,
+    /// Sampler and number of steps.
+    pub sampler: SamplerKind,
+    /// Seed of the sampler's noise.
+    pub seed: u64,
+}
+
+impl ModelFill {
+    /// Sampler name and network evaluations, as the sidecar records them (DDPM runs every step
+    /// of the model's schedule).
+    pub fn sampler_steps(&self) -> (&'static str, usize) {
+        match self.sampler {
+            SamplerKind::Ddim { steps } => ("ddim", steps),
+            // DDPM, and any sampler a later mib-model adds, runs over the whole schedule.
+            _ => ("ddpm", self.model.meta().schedule.steps),
         }
     }
 
-    /// Fills the unknown frames of `motion`; `progress` receives values in 0..=1.
+    /// The sidecar's informative fields for a fill with these settings.
+    pub fn provenance(&self) -> ModelProvenance {
+        let (sampler, steps) = self.sampler_steps();
+        ModelProvenance {
+            sampler: sampler.into(),
+            steps,
+            seed: self.seed,
+            model: self.name.clone(),
+        }
+    }
+}
+
+/// One fill to run: the method and, for [`FillMethod::Model`], the model and its settings.
+#[derive(Debug, Clone)]
+pub struct FillRequest {
+    /// The method.
+    pub method: FillMethod,
+    /// The model; required by [`FillMethod::Model`], ignored by the baselines.
+    pub model: Option<ModelFill>,
+}
+
+impl FillRequest {
+    /// A baseline fill (no model).
+    pub fn baseline(method: FillMethod) -> FillRequest {
+        FillRequest {
+            method,
+            model: None,
+        }
+    }
+
+    /// Checks that the request can fill a clip with `skeleton` (the model is loaded and was
+    /// trained for these joints) before any work starts.
+    pub fn check(&self, skeleton: &Skeleton) -> Result<()> {
+        if self.method != FillMethod::Model {
+            return Ok(());
+        }
+        let m = self.model.as_ref().ok_or_else(|| {
+            Error::InvalidArgument(
+                "no model is loaded (the embedded default failed to load; try --model PATH)".into(),
+            )
+        })?;
+        m.model.check_skeleton(skeleton)?;
+        Ok(())
+    }
+
+    /// Fills the unknown frames of `motion` (a clip with `skeleton`), reporting progress.
     pub fn run(
-        self,
+        &self,
+        skeleton: &Skeleton,
         motion: &Motion,
         known: &KnownFrames,
-        progress: &dyn Fn(f32),
+        progress: &mut dyn FnMut(JobProgress),
     ) -> Result<Motion> {
-        progress(0.0);
-        let out = match self {
-            FillMethod::Interpolation => baseline::interpolate(motion, known)?,
-            FillMethod::ZeroVelocity => baseline::zero_velocity(motion, known)?,
+        progress(JobProgress::default());
+        self.check(skeleton)?;
+        let out = match (self.method, &self.model) {
+            (FillMethod::Interpolation, _) => baseline::interpolate(motion, known)?,
+            (FillMethod::ZeroVelocity, _) => baseline::zero_velocity(motion, known)?,
+            (FillMethod::Model, Some(m)) => {
+                let opts = FillOptions {
+                    sampler: m.sampler,
+                    seed: m.seed,
+                    ..FillOptions::default()
+                };
+                m.model
+                    .fill_with_progress(motion, known, &opts, &mut |p: Progress| {
+                        progress(JobProgress {
+                            fraction: if p.steps == 0 {
+                                0.0
+                            } else {
+                                p.step as f32 / p.steps as f32
+                            },
+                            model: Some(p),
+                        })
+                    })?
+            }
+            // `check` returned an error above.
+            (FillMethod::Model, None) => {
+                return Err(Error::InvalidArgument("no model is loaded".into()));
+            }
         };
-        progress(1.0);
+        progress(JobProgress {
+            fraction: 1.0,
+            model: None,
+        });
         Ok(out)
+    }
+}
+
+/// Where a running fill is.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct JobProgress {
+    /// Progress of the current piece of work in 0..=1 (for the model: the current batch).
+    pub fraction: f32,
+    /// The model's last report (batches done, step of the current batch).
+    pub model: Option<Progress>,
+}
+
+impl JobProgress {
+    /// A short description for the progress bar, e.g. `batch 1 · step 12/50`.
+    pub fn describe(&self) -> Option<String> {
+        self.model.map(|p| {
+            format!(
+                "batch {} · step {}/{}",
+                // Reports come during a batch; it counts as done only after its last step.
+                p.batches_done + 1,
+                p.step,
+                p.steps
+            )
+        })
     }
 }
 
@@ -72,33 +202,36 @@ pub fn fill_masks(
 
 /// A fill running on a background thread.
 pub struct FillJob {
-    progress: Arc<AtomicU32>,
+    progress: Arc<Mutex<JobProgress>>,
     result: Receiver<Result<Motion>>,
     /// What is being filled, for the UI.
     pub label: String,
 }
 
 impl FillJob {
-    /// Starts `method` on a copy of the inputs; `wake` is called on progress and when done (the
+    /// Starts `request` on a copy of the inputs; `wake` is called on progress and when done (the
     /// window uses it to request a repaint).
     pub fn spawn(
-        method: FillMethod,
+        request: FillRequest,
+        skeleton: Skeleton,
         motion: Motion,
         known: KnownFrames,
         label: String,
         wake: impl Fn() + Send + 'static,
     ) -> Result<FillJob> {
-        let progress = Arc::new(AtomicU32::new(0));
+        let progress = Arc::new(Mutex::new(JobProgress::default()));
         let (tx, rx) = std::sync::mpsc::channel();
         let p = Arc::clone(&progress);
         std::thread::Builder::new()
             .name("mib-view fill".into())
             .spawn(move || {
-                let report = |x: f32| {
-                    p.store(x.clamp(0.0, 1.0).to_bits(), Ordering::Relaxed);
+                let mut report = |mut x: JobProgress| {
+                    x.fraction = x.fraction.clamp(0.0, 1.0);
+                    // A poisoned lock only means a reader panicked; the value is still plain data.
+                    *p.lock().unwrap_or_else(|e| e.into_inner()) = x;
                     wake();
                 };
-                let out = method.run(&motion, &known, &report);
+                let out = request.run(&skeleton, &motion, &known, &mut report);
                 // The window may have been closed; then nobody wants the result.
                 let _ = tx.send(out);
                 wake();
@@ -111,9 +244,9 @@ impl FillJob {
         })
     }
 
-    /// Progress in 0..=1.
-    pub fn progress(&self) -> f32 {
-        f32::from_bits(self.progress.load(Ordering::Relaxed))
+    /// The latest progress report.
+    pub fn progress(&self) -> JobProgress {
+        *self.progress.lock().unwrap_or_else(|e| e.into_inner())
     }
 
     /// The result once the job has finished.
@@ -126,6 +259,13 @@ impl FillJob {
             ))),
         }
     }
+
+    /// Waits for the result (tests and scripts; the window polls [`FillJob::try_take`]).
+    pub fn wait(&self) -> Result<Motion> {
+        self.result
+            .recv()
+            .unwrap_or_else(|_| Err(Error::InvalidArgument("the fill thread stopped".into())))
+    }
 }
 
 #[cfg(test)]
@@ -135,14 +275,15 @@ mod tests {
 
     #[test]
     fn background_interpolation_fills_the_range() {
-        let (_, motion) = fixture::walker(20, false).expect("fixture");
+        let (skeleton, motion) = fixture::walker(20, false).expect("fixture");
         let known = KnownFrames::all(20);
         assert!(fill_masks(&known, 0..3).is_err());
         assert!(fill_masks(&known, 15..20).is_err());
         let (input, result) = fill_masks(&known, 5..9).expect("valid range");
         assert_eq!(result.gaps(), vec![5..9]);
         let job = FillJob::spawn(
-            FillMethod::Interpolation,
+            FillRequest::baseline(FillMethod::Interpolation),
+            skeleton,
             motion.clone(),
             input,
             "t".into(),
@@ -155,7 +296,7 @@ mod tests {
             }
             std::thread::yield_now();
         };
-        assert_eq!(job.progress(), 1.0);
+        assert_eq!(job.progress().fraction, 1.0);
         assert_eq!(out.frames(), 20);
         assert_eq!(out.frame_rotations(4), motion.frame_rotations(4));
         // Hips translation is interpolated linearly inside the gap.
@@ -164,5 +305,79 @@ mod tests {
             .translation(4, 0)
             .lerp(motion.translation(9, 0), 3.0 / 5.0);
         assert!(mid.abs_diff_eq(want, 1e-9), "{mid} vs {want}");
+    }
+
+    fn default_model(sampler: SamplerKind) -> ModelFill {
+        ModelFill {
+            model: Arc::new(Inbetweener::default_model().expect("the embedded model loads")),
+            name: "default".into(),
+            sampler,
+            seed: 3,
+        }
+    }
+
+    #[test]
+    fn model_without_a_model_or_on_another_skeleton_is_an_error() {
+        let (skeleton, motion) = fixture::walker(20, true).expect("fixture");
+        let (input, _) = fill_masks(&KnownFrames::all(20), 5..9).expect("valid range");
+        let none = FillRequest::baseline(FillMethod::Model);
+        assert!(none.check(&skeleton).is_err());
+        let request = FillRequest {
+            method: FillMethod::Model,
+            model: Some(default_model(SamplerKind::Ddim { steps: 2 })),
+        };
+        let job = FillJob::spawn(request, skeleton, motion, input, "t".into(), || {})
+            .expect("thread");
+        let err = job.wait().expect_err("the walker is not the model's skeleton");
+        assert!(
+            matches!(
+                err,
+                Error::Model(mib_model::Error::SkeletonMismatch { .. })
+            ),
+            "{err}"
+        );
+        assert!(err.is_bad_input());
+    }
+
+    #[test]
+    fn model_fills_the_sample_clip_and_keeps_known_frames() {
+        let path = concat!(env!("CARGO_MANIFEST_DIR"), "/../mib-cli/assets/sample.bvh");
+        let clip = mib_core::BvhClip::load(path.as_ref()).expect("the sample clip loads");
+        let frames = clip.motion.frames();
+        let (input, result) =
+            fill_masks(&KnownFrames::all(frames), 50..65).expect("valid range");
+        let fill = default_model(SamplerKind::Ddim { steps: 5 });
+        assert_eq!(fill.provenance().sampler, "ddim");
+        assert_eq!(fill.provenance().steps, 5);
+        let request = FillRequest {
+            method: FillMethod::Model,
+            model: Some(fill),
+        };
+        let job = FillJob::spawn(
+            request,
+            clip.skeleton.clone(),
+            clip.motion.clone(),
+            input,
+            "t".into(),
+            || {},
+        )
+        .expect("thread");
+        let out = job.wait().expect("the model fills the gap");
+        assert_eq!(job.progress().fraction, 1.0);
+        assert_eq!(out.frames(), frames);
+        for f in (0..frames).filter(|&f| result.is_known(f)) {
+            assert_eq!(out.frame_rotations(f), clip.motion.frame_rotations(f), "frame {f}");
+            for j in 0..out.joints() {
+                assert_eq!(out.translation(f, j), clip.motion.translation(f, j), "frame {f}");
+            }
+        }
+        // Generated frames are new, unit-quaternion poses.
+        let changed = (50..65).any(|f| out.frame_rotations(f) != clip.motion.frame_rotations(f));
+        assert!(changed, "the gap was not filled");
+        for f in 50..65 {
+            for q in out.frame_rotations(f) {
+                assert!((q.length() - 1.0).abs() < 1e-6, "frame {f}: {q}");
+            }
+        }
     }
 }

@@ -4,7 +4,8 @@
 //! octahedra and joints as spheres over a ground grid, colours the frames mib generated (from the
 //! `OUT.bvh.mask.json` sidecar, `docs/FORMATS.md` §4) apart from kept keyframes, overlays a
 //! reference clip with its per-frame position error, plots root trajectories, fills selected
-//! ranges in a background thread, and renders PNG, GIF and contact sheets without a window.
+//! ranges in a background thread (mib-core's baselines or mib-model's learned model), and renders
+//! PNG, GIF and contact sheets without a window.
 //!
 //! The window ([`app`], eframe + egui) and headless output ([`headless`]) draw through the same
 //! [`render::Renderer`] into an offscreen [`render::Target`]; [`scene`] turns [`track::Track`]s

@@ -4,12 +4,14 @@
 
 use anyhow::Context as _;
 use clap::Parser;
-use mib_view::fill::FillMethod;
+use mib_model::{Inbetweener, SamplerKind};
+use mib_view::fill::{FillMethod, ModelFill};
 use mib_view::headless::{Headless, HeadlessOptions, save_png};
 use mib_view::scene::{CompareMode, SceneOptions};
 use mib_view::{Error, Track};
 use std::path::PathBuf;
 use std::process::ExitCode;
+use std::sync::Arc;
 
 /// Play BVH clips and mib's in-betweens; render them to PNG/GIF without a window.
 #[derive(Debug, Parser)]
@@ -85,6 +87,18 @@ struct Args {
     /// Window: fill the `--select` range with this method as soon as it opens.
     #[arg(long, value_name = "METHOD", value_parser = parse_method)]
     fill: Option<FillMethod>,
+    /// Window: model bundle for the "model" fill method [default: the embedded default model].
+    #[arg(long, value_name = "PATH")]
+    model: Option<PathBuf>,
+    /// Window: sampler of the "model" method: ddim or ddpm.
+    #[arg(long, default_value = "ddim", value_parser = ["ddim", "ddpm"])]
+    sampler: String,
+    /// Window: DDIM steps of the "model" method.
+    #[arg(long, default_value_t = 50, value_parser = clap::value_parser!(u64).range(1..))]
+    steps: u64,
+    /// Window: seed of the "model" method.
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
     /// Window: show the root-trajectory plots.
     #[arg(long)]
     plots: bool,
@@ -131,6 +145,47 @@ fn parse_method(s: &str) -> Result<FillMethod, String> {
             let names: Vec<_> = FillMethod::ALL.iter().map(|m| m.name()).collect();
             format!("unknown method '{s}' (available: {})", names.join(", "))
         })
+}
+
+/// Loads `--model PATH` (an error if it fails) or the embedded default model (a warning if it
+/// fails: the baselines still work).
+fn load_model(args: &Args) -> anyhow::Result<Option<ModelFill>> {
+    let (model, name) = match &args.model {
+        Some(p) => {
+            let bytes = std::fs::read(p).map_err(|source| Error::Io {
+                path: p.clone(),
+                source,
+            })?;
+            let model = Inbetweener::from_bytes(bytes)
+                .map_err(Error::from)
+                .with_context(|| format!("loading model {}", p.display()))?;
+            let name = p.file_name().map_or_else(
+                || p.display().to_string(),
+                |n| n.to_string_lossy().into_owned(),
+            );
+            (model, name)
+        }
+        None => match Inbetweener::default_model() {
+            Ok(m) => (m, "default".to_string()),
+            Err(e) => {
+                eprintln!("mib-view: warning: the embedded model did not load ({e}); only the baselines are offered");
+                return Ok(None);
+            }
+        },
+    };
+    let sampler = match args.sampler.as_str() {
+        "ddpm" => SamplerKind::Ddpm,
+        // clap allows only ddim and ddpm.
+        _ => SamplerKind::Ddim {
+            steps: usize::try_from(args.steps).unwrap_or(usize::MAX),
+        },
+    };
+    Ok(Some(ModelFill {
+        model: Arc::new(model),
+        name,
+        sampler,
+        seed: args.seed,
+    }))
 }
 
 fn main() -> ExitCode {
@@ -227,6 +282,12 @@ fn run(args: Args) -> anyhow::Result<()> {
     if args.fill.is_some() && args.select.is_none() {
         anyhow::bail!(Error::InvalidArgument("--fill needs --select A:B".into()));
     }
+    let model = load_model(&args)?;
+    if args.fill == Some(FillMethod::Model) && model.is_none() {
+        anyhow::bail!(Error::InvalidArgument(
+            "--fill model: no model is loaded (pass --model PATH)".into()
+        ));
+    }
     let opts = mib_view::app::ViewerOptions {
         play: args.play,
         frame: args.frame,
@@ -234,6 +295,7 @@ fn run(args: Args) -> anyhow::Result<()> {
         side_by_side: args.side_by_side,
         select: args.select.clone(),
         fill_on_start: args.fill,
+        model,
         fps_log: args.fps_log,
         plots: args.plots,
         samples: args.msaa,

@@ -62,6 +62,22 @@ pub struct FillProvenance {
     pub input: String,
     /// `"interpolation"`, `"zero-velocity"` or `"model"`.
     pub method: String,
+    /// For `"model"`: the sampler settings and which model.
+    pub model: Option<ModelProvenance>,
+}
+
+/// The sidecar fields of a model fill: `"sampler": "ddim", "steps": 50, "seed": 0,
+/// "model": "default"`.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize)]
+pub struct ModelProvenance {
+    /// `"ddim"` or `"ddpm"`.
+    pub sampler: String,
+    /// Network evaluations (DDPM: the schedule's length).
+    pub steps: usize,
+    /// Seed of the sampler's noise.
+    pub seed: u64,
+    /// `"default"` (the embedded model) or the bundle's file name.
+    pub model: String,
 }
 
 #[derive(Serialize)]
@@ -72,6 +88,8 @@ struct MaskOut<'a> {
     gaps: Vec<[usize; 2]>,
     input: &'a str,
     method: &'a str,
+    #[serde(flatten)]
+    model: Option<&'a ModelProvenance>,
 }
 
 /// The sidecar text for `known` (generated = not known).
@@ -83,6 +101,7 @@ pub fn mask_json(known: &KnownFrames, provenance: &FillProvenance) -> String {
         gaps: known.gaps().into_iter().map(|g| [g.start, g.end]).collect(),
         input: &provenance.input,
         method: &provenance.method,
+        model: provenance.model.as_ref(),
     };
     // Serialising plain integers and strings cannot fail.
     serde_json::to_string_pretty(&doc).unwrap_or_default()
@@ -107,8 +126,10 @@ mod tests {
         let prov = FillProvenance {
             input: "a.bvh".into(),
             method: "interpolation".into(),
+            model: None,
         };
         let text = mask_json(&known, &prov);
+        assert!(!text.contains("sampler"), "{text}");
         assert!(text.contains("\"gaps\""), "{text}");
         let back = parse_mask(&text, Path::new("m.json"), 10).expect("parses");
         assert_eq!(back, known);
@@ -116,6 +137,24 @@ mod tests {
         let err = parse_mask(r#"{"frames": 4, "generated": [9]}"#, Path::new("m.json"), 4);
         assert!(err.is_err());
         assert!(parse_mask("[1, 2", Path::new("m.json"), 4).is_err());
+        let model = FillProvenance {
+            input: "a.bvh".into(),
+            method: "model".into(),
+            model: Some(ModelProvenance {
+                sampler: "ddim".into(),
+                steps: 50,
+                seed: 7,
+                model: "default".into(),
+            }),
+        };
+        let doc: serde_json::Value =
+            serde_json::from_str(&mask_json(&known, &model)).expect("valid JSON");
+        assert_eq!(doc["method"], "model");
+        assert_eq!(doc["sampler"], "ddim");
+        assert_eq!(doc["steps"], 50);
+        assert_eq!(doc["seed"], 7);
+        assert_eq!(doc["model"], "default");
+        assert_eq!(doc["generated"], serde_json::json!([3, 4, 5]));
         assert_eq!(
             sidecar_path(Path::new("x/walk.bvh")),
             PathBuf::from("x/walk.bvh.mask.json")

@@ -106,6 +106,8 @@ pub struct Track {
     pub floor: f32,
     /// Character size: the largest extent of the first frame's pose.
     pub size: f32,
+    /// How the viewer filled this clip, for the sidecar it saves (`None`: loaded from a file).
+    pub fill: Option<mask::FillProvenance>,
 }
 
 impl Track {
@@ -212,6 +214,7 @@ impl Track {
             bounds,
             floor,
             size,
+            fill: None,
         })
     }
 

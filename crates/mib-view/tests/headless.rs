@@ -28,6 +28,7 @@ fn fixture_clip(dir: &Path, placeholder_root: bool) -> PathBuf {
     let prov = FillProvenance {
         input: "walk.bvh".into(),
         method: "interpolation".into(),
+        model: None,
     };
     write_mask(&path, &known, &prov).expect("mask saves");
     path

@@ -172,6 +172,12 @@ pub fn run(args: EvalArgs) -> Result<()> {
             &resolved,
         )?);
     }
+    if args.every == 0 {
+        bail!("--every must be at least 1");
+    }
+    if args.every > 1 {
+        windows = windows.into_iter().step_by(args.every).collect();
+    }
     if let Some(limit) = args.limit {
         windows.truncate(limit);
     }
@@ -185,9 +191,20 @@ pub fn run(args: EvalArgs) -> Result<()> {
         let (m, name) = crate::model::load(args.model.as_deref())?;
         m.check_skeleton(&skeleton)
             .map_err(|e| anyhow::anyhow!("the clips' skeleton does not match the model ({e})"))?;
-        let opts = crate::model::options(&args.sampler, args.steps, args.seed, None, &args.backend, &m)?;
+        let opts = crate::model::options(
+            &args.sampler,
+            args.steps,
+            args.seed,
+            None,
+            &args.backend,
+            &m,
+        )?;
         let (sampler, steps) = crate::model::sampler_name(&opts, &m);
-        eprintln!("model {name}: {sampler} {steps} steps, seed {}, backend {}", args.seed, opts.backend.name());
+        eprintln!(
+            "model {name}: {sampler} {steps} steps, seed {}, backend {}",
+            args.seed,
+            opts.backend.name()
+        );
         Some((m, opts))
     } else {
         None
@@ -196,19 +213,32 @@ pub fn run(args: EvalArgs) -> Result<()> {
     let mut results = Vec::new();
     for case in &protocol.cases {
         let frames = evaluated_frames(&case.known);
-        let crops: Vec<Motion> = windows.iter().map(|w| w.slice(0..case.frames)).collect::<mib_core::Result<_>>()?;
+        let crops: Vec<Motion> = windows
+            .iter()
+            .map(|w| w.slice(0..case.frames))
+            .collect::<mib_core::Result<_>>()?;
         for &method in &methods {
             let preds: Vec<Motion> = match (method, &model) {
-                (Method::Interp, _) => crops.iter().map(|c| baseline::interpolate(c, &case.known)).collect::<mib_core::Result<_>>()?,
-                (Method::ZeroVel, _) => crops.iter().map(|c| baseline::zero_velocity(c, &case.known)).collect::<mib_core::Result<_>>()?,
+                (Method::Interp, _) => crops
+                    .iter()
+                    .map(|c| baseline::interpolate(c, &case.known))
+                    .collect::<mib_core::Result<_>>()?,
+                (Method::ZeroVel, _) => crops
+                    .iter()
+                    .map(|c| baseline::zero_velocity(c, &case.known))
+                    .collect::<mib_core::Result<_>>()?,
                 (Method::Model, Some((m, opts))) => {
                     let masks = vec![case.known.clone(); crops.len()];
                     let base = pb.position();
-                    let preds = m.fill_many(&crops, &masks, opts, &mut |done| pb.set_position(base + done as u64))?;
+                    let preds = m.fill_many(&crops, &masks, opts, &mut |done| {
+                        pb.set_position(base + done as u64)
+                    })?;
                     pb.set_position(base);
                     preds
                 }
-                (Method::Model, None) => unreachable!("the model is loaded when the method is requested"),
+                (Method::Model, None) => {
+                    unreachable!("the model is loaded when the method is requested")
+                }
             };
             let mut acc = MetricsAccumulator::new();
             for (c, p) in crops.iter().zip(&preds) {

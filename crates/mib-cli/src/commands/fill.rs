@@ -23,7 +23,9 @@ fn parse_range(s: &str) -> Result<Range<usize>> {
         .split_once("..")
         .with_context(|| format!("'{s}' is not a frame range; write A..B, for example 40..54"))?;
     let num = |t: &str| -> Result<usize> {
-        t.trim().parse().with_context(|| format!("'{s}': '{t}' is not a frame number"))
+        t.trim()
+            .parse()
+            .with_context(|| format!("'{s}': '{t}' is not a frame number"))
     };
     let (a, b) = (num(a)?, num(b.trim_start_matches('='))?);
     if b < a {
@@ -47,32 +49,56 @@ fn mask(args: &FillArgs, frames: usize, max_gap: usize, demo: bool) -> Result<Kn
             if item.contains("..") {
                 keys.extend(parse_range(item)?);
             } else {
-                keys.push(item.parse::<usize>().with_context(|| format!("--keyframes: '{item}' is not a frame number"))?);
+                keys.push(
+                    item.parse::<usize>()
+                        .with_context(|| format!("--keyframes: '{item}' is not a frame number"))?,
+                );
             }
         }
         if let Some(k) = keys.iter().find(|&&k| k >= frames) {
-            bail!("--keyframes: frame {k} is outside the clip's {frames} frames (0..{})", frames - 1);
+            bail!(
+                "--keyframes: frame {k} is outside the clip's {frames} frames (0..{})",
+                frames - 1
+            );
         }
         KnownFrames::from_keyframes(frames, &keys)?.gaps()
     } else if args.gaps.is_empty() {
         bail!("say which frames to generate: --gap A..B (repeatable) or --keyframes LIST");
     } else {
-        args.gaps.iter().map(|g| parse_range(g)).collect::<Result<_>>()?
+        args.gaps
+            .iter()
+            .map(|g| parse_range(g))
+            .collect::<Result<_>>()?
     };
     let mut sorted = gaps.clone();
     sorted.sort_by_key(|g| g.start);
     for g in &sorted {
         if g.end > frames {
-            bail!("gap {} is outside the clip's {frames} frames (0..{})", show(g), frames - 1);
+            bail!(
+                "gap {} is outside the clip's {frames} frames (0..{})",
+                show(g),
+                frames - 1
+            );
         }
         if g.start == 0 {
-            bail!("gap {} touches the clip's first frame; frame 0 must be kept", show(g));
+            bail!(
+                "gap {} touches the clip's first frame; frame 0 must be kept",
+                show(g)
+            );
         }
         if g.end == frames {
-            bail!("gap {} touches the clip's last frame; frame {} must be kept", show(g), frames - 1);
+            bail!(
+                "gap {} touches the clip's last frame; frame {} must be kept",
+                show(g),
+                frames - 1
+            );
         }
         if g.len() > max_gap {
-            bail!("gap {} is {} frames long; the model supports gaps of at most {max_gap} frames", show(g), g.len());
+            bail!(
+                "gap {} is {} frames long; the model supports gaps of at most {max_gap} frames",
+                show(g),
+                g.len()
+            );
         }
     }
     for w in sorted.windows(2) {
@@ -86,7 +112,10 @@ fn mask(args: &FillArgs, frames: usize, max_gap: usize, demo: bool) -> Result<Kn
 /// Whether two paths name the same file (the output need not exist yet).
 fn same_file(a: &Path, b: &Path) -> bool {
     let canon = |p: &Path| -> Option<PathBuf> {
-        let parent = p.parent().filter(|d| !d.as_os_str().is_empty()).unwrap_or(Path::new("."));
+        let parent = p
+            .parent()
+            .filter(|d| !d.as_os_str().is_empty())
+            .unwrap_or(Path::new("."));
         Some(parent.canonicalize().ok()?.join(p.file_name()?))
     };
     match (canon(a), canon(b)) {
@@ -101,15 +130,24 @@ pub fn run(args: FillArgs) -> Result<()> {
     let demo = args.input.is_none();
     let (clip, input_name) = match &args.input {
         Some(p) => (BvhClip::load(p)?, p.display().to_string()),
-        None => (BvhClip::parse(SAMPLE.as_bytes(), Path::new("sample.bvh"))?, SAMPLE_NAME.to_string()),
+        None => (
+            BvhClip::parse(SAMPLE.as_bytes(), Path::new("sample.bvh"))?,
+            SAMPLE_NAME.to_string(),
+        ),
     };
     if let Some(input) = &args.input
         && same_file(input, &args.output)
     {
-        bail!("{}: the output would overwrite the input; choose another -o", args.output.display());
+        bail!(
+            "{}: the output would overwrite the input; choose another -o",
+            args.output.display()
+        );
     }
     if args.output.exists() && !args.force {
-        bail!("{}: already exists (use --force to overwrite)", args.output.display());
+        bail!(
+            "{}: already exists (use --force to overwrite)",
+            args.output.display()
+        );
     }
     let (model, model_name) = model::load(args.model.as_deref())?;
     if let Err(e) = model.check_skeleton(&clip.skeleton) {
@@ -121,7 +159,14 @@ pub fn run(args: FillArgs) -> Result<()> {
         bail!("the sample clip is too short");
     }
     let known = mask(&args, frames, max_gap, demo)?;
-    let opts = model::options(&args.sampler, args.steps, args.seed, args.root.as_deref(), &args.backend, &model)?;
+    let opts = model::options(
+        &args.sampler,
+        args.steps,
+        args.seed,
+        args.root.as_deref(),
+        &args.backend,
+        &model,
+    )?;
     let (sampler, steps) = model::sampler_name(&opts, &model);
 
     // A progress bar, shown only when the fill takes more than a moment.
@@ -130,7 +175,9 @@ pub fn run(args: FillArgs) -> Result<()> {
     let filled = model.fill_with_progress(&clip.motion, &known, &opts, &mut |p| {
         if bar.is_none() && fill_start.elapsed() > Duration::from_millis(400) {
             let pb = ProgressBar::new(p.steps as u64);
-            if let Ok(style) = ProgressStyle::with_template("{msg} [{bar:40}] {pos}/{len} steps {elapsed_precise}") {
+            if let Ok(style) =
+                ProgressStyle::with_template("{msg} [{bar:40}] {pos}/{len} steps {elapsed_precise}")
+            {
                 pb.set_style(style.progress_chars("=> "));
             }
             bar = Some(pb);
@@ -165,7 +212,10 @@ pub fn run(args: FillArgs) -> Result<()> {
         "sampler": sampler, "steps": steps, "seed": args.seed,
         "model": model_name,
     });
-    write_atomic(&sidecar, serde_json::to_string_pretty(&mask_doc)?.as_bytes())?;
+    write_atomic(
+        &sidecar,
+        serde_json::to_string_pretty(&mask_doc)?.as_bytes(),
+    )?;
     write_atomic(&args.output, text.as_bytes())?;
     let seconds = started.elapsed().as_secs_f64();
 
@@ -188,11 +238,29 @@ pub fn run(args: FillArgs) -> Result<()> {
     }
     let gap_list: Vec<String> = gaps.iter().map(show).collect();
     println!("mib fill");
-    println!("  input:     {input_name}, {frames} frames at {:.0} fps", 1.0 / clip.motion.frame_time());
-    println!("  generated: {} frames (gaps {}, ends included)", generated.len(), gap_list.join(", "));
-    println!("  model:     {model_name} · sampler {sampler}, {steps} steps · seed {} · root {root} · backend {}", args.seed, opts.backend.name());
+    println!(
+        "  input:     {input_name}, {frames} frames at {:.0} fps",
+        1.0 / clip.motion.frame_time()
+    );
+    println!(
+        "  generated: {} frames (gaps {}, ends included)",
+        generated.len(),
+        gap_list.join(", ")
+    );
+    println!(
+        "  model:     {model_name} · sampler {sampler}, {steps} steps · seed {} · root {root} · backend {}",
+        args.seed,
+        opts.backend.name()
+    );
     println!("  time:      {fill_seconds:.2} s sampling, {seconds:.2} s in all");
-    println!("  output:    {} (mask: {})", args.output.display(), sidecar.display());
-    println!("  watch it:  cargo run --release -p mib-view -- {}", args.output.display());
+    println!(
+        "  output:    {} (mask: {})",
+        args.output.display(),
+        sidecar.display()
+    );
+    println!(
+        "  watch it:  cargo run --release -p mib-view -- {}",
+        args.output.display()
+    );
     Ok(())
 }

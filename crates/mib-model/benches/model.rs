@@ -1,0 +1,121 @@
+//! Criterion benchmarks of mib-model on both backends: one UNet forward (the default model, and
+//! the report's 256/512/1024 size when `target/parity-full/full.mib.safetensors` exists — make it
+//! with `weights_convert/.venv/bin/python weights_convert/parity_full.py --out target/parity-full`),
+//! one LSTM forward, and one full fill of a 50-frame window with a 15-frame gap with DDIM-50 and
+//! with DDPM-1000. Run with `cargo bench -p mib-model` (DDPM takes minutes; filter with e.g.
+//! `cargo bench -p mib-model -- ddim`). `cargo xtask bench-vs-torch` compares with PyTorch.
+
+use std::hint::black_box;
+use std::path::Path;
+use std::time::Duration;
+
+use criterion::{Criterion, criterion_group, criterion_main};
+use glam::{DQuat, DVec3};
+use mib_core::{KnownFrames, Motion};
+use mib_model::burn::tensor::{Tensor, TensorData};
+use mib_model::rng::Rng;
+use mib_model::weights::to_host;
+use mib_model::{Backend, Bundle, FillOptions, Inbetweener, SamplerKind};
+
+const WINDOW: usize = 50;
+const GAP: std::ops::Range<usize> = 17..32;
+const FULL: &str = concat!(
+    env!("CARGO_MANIFEST_DIR"),
+    "/../../target/parity-full/full.mib.safetensors"
+);
+
+fn random(c: usize, b: usize, backend: Backend) -> Tensor<3> {
+    Tensor::from_data(
+        TensorData::new(Rng::new(5).normals_f32(b * c * WINDOW), [b, c, WINDOW]),
+        &backend.device(),
+    )
+}
+
+fn forward_bundle(c: &mut Criterion, label: &str, bytes: &[u8]) {
+    for backend in Backend::ALL {
+        let bundle = Bundle::from_bytes(bytes, &backend.device()).expect("the bundle loads");
+        let x = random(bundle.unet.config().in_channels(), 1, backend);
+        c.bench_function(&format!("unet forward b1/{label}/{backend}"), |b| {
+            b.iter(|| to_host(bundle.unet.forward(black_box(x.clone()), &[500.0])).expect("f32"))
+        });
+    }
+}
+
+fn forwards(c: &mut Criterion) {
+    forward_bundle(c, "default 96-192-384", mib_model::default_model::bytes());
+    match std::fs::read(FULL) {
+        Ok(bytes) => forward_bundle(c, "report 256-512-1024", &bytes),
+        Err(e) => println!(
+            "skipping the report-size forward: {FULL}: {e} (make it with \
+             weights_convert/parity_full.py --out target/parity-full)"
+        ),
+    }
+    for backend in Backend::ALL {
+        let bundle = Bundle::from_bytes(mib_model::default_model::bytes(), &backend.device())
+            .expect("the embedded bundle loads");
+        let lstm = bundle.lstm.as_ref().expect("the default model has an LSTM");
+        let x = random(3 * lstm.config().n_joints, 1, backend).mul_scalar(20.0);
+        c.bench_function(&format!("lstm forward b1/default 3x256/{backend}"), |b| {
+            b.iter(|| to_host(lstm.forward(black_box(x.clone()))).expect("f32"))
+        });
+    }
+}
+
+/// A 50-frame motion of the model's skeleton with a centred 15-frame gap.
+fn window(model: &Inbetweener) -> (Motion, KnownFrames) {
+    let sk = model.skeleton();
+    let j = sk.len();
+    let mut rot = Vec::new();
+    let mut tr = Vec::new();
+    for f in 0..WINDOW {
+        for k in 0..j {
+            let a = 0.2 * ((f as f64) * 0.15 + k as f64).sin();
+            rot.push(DQuat::from_rotation_y(a) * DQuat::from_rotation_x(0.5 * a));
+            let walk = DVec3::new(2.0 * f as f64, 0.0, 0.0);
+            tr.push(sk.offsets()[k] + if k <= 1 { walk } else { DVec3::ZERO });
+        }
+    }
+    let motion = Motion::new(j, 1.0 / 30.0, rot, tr).expect("consistent arrays");
+    let known = KnownFrames::from_gaps(WINDOW, &[GAP]).expect("valid gap");
+    (motion, known)
+}
+
+fn fills(c: &mut Criterion) {
+    let model = Inbetweener::default_model().expect("the embedded bundle loads");
+    let (motion, known) = window(&model);
+    let mut g = c.benchmark_group("fill 50 frames gap 15");
+    g.sample_size(10)
+        .warm_up_time(Duration::from_millis(500))
+        .measurement_time(Duration::from_secs(3));
+    for backend in Backend::ALL {
+        for (name, sampler) in [
+            ("ddim50", SamplerKind::Ddim { steps: 50 }),
+            ("ddpm1000", SamplerKind::Ddpm),
+        ] {
+            let opts = FillOptions {
+                sampler,
+                seed: 7,
+                backend,
+                ..FillOptions::default()
+            };
+            g.bench_function(format!("{name}/{backend}"), |b| {
+                b.iter(|| model.fill(&motion, &known, &opts).expect("fills"))
+            });
+        }
+    }
+    g.finish();
+}
+
+fn config() -> Criterion {
+    Criterion::default()
+        .warm_up_time(Duration::from_millis(500))
+        .measurement_time(Duration::from_secs(3))
+        .sample_size(20)
+}
+
+criterion_group! {
+    name = benches;
+    config = config();
+    targets = forwards, fills
+}
+criterion_main!(benches);
