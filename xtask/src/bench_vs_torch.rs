@@ -107,9 +107,12 @@ pub fn run(a: &BenchArgs) -> Result<()> {
                 let mut cmd = match side {
                     None => {
                         let mut c = Command::new(python);
-                        c.arg("weights_convert/bench_torch.py")
-                            .arg(&t.path)
-                            .args(["--threads", &threads, "--name", t.name]);
+                        c.arg("weights_convert/bench_torch.py").arg(&t.path).args([
+                            "--threads",
+                            &threads,
+                            "--name",
+                            t.name,
+                        ]);
                         c
                     }
                     Some(b) => {
@@ -153,7 +156,10 @@ pub fn run(a: &BenchArgs) -> Result<()> {
         a.threads, a.rounds, a.reps
     );
     match &peak {
-        Some((gf, how)) => println!("fp32 peak for {} thread(s): {gf:.1} GFLOP/s ({how})", a.threads),
+        Some((gf, how)) => println!(
+            "fp32 peak for {} thread(s): {gf:.1} GFLOP/s ({how})",
+            a.threads
+        ),
         None => println!("fp32 peak: unknown (lscpu gave no clock or no AVX flags)"),
     }
     let mut header = "| bundle | case | GFLOP | torch ms |".to_string();
@@ -245,7 +251,8 @@ pub fn unet_flops(bundle: &Path) -> Result<f64> {
         .collect();
     let residual = u["residual"].as_bool().unwrap_or(false);
     let cond = u["variant"].as_str() == Some("cond");
-    let c_in = 6.0 * j + if cond { 3.0 * j } else { 0.0 } + if residual { 6.0 * j + 1.0 } else { 0.0 };
+    let c_in =
+        6.0 * j + if cond { 3.0 * j } else { 0.0 } + if residual { 6.0 * j + 1.0 } else { 0.0 };
     let conv = |ci: f64, co: f64, kk: f64, l_out: f64| 2.0 * ci * co * kk * l_out;
     let pad = (k / 2.0).floor();
     let mut f = 2.0 * t * t + conv(c_in, down[0], k, n);

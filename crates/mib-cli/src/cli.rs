@@ -126,7 +126,8 @@ pub struct EvalArgs {
     /// Methods, comma-separated: interp, zerovel, model (the model runs with --sampler/--steps).
     #[arg(long, value_delimiter = ',', default_value = "interp,zerovel")]
     pub methods: Vec<String>,
-    /// L2P statistics: an export .safetensors, a model bundle, or a JSON {"pos_mean", "pos_std"}.
+    /// L2P statistics: an export .safetensors, a model bundle, or a JSON {"pos_mean", "pos_std"}
+    /// [default: the model bundle's, from its training split].
     #[arg(long, value_name = "FILE", conflicts_with = "stats_from")]
     pub stats: Option<PathBuf>,
     /// Compute L2P statistics from these training clips (50-frame windows every 20 frames).

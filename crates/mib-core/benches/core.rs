@@ -10,10 +10,7 @@ use criterion::{Criterion, criterion_group, criterion_main};
 use glam::DQuat;
 use mib_core::{BvhClip, KnownFrames, MetricsAccumulator, Motion, PosStatsBuilder, metrics};
 
-const FIXTURE: &str = concat!(
-    env!("CARGO_MANIFEST_DIR"),
-    "/tests/data/test_mocapbank.bvh"
-);
+const FIXTURE: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/data/test_mocapbank.bvh");
 
 fn load(c: &mut Criterion) {
     let bytes = std::fs::read(FIXTURE).expect("the committed fixture exists");

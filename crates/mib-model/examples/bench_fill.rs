@@ -48,9 +48,15 @@ fn parse_args() -> Result<Args, String> {
         backend: Backend::Flex,
         reps: 5,
         warmup: 1,
-        cases: ["forward_b1", "forward_b16", "lstm_b1", "ddim50", "fill_ddim50"]
-            .map(String::from)
-            .to_vec(),
+        cases: [
+            "forward_b1",
+            "forward_b16",
+            "lstm_b1",
+            "ddim50",
+            "fill_ddim50",
+        ]
+        .map(String::from)
+        .to_vec(),
         profile: false,
     };
     let mut it = std::env::args().skip(1);
@@ -175,8 +181,6 @@ struct Inputs {
     known: Tensor<3, Bool>,
     /// LSTM input `[1, 3J, N]`.
     lstm_input: Tensor<3>,
-    /// The frames of the window that are known.
-    known_frames: Vec<bool>,
 }
 
 impl Inputs {
@@ -210,7 +214,6 @@ impl Inputs {
             cond_pre,
             known,
             lstm_input,
-            known_frames,
         }
     }
 
@@ -222,7 +225,11 @@ impl Inputs {
             device,
         );
         let rep = |t: &Option<Tensor<3>>| t.as_ref().map(|t| t.clone().repeat_dim(0, b));
-        assemble_input(rep(&self.cond_pre).as_ref(), x, rep(&self.cond_post).as_ref())
+        assemble_input(
+            rep(&self.cond_pre).as_ref(),
+            x,
+            rep(&self.cond_post).as_ref(),
+        )
     }
 
     /// The network part of one fill: one LSTM forward, then DDIM with input assembly, the
@@ -298,7 +305,11 @@ fn block_timed(
     time: Tensor<3>,
     up: bool,
 ) -> Tensor<3> {
-    let conv1 = if up { "conv1 (up)" } else { "conv1 (down, stride 2)" };
+    let conv1 = if up {
+        "conv1 (up)"
+    } else {
+        "conv1 (down, stride 2)"
+    };
     let h = p.time(conv1, || block.conv1.forward(x));
     let h = p.time("mish", || mish(h));
     let h = match bn {
@@ -360,13 +371,19 @@ fn unet_timed(
     }
     let h = p.time("output conv 1x1", || unet.output.forward(h));
     p.time("output linear (+2 swaps)", || {
-        unet.output_linear.forward(h.swap_dims(1, 2)).swap_dims(1, 2)
+        unet.output_linear
+            .forward(h.swap_dims(1, 2))
+            .swap_dims(1, 2)
     })
 }
 
 /// `--profile`: the phases of `reps` DDIM-50 runs of the network part of a fill, then the
 /// prototypes against the stock forward. Prints one JSON object.
-fn profile(bundle: &Bundle, device: &Device, reps: usize) -> Result<(), Box<dyn std::error::Error>> {
+fn profile(
+    bundle: &Bundle,
+    device: &Device,
+    reps: usize,
+) -> Result<(), Box<dyn std::error::Error>> {
     let inputs = Inputs::new(bundle, device);
     let unet = &bundle.unet;
     let cfg = unet.config().clone();
@@ -430,9 +447,9 @@ fn profile(bundle: &Bundle, device: &Device, reps: usize) -> Result<(), Box<dyn 
                     &cond,
                 );
                 x = ph.time("sampler arithmetic + write-back", || {
-                    let eps = cfg
-                        .prediction
-                        .to_epsilon(out, x.clone(), ddim.schedule().alpha_bar[t]);
+                    let eps =
+                        cfg.prediction
+                            .to_epsilon(out, x.clone(), ddim.schedule().alpha_bar[t]);
                     sampler::write_back(ddim.step(i, x, eps, None), &inputs.x0, &inputs.known)
                 });
             }

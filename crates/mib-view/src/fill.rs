@@ -326,14 +326,13 @@ mod tests {
             method: FillMethod::Model,
             model: Some(default_model(SamplerKind::Ddim { steps: 2 })),
         };
-        let job = FillJob::spawn(request, skeleton, motion, input, "t".into(), || {})
-            .expect("thread");
-        let err = job.wait().expect_err("the walker is not the model's skeleton");
+        let job =
+            FillJob::spawn(request, skeleton, motion, input, "t".into(), || {}).expect("thread");
+        let err = job
+            .wait()
+            .expect_err("the walker is not the model's skeleton");
         assert!(
-            matches!(
-                err,
-                Error::Model(mib_model::Error::SkeletonMismatch { .. })
-            ),
+            matches!(err, Error::Model(mib_model::Error::SkeletonMismatch { .. })),
             "{err}"
         );
         assert!(err.is_bad_input());
@@ -344,8 +343,7 @@ mod tests {
         let path = concat!(env!("CARGO_MANIFEST_DIR"), "/../mib-cli/assets/sample.bvh");
         let clip = mib_core::BvhClip::load(path.as_ref()).expect("the sample clip loads");
         let frames = clip.motion.frames();
-        let (input, result) =
-            fill_masks(&KnownFrames::all(frames), 50..65).expect("valid range");
+        let (input, result) = fill_masks(&KnownFrames::all(frames), 50..65).expect("valid range");
         let fill = default_model(SamplerKind::Ddim { steps: 5 });
         assert_eq!(fill.provenance().sampler, "ddim");
         assert_eq!(fill.provenance().steps, 5);
@@ -366,9 +364,17 @@ mod tests {
         assert_eq!(job.progress().fraction, 1.0);
         assert_eq!(out.frames(), frames);
         for f in (0..frames).filter(|&f| result.is_known(f)) {
-            assert_eq!(out.frame_rotations(f), clip.motion.frame_rotations(f), "frame {f}");
+            assert_eq!(
+                out.frame_rotations(f),
+                clip.motion.frame_rotations(f),
+                "frame {f}"
+            );
             for j in 0..out.joints() {
-                assert_eq!(out.translation(f, j), clip.motion.translation(f, j), "frame {f}");
+                assert_eq!(
+                    out.translation(f, j),
+                    clip.motion.translation(f, j),
+                    "frame {f}"
+                );
             }
         }
         // Generated frames are new, unit-quaternion poses.

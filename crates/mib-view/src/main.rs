@@ -168,7 +168,9 @@ fn load_model(args: &Args) -> anyhow::Result<Option<ModelFill>> {
         None => match Inbetweener::default_model() {
             Ok(m) => (m, "default".to_string()),
             Err(e) => {
-                eprintln!("mib-view: warning: the embedded model did not load ({e}); only the baselines are offered");
+                eprintln!(
+                    "mib-view: warning: the embedded model did not load ({e}); only the baselines are offered"
+                );
                 return Ok(None);
             }
         },

@@ -149,9 +149,27 @@ pub fn run(args: EvalArgs) -> Result<()> {
             let (s, n) = stats_from_dir(dir, &skeleton, &resolved)?;
             (s, format!("{} ({n} windows of 50/20)", dir.display()))
         }
-        (None, None) => bail!(
-            "L2P needs normalisation statistics: pass --stats FILE (export, bundle or JSON) or --stats-from TRAIN_DIR"
-        ),
+        (None, None) => {
+            // The model bundle's statistics (its training split), as the model was trained.
+            let (m, name) = crate::model::load(args.model.as_deref())?;
+            let st = m.meta().stats.as_ref().with_context(|| {
+                format!("model {name} carries no L2P statistics: pass --stats FILE or --stats-from TRAIN_DIR")
+            })?;
+            if st.pos_std.len() != skeleton.len() * 3 {
+                bail!(
+                    "the L2P statistics of model {name} are for {} joints, these clips have {}: pass --stats FILE or --stats-from TRAIN_DIR",
+                    st.pos_std.len() / 3,
+                    skeleton.len()
+                );
+            }
+            (
+                PosStats {
+                    mean: st.pos_mean.clone(),
+                    std: st.pos_std.clone(),
+                },
+                format!("model {name} (its training split)"),
+            )
+        }
     };
     if stats.std.len() != skeleton.len() * 3 {
         bail!(
