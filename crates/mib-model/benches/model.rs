@@ -6,7 +6,6 @@
 //! `cargo bench -p mib-model -- ddim`). `cargo xtask bench-vs-torch` compares with PyTorch.
 
 use std::hint::black_box;
-use std::path::Path;
 use std::time::Duration;
 
 use criterion::{Criterion, criterion_group, criterion_main};
