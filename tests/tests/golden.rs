@@ -2,17 +2,18 @@
 //! (`weights_convert/golden.py`, FORMATS.md §3), on both burn backends.
 //!
 //! - UNet forward (`unet_angles`, `unet_cond`, `unet_residual`): the time embedding, every
-//!   intermediate and the output within 1e-4 max abs.
+//!   intermediate and the output within 1e-4 max abs, with mib's fused kernels and with burn's
+//!   own ops.
 //! - LSTM forward within 1e-4, and every wrong gate order detected.
 //! - DDPM and DDIM with the supplied noise: the first step and the final sample within 1e-3.
 //!
 //! Run with `cargo test -p mib-tests --test golden -- --nocapture` to see every max difference.
 
-use mib_model::Backend;
 use mib_model::burn::tensor::Tensor;
 use mib_model::lstm::{Gate, GateOrder, TORCH_GATE_ORDER};
 use mib_model::sampler::{self, Noise, SamplerKind};
 use mib_model::unet::assemble_input;
+use mib_model::{Backend, Kernels};
 use mib_tests::{Golden, assert_close, compare, host};
 
 const FORWARD_ATOL: f32 = 1e-4;
@@ -29,23 +30,30 @@ fn unet_case(name: &str) {
         let input: Tensor<3> = g.tensor("input", &device);
         assert_eq!(input.dims()[1], cfg.in_channels(), "{name}: input channels");
         let t = g.host("t").data;
-        let tr = bundle.unet.forward_trace(input, &t);
-        let mut checks: Vec<(String, mib_model::weights::HostTensor)> = vec![
-            ("time_emb".into(), host(tr.time_emb)),
-            ("conv0".into(), host(tr.conv0)),
-        ];
-        for (i, d) in tr.downs.into_iter().enumerate() {
-            checks.push((format!("downs.{i}"), host(d)));
-        }
-        for (i, u) in tr.ups.into_iter().enumerate() {
-            checks.push((format!("ups.{i}"), host(u)));
-        }
-        checks.push(("output_conv".into(), host(tr.output_conv)));
-        checks.push(("output".into(), host(tr.output)));
-        for (key, got) in &checks {
-            let want = g.host(key);
-            let d = assert_close(&format!("{name}/{backend}/{key}"), got, &want, FORWARD_ATOL);
-            eprintln!("{name:<14} {backend:<8} {key:<12} max abs diff {d:.3e}");
+        for kernels in Kernels::ALL {
+            let tr = bundle.unet.forward_trace_with(input.clone(), &t, kernels);
+            let mut checks: Vec<(String, mib_model::weights::HostTensor)> = vec![
+                ("time_emb".into(), host(tr.time_emb)),
+                ("conv0".into(), host(tr.conv0)),
+            ];
+            for (i, d) in tr.downs.into_iter().enumerate() {
+                checks.push((format!("downs.{i}"), host(d)));
+            }
+            for (i, u) in tr.ups.into_iter().enumerate() {
+                checks.push((format!("ups.{i}"), host(u)));
+            }
+            checks.push(("output_conv".into(), host(tr.output_conv)));
+            checks.push(("output".into(), host(tr.output)));
+            for (key, got) in &checks {
+                let want = g.host(key);
+                let d = assert_close(
+                    &format!("{name}/{backend}/{kernels}/{key}"),
+                    got,
+                    &want,
+                    FORWARD_ATOL,
+                );
+                eprintln!("{name:<14} {backend:<8} {kernels:<5} {key:<12} max abs diff {d:.3e}");
+            }
         }
     }
 }
@@ -72,14 +80,16 @@ fn lstm_forward_matches_pytorch() {
         let device = backend.device();
         let bundle = g.bundle(&device).expect("lstm fixture loads");
         let lstm = bundle.lstm.expect("the lstm fixture has an LSTM");
-        let out = lstm.forward(g.tensor("input", &device));
-        let d = assert_close(
-            &format!("lstm/{backend}/output"),
-            &host(out),
-            &g.host("output"),
-            FORWARD_ATOL,
-        );
-        eprintln!("lstm           {backend:<8} output       max abs diff {d:.3e}");
+        for kernels in Kernels::ALL {
+            let out = lstm.forward_kernels(g.tensor("input", &device), kernels);
+            let d = assert_close(
+                &format!("lstm/{backend}/{kernels}/output"),
+                &host(out),
+                &g.host("output"),
+                FORWARD_ATOL,
+            );
+            eprintln!("lstm           {backend:<8} {kernels:<5} output       max abs diff {d:.3e}");
+        }
     }
 }
 
@@ -108,13 +118,16 @@ fn every_wrong_lstm_gate_order_fails_the_golden_comparison() {
                         .lstm
                         .expect("has an LSTM")
                         .with_gate_order(order);
-                    let got = host(lstm.forward(g.tensor("input", &device)));
-                    let cmp = compare(&got, &want).expect("same shape");
-                    assert!(
-                        cmp.max_abs > FORWARD_ATOL,
-                        "gate order {:?} passes the golden comparison ({cmp})",
-                        order.gates()
-                    );
+                    for kernels in Kernels::ALL {
+                        let got = host(lstm.forward_kernels(g.tensor("input", &device), kernels));
+                        let cmp = compare(&got, &want).expect("same shape");
+                        assert!(
+                            cmp.max_abs > FORWARD_ATOL,
+                            "gate order {:?} passes the golden comparison with {kernels} kernels \
+                             ({cmp})",
+                            order.gates()
+                        );
+                    }
                     wrong += 1;
                 }
             }

@@ -2,8 +2,10 @@
 //! in one run. Builds mib's timing binary (`crates/mib-model/examples/bench_fill.rs`, release),
 //! then for several rounds runs, alternating (the order flips every round so that a load change
 //! on a busy machine hits every side alike), PyTorch CPU eager (`weights_convert/bench_torch.py`,
-//! `torch.set_num_threads(N)`) and mib on each backend (`RAYON_NUM_THREADS=N`, which both flex and
-//! ndarray use for their rayon pool, plus `MATMUL_NUM_THREADS=N` for ndarray's matrixmultiply).
+//! `torch.set_num_threads(N)`) and mib on each side — a burn backend and the UNet's kernels
+//! (`flex:mib` = mib's fused kernels on flex, `flex:burn` = burn's own ops) — with
+//! `RAYON_NUM_THREADS=N` (the rayon pool of flex, ndarray and mib's kernels) and
+//! `MATMUL_NUM_THREADS=N` (ndarray's matrixmultiply).
 //! Prints the median of every case per side, the ratio mib / PyTorch, and the achieved GFLOP/s of
 //! the UNet's convolutions and linear layers (counted analytically from the bundle's config)
 //! against the machine's fp32 peak (from `lscpu` and `/proc/cpuinfo`; see [`fp32_peak`]).
@@ -27,9 +29,9 @@ pub struct BenchArgs {
     /// Timed repetitions of each case per round (after one warm-up).
     #[arg(long, default_value_t = 3)]
     reps: usize,
-    /// mib backends to time.
-    #[arg(long, default_value = "flex,ndarray")]
-    backends: String,
+    /// mib sides to time, each `BACKEND:KERNELS` (backends flex, ndarray; kernels mib, burn).
+    #[arg(long, default_value = "flex:mib,flex:burn,ndarray:mib")]
+    sides: String,
     /// Cases (see bench_fill / bench_torch.py).
     #[arg(long, default_value = "forward_b1,forward_b16,ddim50,fill_ddim50")]
     cases: String,
@@ -92,7 +94,13 @@ pub fn run(a: &BenchArgs) -> Result<()> {
             a.full_bundle.display()
         );
     }
-    let backends: Vec<&str> = a.backends.split(',').collect();
+    let backends: Vec<&str> = a.sides.split(',').collect();
+    for side in &backends {
+        match side.split_once(':') {
+            Some(("flex" | "ndarray", "mib" | "burn")) => {}
+            _ => bail!("--sides: {side:?} is not BACKEND:KERNELS (flex|ndarray : mib|burn)"),
+        }
+    }
     let threads = a.threads.to_string();
     // (bundle, case, side) -> every timed repetition.
     let mut times: BTreeMap<(String, String, String), Vec<f64>> = BTreeMap::new();
@@ -115,9 +123,15 @@ pub fn run(a: &BenchArgs) -> Result<()> {
                         ]);
                         c
                     }
-                    Some(b) => {
+                    Some(side) => {
+                        let (backend, kernels) = side.split_once(':').unwrap_or((side, "mib"));
                         let mut c = Command::new(bin);
-                        c.args(["--bundle"]).arg(&t.path).args(["--backend", b]);
+                        c.args(["--bundle"]).arg(&t.path).args([
+                            "--backend",
+                            backend,
+                            "--kernels",
+                            kernels,
+                        ]);
                         c
                     }
                 };
@@ -136,7 +150,10 @@ pub fn run(a: &BenchArgs) -> Result<()> {
                     let v: Value = serde_json::from_str(line)
                         .with_context(|| format!("bad timing line {line:?}"))?;
                     let case = v["case"].as_str().unwrap_or("?").to_string();
-                    let side = v["backend"].as_str().unwrap_or("?").to_string();
+                    let side = match v["kernels"].as_str() {
+                        Some(k) => format!("{}:{k}", v["backend"].as_str().unwrap_or("?")),
+                        None => v["backend"].as_str().unwrap_or("?").to_string(),
+                    };
                     let entry = times.entry((t.name.into(), case, side)).or_default();
                     entry.extend(
                         v["times_ms"]

@@ -7,7 +7,7 @@
 //! conditioning precomputed per step) against the stock forward, with their numerical difference.
 //!
 //! ```text
-//! bench_fill [--bundle PATH] [--backend flex|ndarray] [--reps N] [--warmup N]
+//! bench_fill [--bundle PATH] [--backend flex|ndarray] [--kernels mib|burn] [--reps N] [--warmup N]
 //!            [--cases forward_b1,forward_b16,lstm_b1,ddim50,fill_ddim50,fill_ddpm1000] [--profile]
 //! ```
 //! Threads: flex and ndarray run on rayon's global pool (`RAYON_NUM_THREADS`); ndarray's
@@ -24,7 +24,7 @@ use mib_model::rng::Rng;
 use mib_model::sampler::{self, Ddim, Noise, Sampler};
 use mib_model::unet::{BatchNorm1d, Block, SimpleUnet, TimeConditioning, assemble_input};
 use mib_model::weights::to_host;
-use mib_model::{Backend, Bundle, FillOptions, Inbetweener, SamplerKind};
+use mib_model::{Backend, Bundle, FillOptions, Inbetweener, Kernels, SamplerKind};
 
 /// Window length, gap and gap start of every benchmark input (a centred 15-frame gap).
 const WINDOW: usize = 50;
@@ -36,6 +36,7 @@ const FORWARD_T: f32 = 500.0;
 struct Args {
     bundle: Option<String>,
     backend: Backend,
+    kernels: Kernels,
     reps: usize,
     warmup: usize,
     cases: Vec<String>,
@@ -46,6 +47,7 @@ fn parse_args() -> Result<Args, String> {
     let mut a = Args {
         bundle: None,
         backend: Backend::Flex,
+        kernels: Kernels::Mib,
         reps: 5,
         warmup: 1,
         cases: [
@@ -65,6 +67,7 @@ fn parse_args() -> Result<Args, String> {
         match flag.as_str() {
             "--bundle" => a.bundle = Some(value()?),
             "--backend" => a.backend = value()?.parse()?,
+            "--kernels" => a.kernels = value()?.parse()?,
             "--reps" => a.reps = value()?.parse().map_err(|e| format!("--reps: {e}"))?,
             "--warmup" => a.warmup = value()?.parse().map_err(|e| format!("--warmup: {e}"))?,
             "--cases" => a.cases = value()?.split(',').map(String::from).collect(),
@@ -110,8 +113,9 @@ fn run(args: &Args) -> Result<(), Box<dyn std::error::Error>> {
                 let x = inputs.unet_input(b, &device);
                 let t = vec![FORWARD_T; b];
                 let unet = &bundle.unet;
+                let kernels = args.kernels;
                 Box::new(move || {
-                    to_host(unet.forward(x.clone(), &t))?;
+                    to_host(unet.forward_kernels(x.clone(), &t, kernels))?;
                     Ok(())
                 })
             }
@@ -127,7 +131,7 @@ fn run(args: &Args) -> Result<(), Box<dyn std::error::Error>> {
                 })
             }
             "ddim50" => Box::new(|| {
-                inputs.ddim(&bundle, 50)?;
+                inputs.ddim(&bundle, 50, args.kernels)?;
                 Ok(())
             }),
             "fill_ddim50" | "fill_ddpm1000" => {
@@ -141,6 +145,7 @@ fn run(args: &Args) -> Result<(), Box<dyn std::error::Error>> {
                     sampler,
                     seed: 7,
                     backend: args.backend,
+                    kernels: args.kernels,
                     ..FillOptions::default()
                 };
                 let model = &model;
@@ -161,7 +166,8 @@ fn run(args: &Args) -> Result<(), Box<dyn std::error::Error>> {
             times.push(t0.elapsed().as_secs_f64() * 1e3);
         }
         let out = serde_json::json!({
-            "side": "mib", "case": case, "backend": args.backend.name(), "bundle": name,
+            "side": "mib", "case": case, "backend": args.backend.name(),
+            "kernels": args.kernels.name(), "bundle": name,
             "times_ms": times,
         });
         println!("{out}");
@@ -234,7 +240,7 @@ impl Inputs {
 
     /// The network part of one fill: one LSTM forward, then DDIM with input assembly, the
     /// sampler arithmetic and write-back, then the result copied to the host.
-    fn ddim(&self, bundle: &Bundle, steps: usize) -> mib_model::Result<Vec<f32>> {
+    fn ddim(&self, bundle: &Bundle, steps: usize, kernels: Kernels) -> mib_model::Result<Vec<f32>> {
         if let Some(lstm) = &bundle.lstm {
             to_host(lstm.forward(self.lstm_input.clone()))?;
         }
@@ -242,7 +248,7 @@ impl Inputs {
         let unet = &bundle.unet;
         let mut denoise = |x: Tensor<3>, t: usize| {
             let input = assemble_input(self.cond_pre.as_ref(), x, self.cond_post.as_ref());
-            unet.forward(input, &[t as f32])
+            unet.forward_kernels(input, &[t as f32], kernels)
         };
         let out = sampler::sample(
             &ddim,
@@ -463,7 +469,7 @@ fn profile(
                 }
             }
             if rep == reps {
-                let stock = inputs.ddim(bundle, 50)?;
+                let stock = inputs.ddim(bundle, 50, Kernels::Burn)?;
                 let d = host
                     .data
                     .iter()

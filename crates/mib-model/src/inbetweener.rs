@@ -36,7 +36,7 @@ use crate::backend::Backend;
 use crate::bundle::{Bundle, BundleMeta};
 use crate::error::{Error, Result};
 use crate::sampler::{self, Noise, SamplerKind};
-use crate::unet::{UnetVariant, assemble_input};
+use crate::unet::{Kernels, UnetVariant, assemble_input};
 use crate::weights::to_host;
 
 /// Where the trajectory joint's translation on generated frames comes from.
@@ -63,6 +63,8 @@ pub struct FillOptions {
     pub root: RootSource,
     /// burn backend to run on.
     pub backend: Backend,
+    /// Implementation of the UNet's layers (default: mib's fused CPU kernels).
+    pub kernels: Kernels,
     /// Most windows denoised together in one batch (at least 1).
     pub max_batch: usize,
 }
@@ -74,6 +76,7 @@ impl Default for FillOptions {
             seed: 0,
             root: RootSource::Auto,
             backend: Backend::default(),
+            kernels: Kernels::default(),
             max_batch: 16,
         }
     }
@@ -438,7 +441,7 @@ impl Inbetweener {
                 }
             }
             let input = Tensor::<3>::from_data(TensorData::new(input, [b, 3 * j, n]), &device);
-            let out = to_host(lstm.forward(input.clone()))?;
+            let out = to_host(lstm.forward_kernels(input.clone(), opts.kernels))?;
             let base_in = to_host(input)?;
             for (bi, x) in xs.iter_mut().enumerate() {
                 for f in 0..n {
@@ -511,7 +514,7 @@ impl Inbetweener {
         let steps = sampler.timesteps().len();
         let mut denoise = |x: Tensor<3>, t: usize| {
             let input = assemble_input(cond_pre.as_ref(), x, cond_post.as_ref());
-            unet.forward(input, &vec![t as f32; b])
+            unet.forward_kernels(input, &vec![t as f32; b], opts.kernels)
         };
         let out = sampler::sample(
             sampler,

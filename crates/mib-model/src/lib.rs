@@ -64,6 +64,7 @@ pub mod bundle;
 pub mod default_model;
 pub mod error;
 pub mod inbetweener;
+pub mod kernels;
 pub mod lstm;
 pub mod rng;
 pub mod sampler;
@@ -79,7 +80,7 @@ pub use inbetweener::{FillOptions, Inbetweener, Progress, RootSource};
 pub use lstm::{LstmConfig, PositionLstm};
 pub use sampler::{Ddim, Ddpm, Noise, Sampler, SamplerKind};
 pub use schedule::{Schedule, ScheduleConfig};
-pub use unet::{Prediction, SimpleUnet, UnetConfig, UnetVariant};
+pub use unet::{Kernels, Prediction, SimpleUnet, UnetConfig, UnetVariant};
 
 /// burn, re-exported so that users name the same `Tensor` and `Device` types.
 pub use burn;

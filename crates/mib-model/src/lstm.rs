@@ -18,10 +18,15 @@ use burn::config::Config;
 use burn::module::{Module, Param};
 use burn::nn::Linear;
 use burn::tensor::activation::sigmoid;
-use burn::tensor::{Device, Tensor};
+use std::sync::Arc;
+
+use burn::tensor::{Device, Tensor, TensorData};
 
 use crate::error::{Error, Result};
-use crate::weights::Weights;
+use crate::kernels::{self, matmul};
+use crate::unet::Kernels;
+use crate::weights::{Weights, to_host};
+use macerator::{Simd, WithSimd};
 
 /// One of the four LSTM gates.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
@@ -134,7 +139,7 @@ impl LstmConfig {
                 bias_hh: weights.param(&format!("{p}.bias_hh_l{k}"), [4 * h])?,
             });
         }
-        Ok(PositionLstm {
+        let mut model = PositionLstm {
             temporal_processing: Lstm {
                 layers,
                 hidden: h,
@@ -142,7 +147,10 @@ impl LstmConfig {
             },
             output_layer: weights.linear(&format!("{prefix}output_layer"), h, self.window)?,
             config: self.clone(),
-        })
+            packed: None,
+        };
+        model.packed = Some(Arc::new(PackedLstm::pack(&model)?));
+        Ok(model)
     }
 }
 
@@ -258,6 +266,10 @@ pub struct PositionLstm {
     /// The configuration the model was built from.
     #[module(skip)]
     pub config: LstmConfig,
+    /// The same weights on the host for [`Kernels::Mib`] (built by [`LstmConfig::load`];
+    /// `None` makes every forward pass use burn's ops).
+    #[module(skip)]
+    pub packed: Option<Arc<PackedLstm>>,
 }
 
 impl PositionLstm {
@@ -279,8 +291,202 @@ impl PositionLstm {
     ///   (or interpolated, `residual`)
     /// - output: `[B, J*3, N]`
     pub fn forward(&self, input: Tensor<3>) -> Tensor<3> {
-        self.output_layer
-            .forward(self.temporal_processing.forward(input))
+        self.forward_kernels(input, Kernels::default())
+    }
+
+    /// [`PositionLstm::forward`] on the chosen implementation: [`Kernels::Mib`] runs the
+    /// recurrence on the host (one GEMM for all input projections of a layer, one small GEMM
+    /// and one fused gate pass per step), [`Kernels::Burn`] as burn tensor ops.
+    ///
+    /// # Shapes
+    /// As [`PositionLstm::forward`].
+    pub fn forward_kernels(&self, input: Tensor<3>, kernels: Kernels) -> Tensor<3> {
+        match (&self.packed, kernels) {
+            (Some(p), Kernels::Mib) => p.forward(input, self.temporal_processing.gate_order),
+            _ => self
+                .output_layer
+                .forward(self.temporal_processing.forward(input)),
+        }
+    }
+}
+
+/// A [`PositionLstm`]'s weights on the host, in the layouts of burn's modules (`[in, 4H]`,
+/// `[H, 4H]`, `[H, out]`, gates still packed in PyTorch's order).
+#[derive(Debug)]
+pub struct PackedLstm {
+    layers: Vec<PackedLayer>,
+    hidden: usize,
+    /// `[H, out]`.
+    out_weight: Vec<f32>,
+    out_bias: Vec<f32>,
+}
+
+/// One layer's recurrence over the sequence, given every step's input projection `pre`
+/// (`[B, L, 4H]`, bias included): `out[b, t] = h_t` (`[B, L, H]`). One [`kernels::vectorized`]
+/// op, so the matrix-vector product and the gate pass run at the CPU's SIMD width.
+struct Recurrence<'a> {
+    /// `[H, 4H]`.
+    w_hh: &'a [f32],
+    pre: &'a [f32],
+    out: &'a mut [f32],
+    b: usize,
+    l: usize,
+    h_dim: usize,
+    /// Offsets of the i, f, g, o blocks in a packed row.
+    gates: [usize; 4],
+}
+
+impl WithSimd for Recurrence<'_> {
+    type Output = ();
+
+    #[inline(always)]
+    fn with_simd<S: Simd>(self) {
+        let (h_dim, g4) = (self.h_dim, 4 * self.h_dim);
+        let [oi, of, og, oo] = self.gates;
+        let mut h = vec![0f32; h_dim];
+        let mut c = vec![0f32; h_dim];
+        let mut rec = vec![0f32; g4];
+        for bi in 0..self.b {
+            h.fill(0.0);
+            c.fill(0.0);
+            for step in 0..self.l {
+                let row = (bi * self.l + step) * g4;
+                rec.copy_from_slice(&self.pre[row..row + g4]);
+                if step > 0 {
+                    add_vec_mat(&mut rec, &h, self.w_hh);
+                }
+                for j in 0..h_dim {
+                    let i = kernels::sigmoid(rec[oi + j]);
+                    let f = kernels::sigmoid(rec[of + j]);
+                    let g = kernels::tanh(rec[og + j]);
+                    let o = kernels::sigmoid(rec[oo + j]);
+                    c[j] = f * c[j] + i * g;
+                    h[j] = o * kernels::tanh(c[j]);
+                }
+                self.out[(bi * self.l + step) * h_dim..][..h_dim].copy_from_slice(&h);
+            }
+        }
+    }
+}
+
+/// `acc += v · W` for `W` `[v.len(), acc.len()]` row-major, 64 outputs at a time kept in
+/// registers while the rows stream by.
+#[inline(always)]
+fn add_vec_mat(acc: &mut [f32], v: &[f32], w: &[f32]) {
+    const BLOCK: usize = 64;
+    let n = acc.len();
+    let full = n / BLOCK * BLOCK;
+    for j0 in (0..full).step_by(BLOCK) {
+        let mut a = [0f32; BLOCK];
+        a.copy_from_slice(&acc[j0..j0 + BLOCK]);
+        for (k, &vk) in v.iter().enumerate() {
+            let row = &w[k * n + j0..k * n + j0 + BLOCK];
+            for (x, &wk) in a.iter_mut().zip(row) {
+                *x += vk * wk;
+            }
+        }
+        acc[j0..j0 + BLOCK].copy_from_slice(&a);
+    }
+    for j in full..n {
+        acc[j] += v
+            .iter()
+            .enumerate()
+            .map(|(k, &vk)| vk * w[k * n + j])
+            .sum::<f32>();
+    }
+}
+
+#[derive(Debug)]
+struct PackedLayer {
+    d_in: usize,
+    /// `[in, 4H]`.
+    w_ih: Vec<f32>,
+    /// `[H, 4H]`.
+    w_hh: Vec<f32>,
+    /// `b_ih + b_hh`, `[4H]`.
+    bias: Vec<f32>,
+}
+
+impl PackedLstm {
+    /// Copies the weights of `model` to the host.
+    pub fn pack(model: &PositionLstm) -> Result<Self> {
+        let lstm = &model.temporal_processing;
+        let layers = lstm
+            .layers
+            .iter()
+            .map(|l| {
+                let w_ih = to_host(l.weight_ih.val())?;
+                let b_ih = to_host(l.bias_ih.val())?.data;
+                let b_hh = to_host(l.bias_hh.val())?.data;
+                Ok(PackedLayer {
+                    d_in: w_ih.shape[0],
+                    w_ih: w_ih.data,
+                    w_hh: to_host(l.weight_hh.val())?.data,
+                    bias: b_ih.iter().zip(&b_hh).map(|(a, b)| a + b).collect(),
+                })
+            })
+            .collect::<Result<_>>()?;
+        let out_bias = match &model.output_layer.bias {
+            Some(b) => to_host(b.val())?.data,
+            None => vec![0.0; model.config.window],
+        };
+        Ok(Self {
+            layers,
+            hidden: lstm.hidden,
+            out_weight: to_host(model.output_layer.weight.val())?.data,
+            out_bias,
+        })
+    }
+
+    /// The forward pass of [`PositionLstm`], reading the packed gate blocks in `order`.
+    fn forward(&self, input: Tensor<3>, order: GateOrder) -> Tensor<3> {
+        let device = input.device();
+        let [b, l, _] = input.dims();
+        let h_dim = self.hidden;
+        let g4 = 4 * h_dim;
+        // Offsets of the i, f, g, o blocks in a packed row (the one reading of `order` here).
+        let at = |gate: Gate| order.0.iter().position(|g| *g == gate).unwrap_or(0) * h_dim;
+        let (oi, of, og, oo) = (
+            at(Gate::Input),
+            at(Gate::Forget),
+            at(Gate::Cell),
+            at(Gate::Output),
+        );
+        let data = input.into_data().convert::<f32>();
+        let mut x: Vec<f32> = match data.as_slice::<f32>() {
+            Ok(s) => s.to_vec(),
+            Err(e) => unreachable!("converted to f32: {e:?}"),
+        };
+        let mut pre = vec![0f32; b * l * g4];
+        for layer in &self.layers {
+            // Input projections of every step: [B·L, in] × [in, 4H] + bias.
+            matmul(&mut pre, &x, &layer.w_ih, b * l, layer.d_in, g4);
+            for row in pre.chunks_exact_mut(g4) {
+                for (v, bias) in row.iter_mut().zip(&layer.bias) {
+                    *v += bias;
+                }
+            }
+            let mut out = vec![0f32; b * l * h_dim];
+            kernels::vectorized(Recurrence {
+                w_hh: &layer.w_hh,
+                pre: &pre,
+                out: &mut out,
+                b,
+                l,
+                h_dim,
+                gates: [oi, of, og, oo],
+            });
+            x = out;
+        }
+        let n_out = self.out_bias.len();
+        let mut y = vec![0f32; b * l * n_out];
+        matmul(&mut y, &x, &self.out_weight, b * l, h_dim, n_out);
+        for row in y.chunks_exact_mut(n_out) {
+            for (v, bias) in row.iter_mut().zip(&self.out_bias) {
+                *v += bias;
+            }
+        }
+        Tensor::from_data(TensorData::new(y, [b, l, n_out]), &device)
     }
 }
 
@@ -374,7 +580,7 @@ mod tests {
             let model = cfg.load(&mut w, "lstm.").expect("synthetic weights fit");
             w.finish(|_| false).expect("all tensors used");
             let input = Tensor::<3>::from_data(
-                burn::tensor::TensorData::new(
+                TensorData::new(
                     x.iter().map(|v| *v as f32).collect::<Vec<_>>(),
                     [b, l, d],
                 ),
@@ -432,7 +638,20 @@ mod tests {
         let mut w =
             Weights::from_tensors(synthetic_tensors(&shapes, 4, 0.5), HashMap::new(), &device);
         let model = cfg.load(&mut w, "lstm.").expect("synthetic weights fit");
-        let out = model.forward(Tensor::<3>::ones([2, 6, 7], &device));
-        assert_eq!(out.dims(), [2, 6, 7]);
+        let input = Tensor::<3>::from_data(
+            TensorData::new(crate::rng::Rng::new(8).normals_f32(2 * 6 * 7), [2, 6, 7]),
+            &device,
+        );
+        let out = to_host(model.forward(input.clone())).expect("f32");
+        assert_eq!(out.shape, vec![2, 6, 7]);
+        // mib's host recurrence equals burn's ops (multi-layer, batch 2).
+        let burn = to_host(model.forward_kernels(input, Kernels::Burn)).expect("f32");
+        let d = out
+            .data
+            .iter()
+            .zip(&burn.data)
+            .map(|(a, b)| (a - b).abs())
+            .fold(0.0, f32::max);
+        assert!(d < 1e-5, "mib vs burn kernels {d}");
     }
 }
