@@ -63,6 +63,10 @@ pub struct FillArgs {
     /// burn CPU backend.
     #[arg(long, default_value = "flex", value_parser = ["flex", "ndarray"])]
     pub backend: String,
+    /// Implementation of the networks' layers: mib (fused CPU kernels, fast) or burn (burn's
+    /// own tensor ops, the reference). Same results within float rounding.
+    #[arg(long, default_value = "mib", value_parser = ["mib", "burn"])]
+    pub kernels: String,
     /// Print a machine-readable JSON summary on stdout instead of text.
     #[arg(long)]
     pub json: bool,
@@ -148,6 +152,9 @@ pub struct EvalArgs {
     /// burn CPU backend of the "model" method.
     #[arg(long, default_value = "flex", value_parser = ["flex", "ndarray"])]
     pub backend: String,
+    /// Layer implementation of the "model" method: mib (fused CPU kernels) or burn (burn's ops).
+    #[arg(long, default_value = "mib", value_parser = ["mib", "burn"])]
+    pub kernels: String,
     /// Evaluate only every K-th window (a spread-out subset for slow methods such as DDPM).
     #[arg(long, value_name = "K", default_value_t = 1)]
     pub every: usize,

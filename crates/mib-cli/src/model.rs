@@ -2,7 +2,7 @@
 //! options from the command line.
 
 use anyhow::{Context, Result, bail};
-use mib_model::{Backend, FillOptions, Inbetweener, RootSource, SamplerKind};
+use mib_model::{Backend, FillOptions, Inbetweener, Kernels, RootSource, SamplerKind};
 use std::path::Path;
 
 /// The model named on the command line, or the embedded default.
@@ -29,6 +29,7 @@ pub fn options(
     seed: u64,
     root: Option<&str>,
     backend: &str,
+    kernels: &str,
     model: &Inbetweener,
 ) -> Result<FillOptions> {
     let sampler = match sampler {
@@ -54,11 +55,13 @@ pub fn options(
         Some(other) => bail!("unknown root source '{other}' (lstm, interp)"),
     };
     let backend: Backend = backend.parse().map_err(anyhow::Error::msg)?;
+    let kernels: Kernels = kernels.parse().map_err(anyhow::Error::msg)?;
     Ok(FillOptions {
         sampler,
         seed,
         root,
         backend,
+        kernels,
         ..FillOptions::default()
     })
 }

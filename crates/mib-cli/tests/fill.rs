@@ -127,6 +127,46 @@ fn fill_two_gaps_writes_mask_and_keeps_known_frames() {
         std::fs::read(dir.path().join("out.bvh")).expect("a"),
         std::fs::read(dir.path().join("again.bvh")).expect("b")
     );
+    // burn's own ops instead of mib's kernels: the same motion up to float rounding.
+    assert_eq!(summary["kernels"], "mib");
+    let burn = run_in(
+        dir.path(),
+        &[
+            "fill",
+            "in.bvh",
+            "-o",
+            "burn.bvh",
+            "--gap",
+            "10..19",
+            "--gap",
+            "60..64",
+            "--steps",
+            "10",
+            "--seed",
+            "7",
+            "--kernels",
+            "burn",
+        ],
+    );
+    assert!(
+        burn.status.success(),
+        "{}",
+        String::from_utf8_lossy(&burn.stderr)
+    );
+    let a = BvhClip::load(&dir.path().join("out.bvh")).expect("mib kernels output");
+    let b = BvhClip::load(&dir.path().join("burn.bvh")).expect("burn kernels output");
+    let mut worst = 0f64;
+    for &f in &generated {
+        for (qa, qb) in a
+            .motion
+            .frame_rotations(f)
+            .iter()
+            .zip(b.motion.frame_rotations(f))
+        {
+            worst = worst.max(qa.angle_between(*qb));
+        }
+    }
+    assert!(worst < 1e-3, "mib vs burn kernels differ by {worst} rad");
 }
 
 #[test]

@@ -1,4 +1,6 @@
-//! Criterion benchmarks of mib-model on both backends: one UNet forward (the default model, and
+//! Criterion benchmarks of mib-model on both backends and both kernel implementations (mib's
+//! fused kernels, burn's ops; ndarray with burn's ops only for the default model — it is 10–80×
+//! slower): one UNet forward (the default model, and
 //! the report's 256/512/1024 size when `target/parity-full/full.mib.safetensors` exists — make it
 //! with `weights_convert/.venv/bin/python weights_convert/parity_full.py --out target/parity-full`),
 //! one LSTM forward, and one full fill of a 50-frame window with a 15-frame gap with DDIM-50 and
@@ -14,7 +16,7 @@ use mib_core::{KnownFrames, Motion};
 use mib_model::burn::tensor::{Tensor, TensorData};
 use mib_model::rng::Rng;
 use mib_model::weights::to_host;
-use mib_model::{Backend, Bundle, FillOptions, Inbetweener, SamplerKind};
+use mib_model::{Backend, Bundle, FillOptions, Inbetweener, Kernels, SamplerKind};
 
 const WINDOW: usize = 50;
 const GAP: std::ops::Range<usize> = 17..32;
@@ -30,33 +32,64 @@ fn random(c: usize, b: usize, backend: Backend) -> Tensor<3> {
     )
 }
 
-fn forward_bundle(c: &mut Criterion, label: &str, bytes: &[u8]) {
+/// The (backend, kernels) pairs timed: every pair but ndarray with burn's ops on big inputs.
+fn sides(slow_ok: bool) -> Vec<(Backend, Kernels)> {
+    let mut v = Vec::new();
     for backend in Backend::ALL {
+        for kernels in Kernels::ALL {
+            if slow_ok || !(backend == Backend::Ndarray && kernels == Kernels::Burn) {
+                v.push((backend, kernels));
+            }
+        }
+    }
+    v
+}
+
+fn forward_bundle(c: &mut Criterion, label: &str, bytes: &[u8], slow_ok: bool) {
+    for (backend, kernels) in sides(slow_ok) {
         let bundle = Bundle::from_bytes(bytes, &backend.device()).expect("the bundle loads");
         let x = random(bundle.unet.config().in_channels(), 1, backend);
-        c.bench_function(&format!("unet forward b1/{label}/{backend}"), |b| {
-            b.iter(|| to_host(bundle.unet.forward(black_box(x.clone()), &[500.0])).expect("f32"))
-        });
+        c.bench_function(
+            &format!("unet forward b1/{label}/{backend}/{kernels}"),
+            |b| {
+                b.iter(|| {
+                    let y = bundle
+                        .unet
+                        .forward_kernels(black_box(x.clone()), &[500.0], kernels);
+                    to_host(y).expect("f32")
+                })
+            },
+        );
     }
 }
 
 fn forwards(c: &mut Criterion) {
-    forward_bundle(c, "default 96-192-384", mib_model::default_model::bytes());
+    forward_bundle(
+        c,
+        "default 96-192-384",
+        mib_model::default_model::bytes(),
+        true,
+    );
     match std::fs::read(FULL) {
-        Ok(bytes) => forward_bundle(c, "report 256-512-1024", &bytes),
+        Ok(bytes) => forward_bundle(c, "report 256-512-1024", &bytes, false),
         Err(e) => println!(
             "skipping the report-size forward: {FULL}: {e} (make it with \
              weights_convert/parity_full.py --out target/parity-full)"
         ),
     }
-    for backend in Backend::ALL {
+    for (backend, kernels) in sides(true) {
         let bundle = Bundle::from_bytes(mib_model::default_model::bytes(), &backend.device())
             .expect("the embedded bundle loads");
         let lstm = bundle.lstm.as_ref().expect("the default model has an LSTM");
         let x = random(3 * lstm.config().n_joints, 1, backend).mul_scalar(20.0);
-        c.bench_function(&format!("lstm forward b1/default 3x256/{backend}"), |b| {
-            b.iter(|| to_host(lstm.forward(black_box(x.clone()))).expect("f32"))
-        });
+        c.bench_function(
+            &format!("lstm forward b1/default 3x256/{backend}/{kernels}"),
+            |b| {
+                b.iter(|| {
+                    to_host(lstm.forward_kernels(black_box(x.clone()), kernels)).expect("f32")
+                })
+            },
+        );
     }
 }
 
@@ -86,7 +119,7 @@ fn fills(c: &mut Criterion) {
     g.sample_size(10)
         .warm_up_time(Duration::from_millis(500))
         .measurement_time(Duration::from_secs(3));
-    for backend in Backend::ALL {
+    for (backend, kernels) in sides(false) {
         for (name, sampler) in [
             ("ddim50", SamplerKind::Ddim { steps: 50 }),
             ("ddpm1000", SamplerKind::Ddpm),
@@ -95,9 +128,10 @@ fn fills(c: &mut Criterion) {
                 sampler,
                 seed: 7,
                 backend,
+                kernels,
                 ..FillOptions::default()
             };
-            g.bench_function(format!("{name}/{backend}"), |b| {
+            g.bench_function(format!("{name}/{backend}/{kernels}"), |b| {
                 b.iter(|| model.fill(&motion, &known, &opts).expect("fills"))
             });
         }

@@ -3,8 +3,8 @@
 //! `times_ms`). The inputs mirror `weights_convert/bench_torch.py` exactly in shape and step
 //! count, so the two sides time the same work. `--profile` instead times the phases of a DDIM
 //! fill (input assembly, time conditioning, each layer kind of the UNet, sampler arithmetic, host
-//! copies) and two prototype optimisations (BatchNorm affine precomputed at load, time
-//! conditioning precomputed per step) against the stock forward, with their numerical difference.
+//! copies) with burn's ops, op by op, next to the same work on mib's fused kernels and the two
+//! results' largest difference.
 //!
 //! ```text
 //! bench_fill [--bundle PATH] [--backend flex|ndarray] [--kernels mib|burn] [--reps N] [--warmup N]
@@ -22,7 +22,7 @@ use mib_model::burn::tensor::activation::mish;
 use mib_model::burn::tensor::{Bool, Device, Tensor, TensorData};
 use mib_model::rng::Rng;
 use mib_model::sampler::{self, Ddim, Noise, Sampler};
-use mib_model::unet::{BatchNorm1d, Block, SimpleUnet, TimeConditioning, assemble_input};
+use mib_model::unet::{Block, SimpleUnet, TimeConditioning, assemble_input};
 use mib_model::weights::to_host;
 use mib_model::{Backend, Bundle, FillOptions, Inbetweener, Kernels, SamplerKind};
 
@@ -300,13 +300,11 @@ impl Phases {
     }
 }
 
-/// A UNet block run op by op, each op timed (the CPU backends run eagerly, so each op's time
-/// is spent when it returns). With `folded`, the BatchNorm affine is precomputed and the time
-/// term is added in the same affine op (the prototype of "fold BatchNorm at load").
+/// A UNet block run op by op with burn's ops ([`Kernels::Burn`]), each op timed (the CPU
+/// backends run eagerly, so each op's time is spent when it returns).
 fn block_timed(
     p: &mut Phases,
     block: &Block,
-    bn: Option<&[(Tensor<3>, Tensor<3>); 2]>,
     x: Tensor<3>,
     time: Tensor<3>,
     up: bool,
@@ -318,62 +316,37 @@ fn block_timed(
     };
     let h = p.time(conv1, || block.conv1.forward(x));
     let h = p.time("mish", || mish(h));
-    let h = match bn {
-        Some([(s1, b1), _]) => p.time("bn+time (folded)", || {
-            h.mul(s1.clone()).add(b1.clone().add(time))
-        }),
-        None => {
-            let h = p.time("batchnorm", || block.bnorm1.forward(h));
-            p.time("time add", || h.add(time))
-        }
-    };
+    let h = p.time("batchnorm", || block.bnorm1.forward(h));
+    let h = p.time("time add", || h.add(time));
     let h = p.time("conv2", || block.conv2.forward(h));
     let h = p.time("mish", || mish(h));
-    let h = match bn {
-        Some([_, (s2, b2)]) => p.time("bn+time (folded)", || h.mul(s2.clone()).add(b2.clone())),
-        None => p.time("batchnorm", || block.bnorm2.forward(h)),
-    };
+    let h = p.time("batchnorm", || block.bnorm2.forward(h));
     match &block.transform {
         Some(t) => p.time("conv_transpose", || t.forward(h)),
         None => h,
     }
 }
 
-fn folded_bn(bn: &BatchNorm1d) -> (Tensor<3>, Tensor<3>) {
-    let (s, b) = bn.affine();
-    let c = s.dims()[0];
-    (s.reshape([1, c, 1]), b.reshape([1, c, 1]))
-}
-
-/// The UNet forward of `SimpleUnet::run`, op by op and timed.
+/// The UNet forward of `SimpleUnet::run` (burn's ops), op by op and timed.
 fn unet_timed(
     p: &mut Phases,
     unet: &SimpleUnet,
-    folded: Option<&[[(Tensor<3>, Tensor<3>); 2]]>,
     x: Tensor<3>,
     cond: &TimeConditioning,
 ) -> Tensor<3> {
-    let nd = unet.downs.len();
     let mut h = p.time("conv0", || unet.conv0.forward(x));
     let mut skips = Vec::new();
-    for (i, (block, time)) in unet.downs.iter().zip(&cond.downs).enumerate() {
-        h = block_timed(p, block, folded.map(|f| &f[i]), h, time.clone(), false);
+    for (block, time) in unet.downs.iter().zip(&cond.downs) {
+        h = block_timed(p, block, h, time.clone(), false);
         skips.push(h.clone());
     }
-    for (i, (block, time)) in unet.ups.iter().zip(&cond.ups).enumerate() {
+    for (block, time) in unet.ups.iter().zip(&cond.ups) {
         let skip = skips.pop().unwrap_or_else(|| h.clone());
         let n = h.dims()[2].min(skip.dims()[2]);
         let joined = p.time("narrow+cat", || {
             Tensor::cat(vec![h.narrow(2, 0, n), skip.narrow(2, 0, n)], 1)
         });
-        h = block_timed(
-            p,
-            block,
-            folded.map(|f| &f[nd + i]),
-            joined,
-            time.clone(),
-            true,
-        );
+        h = block_timed(p, block, joined, time.clone(), true);
     }
     let h = p.time("output conv 1x1", || unet.output.forward(h));
     p.time("output linear (+2 swaps)", || {
@@ -383,8 +356,10 @@ fn unet_timed(
     })
 }
 
-/// `--profile`: the phases of `reps` DDIM-50 runs of the network part of a fill, then the
-/// prototypes against the stock forward. Prints one JSON object.
+/// `--profile`: the phases of `reps` DDIM-50 runs of the network part of a fill with burn's ops,
+/// op by op, then the same work on mib's kernels (total only: they fuse those phases; profile
+/// them with `perf`, see BENCHMARKS.md) and the two results' largest difference. Prints one JSON
+/// object.
 fn profile(
     bundle: &Bundle,
     device: &Device,
@@ -394,122 +369,85 @@ fn profile(
     let unet = &bundle.unet;
     let cfg = unet.config().clone();
     let ddim = Ddim::new(bundle.schedule.clone(), 50)?;
-    let folded: Vec<[(Tensor<3>, Tensor<3>); 2]> = unet
-        .downs
-        .iter()
-        .chain(&unet.ups)
-        .map(|b| [folded_bn(&b.bnorm1), folded_bn(&b.bnorm2)])
-        .collect();
-    // Time conditioning of every step, computed once (the "precompute per step" prototype).
-    let conds: Vec<TimeConditioning> = ddim
-        .timesteps()
-        .iter()
-        .map(|&t| unet.condition(&[t as f32]))
-        .collect();
     let mut results = serde_json::Map::new();
-    let mut max_diff = 0f32;
-    for (label, fold, precomputed) in [
-        ("stock", false, false),
-        ("bn_folded", true, false),
-        ("bn_folded+time_cached", true, true),
-    ] {
-        let mut p = Phases::default();
-        let mut totals = Vec::new();
-        for rep in 0..=reps {
-            let mut ph = Phases::default();
-            let t0 = Instant::now();
-            if let Some(lstm) = &bundle.lstm {
-                ph.time("lstm forward + host copy", || {
-                    to_host(lstm.forward(inputs.lstm_input.clone()))
-                })?;
-            }
-            let shape = inputs.x0.dims();
-            let mut noise = Rng::new(3);
-            let mut x = ph.time("sampler arithmetic + write-back", || {
-                let z = Tensor::<3>::from_data(
-                    TensorData::new(noise.normals_f32(shape.iter().product()), shape),
-                    device,
-                );
-                sampler::write_back(z, &inputs.x0, &inputs.known)
+    let mut p = Phases::default();
+    let mut totals = Vec::new();
+    let mut burn_out = Vec::new();
+    for rep in 0..=reps {
+        let mut ph = Phases::default();
+        let t0 = Instant::now();
+        if let Some(lstm) = &bundle.lstm {
+            ph.time("lstm forward + host copy", || {
+                to_host(lstm.forward_kernels(inputs.lstm_input.clone(), Kernels::Burn))
+            })?;
+        }
+        let shape = inputs.x0.dims();
+        let mut noise = Rng::new(3);
+        let mut x = ph.time("sampler arithmetic + write-back", || {
+            let z = Tensor::<3>::from_data(
+                TensorData::new(noise.normals_f32(shape.iter().product()), shape),
+                device,
+            );
+            sampler::write_back(z, &inputs.x0, &inputs.known)
+        });
+        for (i, &t) in ddim.timesteps().iter().enumerate() {
+            let input = ph.time("input assembly (cat)", || {
+                assemble_input(
+                    inputs.cond_pre.as_ref(),
+                    x.clone(),
+                    inputs.cond_post.as_ref(),
+                )
             });
-            for (i, &t) in ddim.timesteps().iter().enumerate() {
-                let input = ph.time("input assembly (cat)", || {
-                    assemble_input(
-                        inputs.cond_pre.as_ref(),
-                        x.clone(),
-                        inputs.cond_post.as_ref(),
-                    )
-                });
-                let cond = if precomputed {
-                    conds[i].clone()
-                } else {
-                    ph.time("time conditioning", || unet.condition(&[t as f32]))
-                };
-                let out = unet_timed(
-                    &mut ph,
-                    unet,
-                    fold.then_some(folded.as_slice()),
-                    input,
-                    &cond,
-                );
-                x = ph.time("sampler arithmetic + write-back", || {
-                    let eps =
-                        cfg.prediction
-                            .to_epsilon(out, x.clone(), ddim.schedule().alpha_bar[t]);
-                    sampler::write_back(ddim.step(i, x, eps, None), &inputs.x0, &inputs.known)
-                });
-            }
-            let host = ph.time("host copy of the result", || to_host(x.clone()))?;
-            let total = t0.elapsed().as_secs_f64() * 1e3;
-            if rep > 0 {
-                // rep 0 warms up
-                totals.push(total);
-                for (k, v) in ph.0 {
-                    *p.0.entry(k).or_default() += v / reps as f64;
-                }
-            }
-            if rep == reps {
-                let stock = inputs.ddim(bundle, 50, Kernels::Burn)?;
-                let d = host
-                    .data
-                    .iter()
-                    .zip(&stock)
-                    .map(|(a, b)| (a - b).abs())
-                    .fold(0f32, f32::max);
-                max_diff = max_diff.max(d);
-                results.insert(
-                    format!("{label}_max_abs_diff_vs_stock"),
-                    serde_json::json!(d),
-                );
+            let cond = ph.time("time conditioning", || unet.condition(&[t as f32]));
+            let out = unet_timed(&mut ph, unet, input, &cond);
+            x = ph.time("sampler arithmetic + write-back", || {
+                let eps = cfg
+                    .prediction
+                    .to_epsilon(out, x.clone(), ddim.schedule().alpha_bar[t]);
+                sampler::write_back(ddim.step(i, x, eps, None), &inputs.x0, &inputs.known)
+            });
+        }
+        let host = ph.time("host copy of the result", || to_host(x.clone()))?;
+        let total = t0.elapsed().as_secs_f64() * 1e3;
+        if rep > 0 {
+            // rep 0 warms up
+            totals.push(total);
+            for (k, v) in ph.0 {
+                *p.0.entry(k).or_default() += v / reps as f64;
             }
         }
-        totals.sort_by(f64::total_cmp);
-        results.insert(
-            label.to_string(),
-            serde_json::json!({
-                "median_total_ms": totals[totals.len() / 2],
-                "phases_ms_per_fill": p.0,
-            }),
-        );
+        burn_out = host.data;
     }
-    // Stock forward vs folded forward on one input (numerical check of the prototype).
-    let x = inputs.unet_input(2, device);
-    let cond = unet.condition(&[7.0, 613.0]);
-    let a = to_host(unet.forward_conditioned(x.clone(), &cond))?;
-    let b = to_host(unet_timed(
-        &mut Phases::default(),
-        unet,
-        Some(&folded),
-        x,
-        &cond,
-    ))?;
-    let d = a
-        .data
+    totals.sort_by(f64::total_cmp);
+    results.insert(
+        "burn".to_string(),
+        serde_json::json!({
+            "median_total_ms": totals[totals.len() / 2],
+            "phases_ms_per_fill": p.0,
+        }),
+    );
+    let mut mib_totals = Vec::new();
+    let mut mib_out = Vec::new();
+    for rep in 0..=reps {
+        let t0 = Instant::now();
+        mib_out = inputs.ddim(bundle, 50, Kernels::Mib)?;
+        if rep > 0 {
+            mib_totals.push(t0.elapsed().as_secs_f64() * 1e3);
+        }
+    }
+    mib_totals.sort_by(f64::total_cmp);
+    let d = mib_out
         .iter()
-        .zip(&b.data)
+        .zip(&burn_out)
         .map(|(a, b)| (a - b).abs())
         .fold(0f32, f32::max);
-    results.insert("forward_folded_max_abs_diff".into(), serde_json::json!(d));
+    results.insert(
+        "mib".to_string(),
+        serde_json::json!({
+            "median_total_ms": mib_totals[mib_totals.len() / 2],
+            "max_abs_diff_vs_burn_after_50_steps": d,
+        }),
+    );
     println!("{}", serde_json::Value::Object(results));
     Ok(())
 }

@@ -47,7 +47,8 @@ pub fn exp(x: f32) -> f32 {
     // 1.5·2²³: adding and subtracting it rounds to the nearest integer.
     const ROUND: f32 = 12_582_912.0;
     let x = x.clamp(-87.0, 88.0);
-    let n = (x * LOG2E + ROUND) - ROUND;
+    let t = x * LOG2E + ROUND;
+    let n = t - ROUND;
     let r = x - n * LN2_HI - n * LN2_LO;
     let mut p = 1.987_569_1e-4_f32;
     p = p * r + 1.398_199_9e-3;
@@ -56,7 +57,14 @@ pub fn exp(x: f32) -> f32 {
     p = p * r + 1.666_666_5e-1;
     p = p * r + 0.5;
     let e_r = p * r * r + r + 1.0;
-    let pow2n = f32::from_bits(((n as i32 + 127) << 23) as u32);
+    // 2ⁿ from the bits of `t` (its low mantissa bits hold n + 0x40_0000, as ROUND's do 0x40_0000),
+    // with integer ops only: no float → int conversion, so the loop stays vector-wide.
+    let pow2n = f32::from_bits(
+        t.to_bits()
+            .wrapping_sub(ROUND.to_bits())
+            .wrapping_add(127)
+            .wrapping_shl(23),
+    );
     e_r * pow2n
 }
 
@@ -174,8 +182,6 @@ impl Conv1dPacked {
             acc.resize(self.c_out * nn, 0.0);
             let acc = &mut acc[..self.c_out * nn];
             matmul(acc, &self.weight, rhs, self.c_out, kd, nn);
-            // The sums are [C_out, (bi, o)]; the output is [bi, C_out, o]. Appending (rather
-            // than writing into a zeroed buffer) spares a memset of every activation.
             vectorized(FinishRows {
                 conv: self,
                 acc,
@@ -220,31 +226,12 @@ impl Conv1dPacked {
             }
         }
     }
-
-    /// Appends one output row (channel `c` of batch element `bi`): the sums `src` with the
-    /// bias and `epi` applied.
-    #[inline(always)]
-    fn finish_row(&self, out: &mut Vec<f32>, src: &[f32], c: usize, bi: usize, epi: Epilogue<'_>) {
-        let bias = self.bias[c];
-        match epi {
-            Epilogue::Bias => out.extend(src.iter().map(|&s| s + bias)),
-            Epilogue::MishAffine {
-                scale,
-                shift,
-                shift_b,
-            } => {
-                let sc = scale[c];
-                let sh = shift[c] + shift_b.map_or(0.0, |t| t[bi * self.c_out + c]);
-                out.extend(src.iter().map(|&s| mish(s + bias) * sc + sh));
-            }
-        }
-    }
 }
 
 /// The epilogue of [`Conv1dPacked::forward_into`] over all rows, as one [`vectorized`] op.
 struct FinishRows<'a> {
     conv: &'a Conv1dPacked,
-    acc: &'a [f32],
+    acc: &'a mut [f32],
     out: &'a mut Vec<f32>,
     b: usize,
     b0: usize,
@@ -257,12 +244,39 @@ impl WithSimd for FinishRows<'_> {
 
     #[inline(always)]
     fn with_simd<S: Simd>(self) {
-        let nn = self.b * self.l_out;
+        let (nn, l_out, c_out) = (self.b * self.l_out, self.l_out, self.conv.c_out);
+        // Three passes, so that the one with the exponential runs over the whole contiguous
+        // buffer at full vector width instead of over rows of 13–50 values.
+        for (row, &bias) in self.acc.chunks_exact_mut(nn).zip(&self.conv.bias) {
+            for v in row.iter_mut() {
+                *v += bias;
+            }
+        }
+        if let Epilogue::MishAffine {
+            scale,
+            shift,
+            shift_b,
+        } = self.epi
+        {
+            for v in self.acc.iter_mut() {
+                *v = mish(*v);
+            }
+            for c in 0..c_out {
+                for bi in 0..self.b {
+                    let sc = scale[c];
+                    let sh = shift[c] + shift_b.map_or(0.0, |t| t[(self.b0 + bi) * c_out + c]);
+                    for v in self.acc[c * nn + bi * l_out..][..l_out].iter_mut() {
+                        *v = *v * sc + sh;
+                    }
+                }
+            }
+        }
+        // The sums were [C_out, (bi, o)]; the output is [bi, C_out, o]. Appending (rather than
+        // writing into a zeroed buffer) spares a memset of every activation.
         for bi in 0..self.b {
-            for c in 0..self.conv.c_out {
-                let src = &self.acc[c * nn + bi * self.l_out..][..self.l_out];
-                self.conv
-                    .finish_row(self.out, src, c, self.b0 + bi, self.epi);
+            for c in 0..c_out {
+                self.out
+                    .extend_from_slice(&self.acc[c * nn + bi * l_out..][..l_out]);
             }
         }
     }
@@ -475,6 +489,16 @@ fn gemm_serial(dst: &mut [f32], lhs: &[f32], rhs: &[f32], m: usize, k: usize, n:
     }
 }
 
+/// Largest absolute difference of two equally long slices (tests).
+#[cfg(test)]
+pub(crate) fn max_abs_diff(a: &[f32], b: &[f32]) -> f32 {
+    assert_eq!(a.len(), b.len(), "compared slices differ in length");
+    a.iter()
+        .zip(b)
+        .map(|(x, y)| (x - y).abs())
+        .fold(0.0, f32::max)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -490,12 +514,12 @@ mod tests {
         (0..n).map(|_| rng.normal() as f32 * scale).collect()
     }
 
-    fn max_diff(a: &[f32], b: &[f32]) -> f32 {
-        assert_eq!(a.len(), b.len());
-        a.iter()
-            .zip(b)
-            .map(|(x, y)| (x - y).abs())
-            .fold(0.0, f32::max)
+    fn param<const D: usize>(data: &[f32], shape: [usize; D]) -> Param<Tensor<D>> {
+        let device = Backend::Flex.device();
+        Param::from_tensor(Tensor::from_data(
+            TensorData::new(data.to_vec(), shape),
+            &device,
+        ))
     }
 
     #[test]
@@ -542,7 +566,7 @@ mod tests {
         let device = Backend::Flex.device();
         let mut rng = Rng::new(3);
         // (c_in, c_out, k, stride, pad, l, b): the UNet's shapes in miniature, a 1×1 head, and
-        // one large enough to take the multi-threaded path.
+        // one large enough for the batch-parallel path (with more than one rayon thread).
         for (c_in, c_out, k, stride, pad, l, b) in [
             (7, 5, 5, 1, 2, 11, 1),
             (7, 5, 5, 2, 2, 11, 3),
@@ -554,14 +578,8 @@ mod tests {
             let bias = random(&mut rng, c_out, 0.3);
             let x = random(&mut rng, b * c_in * l, 1.0);
             let conv = Conv1d {
-                weight: Param::from_tensor(Tensor::from_data(
-                    TensorData::new(w.clone(), [c_out, c_in, k]),
-                    &device,
-                )),
-                bias: Some(Param::from_tensor(Tensor::from_data(
-                    TensorData::new(bias.clone(), [c_out]),
-                    &device,
-                ))),
+                weight: param(&w, [c_out, c_in, k]),
+                bias: Some(param(&bias, [c_out])),
                 stride,
                 kernel_size: k,
                 dilation: 1,
@@ -582,7 +600,7 @@ mod tests {
             assert_eq!(want.shape, vec![b, c_out, packed.out_len(l)]);
             let got = packed.forward(&x, b, l, Epilogue::Bias);
             assert!(
-                max_diff(&got, &want.data) < 1e-4,
+                max_abs_diff(&got, &want.data) < 1e-4,
                 "conv {c_in}->{c_out} k{k} s{stride}"
             );
 
@@ -610,7 +628,7 @@ mod tests {
                     }
                 }
             }
-            assert!(max_diff(&fused, &expected) < 1e-5);
+            assert!(max_abs_diff(&fused, &expected) < 1e-5);
         }
     }
 
@@ -623,19 +641,15 @@ mod tests {
             (6, 4, 4, 2, 1, 7, 3),
             (5, 3, 3, 1, 0, 4, 2),
             (96, 96, 4, 2, 1, 25, 1),
+            // Large enough for the batch-parallel path (with more than one rayon thread).
+            (96, 96, 4, 2, 1, 25, 2),
         ] {
             let w = random(&mut rng, c_in * c_out * k, 0.3);
             let bias = random(&mut rng, c_out, 0.3);
             let x = random(&mut rng, b * c_in * l, 1.0);
             let conv = ConvTranspose1d {
-                weight: Param::from_tensor(Tensor::from_data(
-                    TensorData::new(w.clone(), [c_in, c_out, k]),
-                    &device,
-                )),
-                bias: Some(Param::from_tensor(Tensor::from_data(
-                    TensorData::new(bias.clone(), [c_out]),
-                    &device,
-                ))),
+                weight: param(&w, [c_in, c_out, k]),
+                bias: Some(param(&bias, [c_out])),
                 stride,
                 kernel_size: k,
                 dilation: 1,
@@ -651,7 +665,7 @@ mod tests {
             assert_eq!(want.shape, vec![b, c_out, packed.out_len(l)]);
             let got = packed.forward(&x, b, l);
             assert!(
-                max_diff(&got, &want.data) < 1e-4,
+                max_abs_diff(&got, &want.data) < 1e-4,
                 "convT {c_in}->{c_out} b{b}"
             );
         }

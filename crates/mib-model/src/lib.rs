@@ -14,9 +14,18 @@
 //! split in [`lstm::Lstm::split_gates`]. Everything else (Conv1d, ConvTranspose1d, BatchNorm) has
 //! the same layout in both.
 //!
-//! # Backends
+//! # Backends and kernels
 //! [`Backend::Flex`] (default) and [`Backend::Ndarray`] are chosen at run time; burn 0.22 carries
 //! the backend in the [`burn::tensor::Device`], so the networks are written once.
+//!
+//! The networks' layers run on one of two implementations, [`Kernels`]: burn's own tensor ops
+//! layer by layer as the module tree describes them ([`Kernels::Burn`], the reference), or mib's
+//! CPU kernels ([`Kernels::Mib`], the default; [`kernels`]): every convolution one im2col copy
+//! and one GEMM on weights packed at load time, with bias, Mish, BatchNorm and the block's time
+//! term fused into one pass over its output; the time conditioning cached per diffusion step;
+//! the LSTM's recurrence on the host at the CPU's SIMD width. Both are held to the same golden
+//! tolerances against PyTorch; on the default model mib's kernels make a DDIM-50 fill about 3×
+//! faster than burn's ops and faster than PyTorch on the same CPU (`BENCHMARKS.md`).
 //!
 //! # Example
 //! Fill a 15-frame gap of a motion with a model bundle (file I/O is the caller's: the API takes

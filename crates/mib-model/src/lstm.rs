@@ -580,10 +580,7 @@ mod tests {
             let model = cfg.load(&mut w, "lstm.").expect("synthetic weights fit");
             w.finish(|_| false).expect("all tensors used");
             let input = Tensor::<3>::from_data(
-                TensorData::new(
-                    x.iter().map(|v| *v as f32).collect::<Vec<_>>(),
-                    [b, l, d],
-                ),
+                TensorData::new(x.iter().map(|v| *v as f32).collect::<Vec<_>>(), [b, l, d]),
                 &device,
             );
             let got = to_host(model.temporal_processing.forward(input.clone())).expect("read back");
@@ -646,12 +643,7 @@ mod tests {
         assert_eq!(out.shape, vec![2, 6, 7]);
         // mib's host recurrence equals burn's ops (multi-layer, batch 2).
         let burn = to_host(model.forward_kernels(input, Kernels::Burn)).expect("f32");
-        let d = out
-            .data
-            .iter()
-            .zip(&burn.data)
-            .map(|(a, b)| (a - b).abs())
-            .fold(0.0, f32::max);
+        let d = kernels::max_abs_diff(&out.data, &burn.data);
         assert!(d < 1e-5, "mib vs burn kernels {d}");
     }
 }

@@ -1225,24 +1225,14 @@ mod tests {
                 // Twice through the step cache: the second call reads the cached terms.
                 for _ in 0..2 {
                     let cached = to_host(net.forward(x.clone(), &t)).expect("f32");
-                    let d = cached
-                        .data
-                        .iter()
-                        .zip(&fused.data)
-                        .map(|(a, b)| (a - b).abs())
-                        .fold(0.0, f32::max);
+                    let d = crate::kernels::max_abs_diff(&cached.data, &fused.data);
                     assert!(d < 1e-5, "{backend}: cached vs uncached {d}");
                 }
-                let d = burn
-                    .data
-                    .iter()
-                    .zip(&fused.data)
-                    .map(|(a, b)| (a - b).abs())
-                    .fold(0.0, f32::max);
+                let d = crate::kernels::max_abs_diff(&burn.data, &fused.data);
                 assert!(d < 1e-4, "{backend} {variant:?}: mib vs burn kernels {d}");
                 assert!(
-                    d > 0.0 || burn.data.iter().all(|v| *v == 0.0),
-                    "a real comparison"
+                    burn.data.iter().any(|v| v.abs() > 1e-2),
+                    "a non-trivial output"
                 );
             }
         }

@@ -215,13 +215,15 @@ pub fn run(args: EvalArgs) -> Result<()> {
             args.seed,
             None,
             &args.backend,
+            &args.kernels,
             &m,
         )?;
         let (sampler, steps) = crate::model::sampler_name(&opts, &m);
         eprintln!(
-            "model {name}: {sampler} {steps} steps, seed {}, backend {}",
+            "model {name}: {sampler} {steps} steps, seed {}, backend {} ({} kernels)",
             args.seed,
-            opts.backend.name()
+            opts.backend.name(),
+            opts.kernels.name()
         );
         Some((m, opts))
     } else {

@@ -165,6 +165,7 @@ pub fn run(args: FillArgs) -> Result<()> {
         args.seed,
         args.root.as_deref(),
         &args.backend,
+        &args.kernels,
         &model,
     )?;
     let (sampler, steps) = model::sampler_name(&opts, &model);
@@ -230,6 +231,7 @@ pub fn run(args: FillArgs) -> Result<()> {
             "model": model_name,
             "sampler": sampler, "steps": steps, "seed": args.seed, "root": root,
             "backend": opts.backend.name(),
+            "kernels": opts.kernels.name(),
             "fill_seconds": fill_seconds,
             "seconds": seconds,
         });
@@ -248,9 +250,10 @@ pub fn run(args: FillArgs) -> Result<()> {
         gap_list.join(", ")
     );
     println!(
-        "  model:     {model_name} · sampler {sampler}, {steps} steps · seed {} · root {root} · backend {}",
+        "  model:     {model_name} · sampler {sampler}, {steps} steps · seed {} · root {root} · backend {} ({} kernels)",
         args.seed,
-        opts.backend.name()
+        opts.backend.name(),
+        opts.kernels.name()
     );
     println!("  time:      {fill_seconds:.2} s sampling, {seconds:.2} s in all");
     println!(
