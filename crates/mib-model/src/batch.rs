@@ -52,36 +52,27 @@ impl Inbetweener {
             for &i in &batch {
                 self.check_input(&motions[i], &knowns[i], opts)?;
             }
-            let mut loaded = self.loaded.lock().map_err(|_| {
-                Error::Fill("a previous fill panicked; the model is unusable".into())
-            })?;
-            if !loaded.iter().any(|(b, _)| *b == opts.backend) {
-                let bundle = Bundle::from_bytes(&self.bytes, &opts.backend.device())?;
-                loaded.push((opts.backend, bundle));
-            }
-            let bundle = loaded
-                .iter()
-                .find(|(b, _)| *b == opts.backend)
-                .map(|(_, b)| b)
-                .ok_or_else(|| Error::Fill("backend failed to load".into()))?;
-            let sampler = opts.sampler.build(&bundle.schedule)?;
-            let mut noise = Noise::seeded(opts.seed);
-            for chunk in batch.chunks(opts.max_batch) {
-                let windows = self.fill_chunk(
-                    bundle,
-                    sampler.as_ref(),
-                    motions,
-                    knowns,
-                    chunk,
-                    opts,
-                    &mut noise,
-                )?;
-                for (&i, w) in chunk.iter().zip(windows) {
-                    out[i] = Some(w);
-                    done += 1;
+            self.with_bundle(opts.backend, |bundle| {
+                let sampler = opts.sampler.build(&bundle.schedule)?;
+                let mut noise = Noise::seeded(opts.seed);
+                for chunk in batch.chunks(opts.max_batch) {
+                    let windows = self.fill_chunk(
+                        bundle,
+                        sampler.as_ref(),
+                        motions,
+                        knowns,
+                        chunk,
+                        opts,
+                        &mut noise,
+                    )?;
+                    for (&i, w) in chunk.iter().zip(windows) {
+                        out[i] = Some(w);
+                        done += 1;
+                    }
+                    progress(done);
                 }
-                progress(done);
-            }
+                Ok(())
+            })?;
         }
         out.into_iter()
             .map(|m| m.ok_or_else(|| Error::Fill("a motion was not filled".into())))

@@ -246,20 +246,30 @@ impl Inbetweener {
         if known.generated_count() == 0 {
             return Ok(motion.clone());
         }
+        self.with_bundle(opts.backend, |bundle| {
+            self.fill_on(bundle, motion, known, opts, progress)
+        })
+    }
+
+    /// Runs `f` on the bundle loaded on `backend` (loading it on first use), holding the lock
+    /// for the duration: calls on the same backend run one at a time.
+    pub(crate) fn with_bundle<R>(
+        &self,
+        backend: Backend,
+        f: impl FnOnce(&Bundle) -> Result<R>,
+    ) -> Result<R> {
         let mut loaded = self
             .loaded
             .lock()
             .map_err(|_| Error::Fill("a previous fill panicked; the model is unusable".into()))?;
-        if !loaded.iter().any(|(b, _)| *b == opts.backend) {
-            let bundle = Bundle::from_bytes(&self.bytes, &opts.backend.device())?;
-            loaded.push((opts.backend, bundle));
-        }
-        let bundle = loaded
-            .iter()
-            .find(|(b, _)| *b == opts.backend)
-            .map(|(_, b)| b)
-            .ok_or_else(|| Error::Fill("backend failed to load".into()))?;
-        self.fill_on(bundle, motion, known, opts, progress)
+        let i = match loaded.iter().position(|(b, _)| *b == backend) {
+            Some(i) => i,
+            None => {
+                loaded.push((backend, Bundle::from_bytes(&self.bytes, &backend.device())?));
+                loaded.len() - 1
+            }
+        };
+        f(&loaded[i].1)
     }
 
     pub(crate) fn check_input(
