@@ -35,8 +35,9 @@ use mib_core::{Channel, KnownFrames, Motion, Skeleton, baseline};
 use crate::backend::Backend;
 use crate::bundle::{Bundle, BundleMeta};
 use crate::error::{Error, Result};
+use crate::kernels::Kernels;
 use crate::sampler::{self, Noise, SamplerKind};
-use crate::unet::{Kernels, UnetVariant, assemble_input};
+use crate::unet::{UnetVariant, assemble_input};
 use crate::weights::to_host;
 
 /// Where the trajectory joint's translation on generated frames comes from.

@@ -1,5 +1,5 @@
-//! mib's CPU kernels for the UNet's hot path, on plain `f32` slices in burn's `[B, C, L]`
-//! row-major layout.
+//! mib's CPU kernels for the networks' hot path, on plain `f32` slices in burn's `[B, C, L]`
+//! row-major layout, and [`Kernels`], the choice between them and burn's own ops.
 //!
 //! burn-flex 0.22 runs a 1-D convolution as a 3-D one (im2col tiles plus a channels-last
 //! transpose per call); at the UNet's shapes (C 96–1024, L 13–50, batch 1) that costs several
@@ -13,12 +13,66 @@
 //! A batch of several windows is split over rayon's current pool (the pool burn-flex uses;
 //! `RAYON_NUM_THREADS` sets its size); each part is a single-threaded GEMM.
 //!
+//! The LSTM's recurrence (`lstm.rs`) and the elementwise passes here run through macerator's
+//! run-time SIMD dispatch (`vectorized`), so plain loops compile to the CPU's widest vectors.
+//!
 //! Numerically these kernels differ from burn's and PyTorch's only by summation order and by
-//! [`mish`]'s exponential (≤ 2 ulp); the golden tests hold them to the same tolerances as burn's
+//! [`exp`]'s polynomial (≤ 2 ulp); the golden tests hold them to the same tolerances as burn's
 //! own ops (`tests/golden.rs`).
+
+use std::fmt;
+use std::str::FromStr;
 
 use macerator::{AutoArch, Simd, WithSimd};
 use rayon::prelude::*;
+
+/// Which implementation runs the networks' layers (UNet and LSTM). Both compute the same
+/// networks; they differ by summation order only (within the golden tolerances, `tests/golden.rs`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Default)]
+#[non_exhaustive]
+pub enum Kernels {
+    /// mib's CPU kernels (this module): each convolution is one GEMM with the bias,
+    /// Mish, BatchNorm and time term fused into one pass over its output, on weights packed at
+    /// load time. The default; several times faster than `Burn` on the CPU backends.
+    #[default]
+    Mib,
+    /// burn's own tensor operations (`Conv1d`, `mish`, …), layer by layer as the module tree
+    /// describes them: the reference the fused path is tested against.
+    Burn,
+}
+
+impl Kernels {
+    /// Every implementation, in a stable order.
+    pub const ALL: [Kernels; 2] = [Kernels::Mib, Kernels::Burn];
+
+    /// The lowercase name used on command lines (`mib`, `burn`).
+    pub fn name(self) -> &'static str {
+        match self {
+            Kernels::Mib => "mib",
+            Kernels::Burn => "burn",
+        }
+    }
+}
+
+impl fmt::Display for Kernels {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
+impl FromStr for Kernels {
+    type Err = String;
+
+    fn from_str(s: &str) -> Result<Self, Self::Err> {
+        match s.to_ascii_lowercase().as_str() {
+            "mib" => Ok(Kernels::Mib),
+            "burn" => Ok(Kernels::Burn),
+            other => Err(format!(
+                "unknown kernels {other:?} (expected \"mib\" or \"burn\")"
+            )),
+        }
+    }
+}
 
 /// Batched convolutions of at least this many multiply-adds are split across rayon's threads.
 const PARALLEL_MACS: usize = 1 << 20;

@@ -86,10 +86,11 @@ pub use backend::Backend;
 pub use bundle::{Bundle, BundleMeta};
 pub use error::{Error, Result};
 pub use inbetweener::{FillOptions, Inbetweener, Progress, RootSource};
+pub use kernels::Kernels;
 pub use lstm::{LstmConfig, PositionLstm};
 pub use sampler::{Ddim, Ddpm, Noise, Sampler, SamplerKind};
 pub use schedule::{Schedule, ScheduleConfig};
-pub use unet::{Kernels, Prediction, SimpleUnet, UnetConfig, UnetVariant};
+pub use unet::{Prediction, SimpleUnet, UnetConfig, UnetVariant};
 
 /// burn, re-exported so that users name the same `Tensor` and `Device` types.
 pub use burn;

@@ -23,8 +23,7 @@ use std::sync::Arc;
 use burn::tensor::{Device, Tensor, TensorData};
 
 use crate::error::{Error, Result};
-use crate::kernels::{self, matmul};
-use crate::unet::Kernels;
+use crate::kernels::{self, Kernels, matmul};
 use crate::weights::{Weights, to_host};
 use macerator::{Simd, WithSimd};
 

@@ -13,14 +13,13 @@ use burn::nn::{Linear, PaddingConfig1d};
 use burn::tensor::activation::mish;
 use std::collections::HashMap;
 use std::fmt;
-use std::str::FromStr;
 use std::sync::{Arc, Mutex};
 
 use burn::tensor::{Device, Tensor, TensorData};
 use serde::{Deserialize, Serialize};
 
 use crate::error::{Error, Result};
-use crate::kernels::{Conv1dPacked, ConvTranspose1dPacked, Epilogue};
+use crate::kernels::{Conv1dPacked, ConvTranspose1dPacked, Epilogue, Kernels};
 use crate::time_embedding::TimeEmbedding;
 use crate::weights::{Weights, to_host};
 
@@ -74,54 +73,6 @@ impl Prediction {
             Prediction::X0 => x
                 .sub(out.mul_scalar(alpha_bar.sqrt() as f32))
                 .div_scalar((1.0 - alpha_bar).sqrt() as f32),
-        }
-    }
-}
-
-/// Which implementation runs the UNet's layers. Both compute the same network; they differ by
-/// summation order only (within the golden tolerances, `tests/golden.rs`).
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Default)]
-#[non_exhaustive]
-pub enum Kernels {
-    /// mib's CPU kernels ([`crate::kernels`]): each convolution is one GEMM with the bias,
-    /// Mish, BatchNorm and time term fused into one pass over its output, on weights packed at
-    /// load time. The default; several times faster than `Burn` on the CPU backends.
-    #[default]
-    Mib,
-    /// burn's own tensor operations (`Conv1d`, `mish`, …), layer by layer as the module tree
-    /// describes them: the reference the fused path is tested against.
-    Burn,
-}
-
-impl Kernels {
-    /// Every implementation, in a stable order.
-    pub const ALL: [Kernels; 2] = [Kernels::Mib, Kernels::Burn];
-
-    /// The lowercase name used on command lines (`mib`, `burn`).
-    pub fn name(self) -> &'static str {
-        match self {
-            Kernels::Mib => "mib",
-            Kernels::Burn => "burn",
-        }
-    }
-}
-
-impl fmt::Display for Kernels {
-    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        f.write_str(self.name())
-    }
-}
-
-impl FromStr for Kernels {
-    type Err = String;
-
-    fn from_str(s: &str) -> Result<Self, Self::Err> {
-        match s.to_ascii_lowercase().as_str() {
-            "mib" => Ok(Kernels::Mib),
-            "burn" => Ok(Kernels::Burn),
-            other => Err(format!(
-                "unknown kernels {other:?} (expected \"mib\" or \"burn\")"
-            )),
         }
     }
 }
