@@ -2,9 +2,12 @@
 //! canonicalisation options, progress bars.
 
 use anyhow::{Context, Result, bail};
-use indicatif::{ProgressBar, ProgressStyle};
+use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle, TermLike};
 use mib_core::{BvhClip, Canonical, Skeleton};
+use std::io::IsTerminal;
 use std::path::{Path, PathBuf};
+use std::sync::Mutex;
+use std::time::{Duration, Instant};
 
 /// All BVH files named or found (recursively, sorted) under the inputs.
 pub fn collect_bvh(inputs: &[PathBuf]) -> Result<Vec<PathBuf>> {
@@ -48,8 +51,85 @@ pub fn progress(len: usize, what: &str) -> ProgressBar {
     {
         pb.set_style(style.progress_chars("=> "));
     }
+    if !std::io::stderr().is_terminal() {
+        // A log file or CI: plain lines now and then instead of nothing.
+        pb.set_draw_target(ProgressDrawTarget::term_like_with_hz(
+            Box::new(LogLines::new()),
+            1,
+        ));
+    }
     pb.set_message(what.to_string());
     pb
+}
+
+/// A progress "terminal" for a stderr that is not one: after the first 5 s, the bar's line at
+/// most every 15 s, as plain text (no cursor movement).
+#[derive(Debug)]
+struct LogLines {
+    start: Instant,
+    last: Mutex<Option<Instant>>,
+}
+
+impl LogLines {
+    const QUIET_START: Duration = Duration::from_secs(5);
+    const INTERVAL: Duration = Duration::from_secs(15);
+
+    fn new() -> Self {
+        Self {
+            start: Instant::now(),
+            last: Mutex::new(None),
+        }
+    }
+}
+
+impl TermLike for LogLines {
+    fn width(&self) -> u16 {
+        100
+    }
+
+    fn move_cursor_up(&self, _n: usize) -> std::io::Result<()> {
+        Ok(())
+    }
+
+    fn move_cursor_down(&self, _n: usize) -> std::io::Result<()> {
+        Ok(())
+    }
+
+    fn move_cursor_right(&self, _n: usize) -> std::io::Result<()> {
+        Ok(())
+    }
+
+    fn move_cursor_left(&self, _n: usize) -> std::io::Result<()> {
+        Ok(())
+    }
+
+    fn write_line(&self, s: &str) -> std::io::Result<()> {
+        self.write_str(s)
+    }
+
+    fn write_str(&self, s: &str) -> std::io::Result<()> {
+        let now = Instant::now();
+        if s.trim().is_empty() || now.duration_since(self.start) < Self::QUIET_START {
+            return Ok(());
+        }
+        let Ok(mut last) = self.last.lock() else {
+            return Ok(());
+        };
+        if last.is_some_and(|t| now.duration_since(t) < Self::INTERVAL) {
+            return Ok(());
+        }
+        *last = Some(now);
+        eprintln!("{}", s.trim());
+        Ok(())
+    }
+
+    fn clear_line(&self) -> std::io::Result<()> {
+        Ok(())
+    }
+
+    fn flush(&self) -> std::io::Result<()> {
+        Ok(())
+    }
 }
 
 /// Loads every file, with a progress bar; the first failure aborts.
