@@ -336,6 +336,15 @@ impl WithSimd for FinishRows<'_> {
     }
 }
 
+/// A tensor's elements as f32 on the host, row-major: the kernels' input. Zero-copy on flex
+/// when `t` is contiguous and not shared; other dtypes are converted.
+pub(crate) fn host_f32<const D: usize>(t: burn::tensor::Tensor<D>) -> Vec<f32> {
+    match t.into_data().convert::<f32>().try_into_vec::<f32>() {
+        Ok(v) => v,
+        Err(e) => unreachable!("converted to f32: {e:?}"),
+    }
+}
+
 /// Runs `op` compiled for the best instruction set of this CPU (AVX-512, AVX2 + FMA, …:
 /// macerator's run-time dispatch, the one burn-flex uses), so that the plain loops inside it
 /// vectorise to that width. `op`'s `with_simd` must be `#[inline(always)]`, and so must what it

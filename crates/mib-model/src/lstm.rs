@@ -451,11 +451,7 @@ impl PackedLstm {
             at(Gate::Cell),
             at(Gate::Output),
         );
-        let data = input.into_data().convert::<f32>();
-        let mut x: Vec<f32> = match data.as_slice::<f32>() {
-            Ok(s) => s.to_vec(),
-            Err(e) => unreachable!("converted to f32: {e:?}"),
-        };
+        let mut x = kernels::host_f32(input);
         let mut pre = vec![0f32; b * l * g4];
         for layer in &self.layers {
             // Input projections of every step: [B·L, in] × [in, 4H] + bias.

@@ -19,7 +19,7 @@ use burn::tensor::{Device, Tensor, TensorData};
 use serde::{Deserialize, Serialize};
 
 use crate::error::{Error, Result};
-use crate::kernels::{Conv1dPacked, ConvTranspose1dPacked, Epilogue, Kernels};
+use crate::kernels::{Conv1dPacked, ConvTranspose1dPacked, Epilogue, Kernels, host_f32};
 use crate::time_embedding::TimeEmbedding;
 use crate::weights::{Weights, to_host};
 
@@ -890,10 +890,7 @@ impl PackedUnet {
             .chain(&cond.ups)
             .map(|t| {
                 let [tb, tc, _] = t.dims();
-                let v = match t.clone().into_data().convert::<f32>().try_into_vec::<f32>() {
-                    Ok(v) => v,
-                    Err(e) => unreachable!("converted to f32: {e:?}"),
-                };
+                let v = host_f32(t.clone());
                 if tb == b { v } else { v.repeat(b) }
                     .into_iter()
                     .take(b * tc)
@@ -936,11 +933,7 @@ impl PackedUnet {
     fn run(&self, x: Tensor<3>, time: &[Vec<f32>], mut trace: Option<&mut UnetTrace>) -> Tensor<3> {
         let device = x.device();
         let [b, _, l] = x.dims();
-        let data = x.into_data().convert::<f32>();
-        let input = match data.as_slice::<f32>() {
-            Ok(s) => s,
-            Err(e) => unreachable!("converted to f32: {e:?}"),
-        };
+        let input = &host_f32(x);
         let (time_downs, time_ups) = time.split_at(self.downs.len());
         let mut h = Act {
             data: self.conv0.forward(input, b, l, Epilogue::Bias),
