@@ -82,13 +82,16 @@ fn fill_without_arguments_runs_the_demo() {
 fn fill_two_gaps_writes_mask_and_keeps_known_frames() {
     let dir = tempfile::tempdir().expect("tempdir");
     std::fs::copy(sample(), dir.path().join("in.bvh")).expect("copy");
-    let out = run_in(
-        dir.path(),
-        &[
-            "fill", "in.bvh", "-o", "out.bvh", "--gap", "10..19", "--gap", "60..64", "--steps",
-            "10", "--seed", "7", "--json",
-        ],
-    );
+    // One invocation, written to `output`, with `extra` arguments after the common ones.
+    let two_gaps = |output: &str, extra: &[&str]| {
+        let mut args = vec![
+            "fill", "in.bvh", "-o", output, "--gap", "10..19", "--gap", "60..64", "--steps", "10",
+            "--seed", "7",
+        ];
+        args.extend_from_slice(extra);
+        run_in(dir.path(), &args)
+    };
+    let out = two_gaps("out.bvh", &["--json"]);
     assert!(
         out.status.success(),
         "{}",
@@ -105,23 +108,7 @@ fn fill_two_gaps_writes_mask_and_keeps_known_frames() {
     let input = BvhClip::load(&dir.path().join("in.bvh")).expect("input");
     check_output(&input, &dir.path().join("out.bvh"), &generated);
     // The same seed gives the same file.
-    let again = run_in(
-        dir.path(),
-        &[
-            "fill",
-            "in.bvh",
-            "-o",
-            "again.bvh",
-            "--gap",
-            "10..19",
-            "--gap",
-            "60..64",
-            "--steps",
-            "10",
-            "--seed",
-            "7",
-        ],
-    );
+    let again = two_gaps("again.bvh", &[]);
     assert!(again.status.success());
     assert_eq!(
         std::fs::read(dir.path().join("out.bvh")).expect("a"),
@@ -129,25 +116,7 @@ fn fill_two_gaps_writes_mask_and_keeps_known_frames() {
     );
     // burn's own ops instead of mib's kernels: the same motion up to float rounding.
     assert_eq!(summary["kernels"], "mib");
-    let burn = run_in(
-        dir.path(),
-        &[
-            "fill",
-            "in.bvh",
-            "-o",
-            "burn.bvh",
-            "--gap",
-            "10..19",
-            "--gap",
-            "60..64",
-            "--steps",
-            "10",
-            "--seed",
-            "7",
-            "--kernels",
-            "burn",
-        ],
-    );
+    let burn = two_gaps("burn.bvh", &["--kernels", "burn"]);
     assert!(
         burn.status.success(),
         "{}",
