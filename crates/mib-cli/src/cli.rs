@@ -1,6 +1,8 @@
 //! Command-line definitions (clap); no logic lives here.
 
 use clap::{Args, Parser, Subcommand};
+use mib_core::ProtocolKind;
+use mib_model::{Backend, FillOptions, Kernels, Method, RootSource, SamplerKind};
 use std::path::PathBuf;
 
 /// mib fills the missing frames between an animator's keyframes with a diffusion model.
@@ -28,9 +30,10 @@ pub enum Command {
 /// `mib fill`.
 #[derive(Debug, Args)]
 #[command(
-    after_help = "Frame numbers are 0-based. A gap A..B generates frames A to B, both included; \
-it must keep the clip's first and last frames and fit the model's longest gap. Without INPUT, mib fills \
-a 15-frame gap in the middle of the bundled sample clip (Bandai-Namco-2, CC BY-NC 4.0)."
+    after_help = "Frame numbers are 0-based, and a range A..B means frames A to B, both included \
+(the same in every mib file and message). A gap must keep the clip's first and last frames and fit \
+the model's longest gap (--any-gap lifts both rules). Without INPUT, mib fills a 15-frame gap in the \
+middle of the bundled sample clip (Bandai-Namco-2, CC BY-NC 4.0)."
 )]
 pub struct FillArgs {
     /// The BVH clip to fill [default: the bundled sample clip].
@@ -45,28 +48,9 @@ pub struct FillArgs {
     /// Keep only these frames and generate the rest: comma-separated frames or A..B ranges.
     #[arg(long, value_name = "LIST")]
     pub keyframes: Option<String>,
-    /// Model bundle (.mib.safetensors) [default: the embedded default model].
-    #[arg(long, value_name = "BUNDLE")]
-    pub model: Option<PathBuf>,
-    /// Sampler: ddim (deterministic, fast) or ddpm (the report's 1000-step sampler).
-    #[arg(long, default_value = "ddim", value_parser = ["ddim", "ddpm"])]
-    pub sampler: String,
-    /// DDIM steps (network evaluations); DDPM always runs every step of the schedule.
-    #[arg(long, default_value_t = 50)]
-    pub steps: usize,
-    /// Seed of the sampler's noise; the same seed gives the same output.
-    #[arg(long, default_value_t = 0)]
-    pub seed: u64,
-    /// Source of the root trajectory on generated frames: lstm (the model's) or interp.
-    #[arg(long, value_parser = ["lstm", "interp"])]
-    pub root: Option<String>,
-    /// burn CPU backend.
-    #[arg(long, default_value = "flex", value_parser = ["flex", "ndarray"])]
-    pub backend: String,
-    /// Implementation of the networks' layers: mib (fused CPU kernels, fast) or burn (burn's
-    /// own tensor ops, the reference). Same results within float rounding.
-    #[arg(long, default_value = "mib", value_parser = ["mib", "burn"])]
-    pub kernels: String,
+    /// How the model runs.
+    #[command(flatten)]
+    pub model: ModelArgs,
     /// Print a machine-readable JSON summary on stdout instead of text.
     #[arg(long)]
     pub json: bool,
@@ -122,14 +106,14 @@ pub struct EvalArgs {
     #[arg(required = true, value_name = "DIR_OR_FILES")]
     pub inputs: Vec<PathBuf>,
     /// Evaluation protocol: seed (50/20, centred gaps) or lafan1 (65/40, 10 context frames).
-    #[arg(long, default_value = "seed")]
-    pub protocol: String,
+    #[arg(long, default_value_t = ProtocolKind::Seed)]
+    pub protocol: ProtocolKind,
     /// Gap (transition) lengths, comma-separated [default: 5,10,15 for seed; 5,15,30,45 for lafan1].
     #[arg(long, value_delimiter = ',')]
     pub gaps: Option<Vec<usize>>,
     /// Methods, comma-separated: interp, zerovel, model (the model runs with --sampler/--steps).
     #[arg(long, value_delimiter = ',', default_value = "interp,zerovel")]
-    pub methods: Vec<String>,
+    pub methods: Vec<Method>,
     /// L2P statistics: an export .safetensors, a model bundle, or a JSON {"pos_mean", "pos_std"}
     /// [default: the model bundle's, from its training split].
     #[arg(long, value_name = "FILE", conflicts_with = "stats_from")]
@@ -137,24 +121,9 @@ pub struct EvalArgs {
     /// Compute L2P statistics from these training clips (50-frame windows every 20 frames).
     #[arg(long, value_name = "DIR")]
     pub stats_from: Option<PathBuf>,
-    /// Model bundle for the "model" method [default: the embedded default model].
-    #[arg(long, value_name = "BUNDLE")]
-    pub model: Option<PathBuf>,
-    /// Sampler of the "model" method: ddim or ddpm.
-    #[arg(long, default_value = "ddim", value_parser = ["ddim", "ddpm"])]
-    pub sampler: String,
-    /// DDIM steps of the "model" method.
-    #[arg(long, default_value_t = 50)]
-    pub steps: usize,
-    /// Seed of the "model" method.
-    #[arg(long, default_value_t = 0)]
-    pub seed: u64,
-    /// burn CPU backend of the "model" method.
-    #[arg(long, default_value = "flex", value_parser = ["flex", "ndarray"])]
-    pub backend: String,
-    /// Layer implementation of the "model" method: mib (fused CPU kernels) or burn (burn's ops).
-    #[arg(long, default_value = "mib", value_parser = ["mib", "burn"])]
-    pub kernels: String,
+    /// How the "model" method runs.
+    #[command(flatten)]
+    pub model: ModelArgs,
     /// Evaluate only every K-th window (a spread-out subset for slow methods such as DDPM).
     #[arg(long, value_name = "K", default_value_t = 1)]
     pub every: usize,
@@ -170,6 +139,39 @@ pub struct EvalArgs {
     /// Local forward axis of the trajectory joint, "x,y,z" [default: +Y for joint 0, else +Z].
     #[arg(long, value_name = "X,Y,Z", value_parser = parse_vec3)]
     pub forward_axis: Option<[f64; 3]>,
+}
+
+/// The model options of `fill` and `eval`. Defaults are the library's ([`FillOptions`]).
+#[derive(Debug, Args)]
+pub struct ModelArgs {
+    /// Model bundle (.mib.safetensors) [default: the embedded default model].
+    #[arg(long, value_name = "BUNDLE")]
+    pub model: Option<PathBuf>,
+    /// Sampler: ddim (deterministic, fast; ddimN for N steps) or ddpm (the report's sampler, every
+    /// step of the schedule).
+    #[arg(long, value_name = "SAMPLER", default_value_t = FillOptions::default().sampler)]
+    pub sampler: SamplerKind,
+    /// DDIM steps (network evaluations), instead of the sampler's; DDPM always runs every step.
+    #[arg(long, value_name = "N")]
+    pub steps: Option<usize>,
+    /// Seed of the sampler's noise; the same seed gives the same output.
+    #[arg(long, default_value_t = FillOptions::default().seed)]
+    pub seed: u64,
+    /// Source of the root trajectory on generated frames: lstm (the model's), interp, or auto
+    /// (lstm when the model has one).
+    #[arg(long, default_value_t = FillOptions::default().root)]
+    pub root: RootSource,
+    /// burn CPU backend: flex or ndarray.
+    #[arg(long, default_value_t = FillOptions::default().backend)]
+    pub backend: Backend,
+    /// Implementation of the networks' layers: mib (fused CPU kernels, fast) or burn (burn's own
+    /// tensor ops, the reference). Same results within float rounding.
+    #[arg(long, default_value_t = FillOptions::default().kernels)]
+    pub kernels: Kernels,
+    /// Accept gaps the model was not trained for: longer than its longest gap (generated in
+    /// overlapping pieces) or touching the clip's first or last frame (extrapolated).
+    #[arg(long)]
+    pub any_gap: bool,
 }
 
 fn parse_vec3(s: &str) -> Result<[f64; 3], String> {

@@ -1,5 +1,7 @@
 //! The `mib` binary: parses the command line, runs one subcommand, prints errors as one line and
-//! maps them to exit codes (2: bad input or refused operation).
+//! maps them to exit codes, the same as `mib-view`'s: 0 success; 2 refused input (a bad file or
+//! argument, a gap the model does not accept, an existing output); 1 a failure of the machine
+//! (the tensor backend).
 
 mod cli;
 mod commands;
@@ -20,19 +22,14 @@ fn main() -> ExitCode {
     match result {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
-            // One line: the error chain joined with ": ".
-            let chain: Vec<String> = e.chain().map(|c| c.to_string()).collect();
-            let mut line = String::new();
-            for c in chain {
-                if !line.contains(&c) {
-                    if !line.is_empty() {
-                        line.push_str(": ");
-                    }
-                    line.push_str(&c);
-                }
-            }
-            eprintln!("error: {line}");
-            ExitCode::from(2)
+            // One line: the error and its causes, each printed once.
+            let chain: Vec<String> = e.chain().map(ToString::to_string).collect();
+            eprintln!("error: {}", chain.join(": "));
+            let machine = e.chain().any(|c| {
+                c.downcast_ref::<mib_model::Error>()
+                    .is_some_and(|m| !m.is_bad_input())
+            });
+            ExitCode::from(if machine { 1 } else { 2 })
         }
     }
 }

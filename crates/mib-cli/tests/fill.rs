@@ -66,13 +66,10 @@ fn fill_without_arguments_runs_the_demo() {
         &std::fs::read(dir.path().join("filled.bvh.mask.json")).expect("mask"),
     )
     .expect("json");
-    let generated: Vec<usize> = mask["generated"]
-        .as_array()
-        .expect("array")
-        .iter()
-        .map(|v| v.as_u64().expect("n") as usize)
-        .collect();
-    assert_eq!(generated, (50..65).collect::<Vec<_>>());
+    // Gaps name their first and last frame, both included (docs/FORMATS.md §4).
+    assert_eq!(mask["format_version"], 2);
+    assert_eq!(mask["gaps"], serde_json::json!([{"first": 50, "last": 64}]));
+    let generated: Vec<usize> = (50..65).collect();
     check_output(&input, &dir.path().join("filled.bvh"), &generated);
     // Running again refuses to overwrite.
     assert_refused(&run_in(dir.path(), &["fill"]), "already exists");
@@ -103,7 +100,12 @@ fn fill_two_gaps_writes_mask_and_keeps_known_frames() {
     let mask: serde_json::Value =
         serde_json::from_slice(&std::fs::read(dir.path().join("out.bvh.mask.json")).expect("mask"))
             .expect("json");
-    assert_eq!(mask["gaps"], serde_json::json!([[10, 20], [60, 65]]));
+    assert_eq!(
+        mask["gaps"],
+        serde_json::json!([{"first": 10, "last": 19}, {"first": 60, "last": 64}])
+    );
+    // The summary reads the same gaps the same way as the command line wrote them.
+    assert_eq!(summary["gaps"], mask["gaps"]);
     let generated: Vec<usize> = (10..20).chain(60..65).collect();
     let input = BvhClip::load(&dir.path().join("in.bvh")).expect("input");
     check_output(&input, &dir.path().join("out.bvh"), &generated);
@@ -178,6 +180,19 @@ fn fill_refusals_write_nothing() {
             "at most",
         ),
         (
+            // 31 frames (10 to 40, both included): one more than the default model's limit.
+            vec!["fill", "in.bvh", "-o", "o.bvh", "--gap", "10..40"],
+            "gap 10..40 is 31 frames long",
+        ),
+        (
+            vec!["fill", "in.bvh", "-o", "o.bvh", "--gap", "10:20"],
+            "both ends included",
+        ),
+        (
+            vec!["fill", "in.bvh", "-o", "o.bvh", "--gap", "10..20", "--steps", "2000"],
+            "1 to 1000 steps",
+        ),
+        (
             vec![
                 "fill", "in.bvh", "-o", "o.bvh", "--gap", "10..20", "--gap", "15..25",
             ],
@@ -236,6 +251,24 @@ fn fill_refusals_write_nothing() {
         std::fs::read_to_string(dir.path().join("exists.bvh")).expect("read"),
         "keep me"
     );
+}
+
+#[test]
+fn any_gap_fills_what_the_model_rules_refuse() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    std::fs::copy(sample(), dir.path().join("in.bvh")).expect("copy");
+    let args = ["fill", "in.bvh", "-o", "long.bvh", "--gap", "20..59", "--steps", "2"];
+    assert_refused(&run_in(dir.path(), &args), "40 frames long");
+    let mut any = args.to_vec();
+    any.push("--any-gap");
+    let out = run_in(dir.path(), &any);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let input = BvhClip::load(&dir.path().join("in.bvh")).expect("input");
+    check_output(&input, &dir.path().join("long.bvh"), &(20..60).collect::<Vec<_>>());
 }
 
 #[test]

@@ -40,7 +40,7 @@ fn metrics_windows(c: &mut Criterion) {
         .collect();
     let mut stats = PosStatsBuilder::new(sk.len());
     for w in &windows {
-        stats.add_window(sk, w);
+        stats.add_window(sk, w).expect("matching joints");
     }
     let stats = stats.finish();
     let known = KnownFrames::from_gaps(n, &[17..32]).expect("valid gap");

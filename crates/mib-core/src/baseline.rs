@@ -4,7 +4,8 @@
 //! last known frame hold the nearest known frame.
 
 use crate::error::{Error, Result};
-use crate::motion::{KnownFrames, Motion};
+use crate::known::KnownFrames;
+use crate::motion::Motion;
 
 fn check(motion: &Motion, known: &KnownFrames) -> Result<()> {
     if known.len() != motion.frames() {

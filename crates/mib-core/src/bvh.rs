@@ -1,7 +1,7 @@
 //! BVH reading and writing.
 //!
-//! The HIERARCHY section is parsed by `bvh_anim` (guarded: its panics on malformed input become
-//! [`Error::Parse`]); the MOTION section is parsed here in f64, line by line, so that errors name
+//! The HIERARCHY section is parsed by `bvh_hierarchy.rs` (mib's own reader: no panic, no
+//! recursion, names kept verbatim); the MOTION section is parsed here in f64, line by line, so that errors name
 //! the line and saved files reproduce the loaded channel values. Writing produces the hierarchy
 //! and channel layout of the skeleton, any number of frames, and — given the channel values the
 //! clip was loaded with — writes unchanged values verbatim and chooses Euler branches nearest to
@@ -10,9 +10,8 @@
 use crate::error::{Error, Result};
 use crate::motion::Motion;
 use crate::rotation::{quat_from_euler_deg, quat_to_euler_deg, remove_quat_discontinuities};
-use crate::skeleton::{Channel, Skeleton};
+use crate::skeleton::Skeleton;
 use glam::{DQuat, DVec3};
-use std::cell::Cell;
 use std::fmt::Write as _;
 use std::io::Write;
 use std::path::{Path, PathBuf};
@@ -60,9 +59,9 @@ pub struct BvhClip {
 impl BvhClip {
     /// Loads a BVH file.
     pub fn load(path: &Path) -> Result<Self> {
-        let bytes = std::fs::read(path).map_err(|source| Error::Io {
+        let bytes = std::fs::read(path).map_err(|error| Error::Io {
             path: path.into(),
-            source,
+            error,
         })?;
         Self::parse(&bytes, path)
     }
@@ -77,45 +76,6 @@ impl BvhClip {
     pub fn to_bvh_string(&self, motion: &Motion) -> Result<String> {
         write_bvh_string(&self.skeleton, motion, Some(&self.source))
     }
-}
-
-thread_local! {
-    static IN_GUARD: Cell<bool> = const { Cell::new(false) };
-}
-
-/// Runs `f`, turning a panic into `None` without printing it. The panic hook is installed once
-/// and stays silent only while a guarded call runs on the current thread.
-fn guard_panics<T>(f: impl FnOnce() -> T + std::panic::UnwindSafe) -> Option<T> {
-    static INSTALL: std::sync::Once = std::sync::Once::new();
-    INSTALL.call_once(|| {
-        let previous = std::panic::take_hook();
-        std::panic::set_hook(Box::new(move |info| {
-            if !IN_GUARD.with(Cell::get) {
-                previous(info);
-            }
-        }));
-    });
-    IN_GUARD.with(|g| g.set(true));
-    let result = std::panic::catch_unwind(f);
-    IN_GUARD.with(|g| g.set(false));
-    result.ok()
-}
-
-fn channel_of(t: bvh_anim::ChannelType) -> Channel {
-    use bvh_anim::ChannelType as T;
-    match t {
-        T::RotationX => Channel::Xrotation,
-        T::RotationY => Channel::Yrotation,
-        T::RotationZ => Channel::Zrotation,
-        T::PositionX => Channel::Xposition,
-        T::PositionY => Channel::Yposition,
-        T::PositionZ => Channel::Zposition,
-    }
-}
-
-/// The f64 that prints like the f32 `bvh_anim` parsed (offsets are text with few digits).
-fn f32_to_f64_decimal(x: f32) -> f64 {
-    format!("{x}").parse().unwrap_or(x as f64)
 }
 
 fn first_token(line: &str) -> &str {
@@ -147,97 +107,15 @@ fn parse_bvh(bytes: &[u8], path: &Path) -> Result<BvhClip> {
         .position(|l| first_token(l) == "MOTION")
         .ok_or_else(|| Error::parse(path, Some(lines.len().max(1)), "missing MOTION section"))?;
 
-    // bvh_anim reserves memory for the channel count it reads before checking it; vet CHANNELS
-    // lines first so that a hostile count is an error rather than an allocation failure.
-    for (i, line) in lines[..motion_line].iter().enumerate() {
-        let mut toks = line.split_ascii_whitespace();
-        if toks.next() != Some("CHANNELS") {
-            continue;
-        }
-        let count = toks.next().and_then(|t| t.parse::<usize>().ok());
-        let listed = toks.count();
-        match count {
-            Some(n) if n == listed && n <= 6 => {}
-            Some(n) if n != listed => {
-                return Err(Error::parse(
-                    path,
-                    Some(i + 1),
-                    format!("CHANNELS announces {n} channels but lists {listed}"),
-                ));
-            }
-            _ => {
-                return Err(Error::parse(
-                    path,
-                    Some(i + 1),
-                    "CHANNELS needs a count (at most 6) and channel names",
-                ));
-            }
-        }
-    }
-    // bvh_anim parses the hierarchy; the motion it sees is an empty placeholder.
-    let mut hierarchy = lines[..motion_line].join("\n");
-    hierarchy.push_str("\nMOTION\nFrames: 0\nFrame Time: 0.0333333\n");
-    let parsed = guard_panics(|| bvh_anim::from_bytes(hierarchy.as_bytes()))
-        .ok_or_else(|| Error::parse(path, None, "malformed HIERARCHY section"))?;
-    let bvh = parsed.map_err(|e| {
-        let msg = e.to_string();
-        // bvh_anim prefixes 0-based line numbers: "12: message".
-        match msg.split_once(": ") {
-            Some((n, rest)) if n.chars().all(|c| c.is_ascii_digit()) && !n.is_empty() => {
-                let line = n.parse::<usize>().ok().map(|l| l + 1);
-                Error::parse(path, line, format!("HIERARCHY: {rest}"))
-            }
-            _ => Error::parse(path, None, format!("HIERARCHY: {msg}")),
-        }
-    })?;
-
+    let joints = crate::bvh_hierarchy::parse(&lines[..motion_line], path)?;
     let (mut names, mut parents, mut offsets, mut channels, mut end_sites) =
         (Vec::new(), Vec::new(), Vec::new(), Vec::new(), Vec::new());
-    let mut expected_channel = 0usize;
-    for joint in bvh.joints() {
-        let data = joint.data();
-        let name = data.name().to_string();
-        let joint_channels: Vec<Channel> = data
-            .channels()
-            .iter()
-            .map(|c| c.channel_type())
-            .map(channel_of)
-            .collect();
-        for c in data.channels() {
-            if c.motion_index() != expected_channel {
-                return Err(Error::parse(
-                    path,
-                    None,
-                    format!("joint '{name}': unexpected channel layout"),
-                ));
-            }
-            expected_channel += 1;
-        }
-        let o = data.offset();
-        let offset = DVec3::new(
-            f32_to_f64_decimal(o.x),
-            f32_to_f64_decimal(o.y),
-            f32_to_f64_decimal(o.z),
-        );
-        if !offset.is_finite() {
-            return Err(Error::parse(
-                path,
-                None,
-                format!("joint '{name}': offset is not finite"),
-            ));
-        }
-        let end = data.end_site().map(|e| {
-            DVec3::new(
-                f32_to_f64_decimal(e.x),
-                f32_to_f64_decimal(e.y),
-                f32_to_f64_decimal(e.z),
-            )
-        });
-        parents.push(data.parent_index());
-        names.push(name);
-        offsets.push(offset);
-        channels.push(joint_channels);
-        end_sites.push(end);
+    for j in joints {
+        names.push(j.name);
+        parents.push(j.parent);
+        offsets.push(j.offset);
+        channels.push(j.channels);
+        end_sites.push(j.end_site);
     }
     if names.is_empty() {
         return Err(Error::parse(path, None, "HIERARCHY has no joints"));
@@ -552,9 +430,9 @@ pub fn save_bvh(
 
 /// Writes bytes to `path` through a temporary file and a rename.
 pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
-    let io = |source| Error::Io {
+    let io = |error| Error::Io {
         path: path.to_path_buf(),
-        source,
+        error,
     };
     let dir = path
         .parent()

@@ -8,12 +8,20 @@ use std::path::PathBuf;
 #[non_exhaustive]
 pub enum Error {
     /// The file could not be read or written.
-    #[error("{path}: {source}")]
+    #[error("{}: {error}", path.display())]
     Io {
         /// The file.
         path: PathBuf,
-        /// The operating-system error.
-        source: std::io::Error,
+        /// The operating-system error (printed in this error's message, not as its source).
+        error: std::io::Error,
+    },
+    /// A mask sidecar (`*.mask.json`) is malformed or does not fit its clip.
+    #[error("{}: {message}", path.display())]
+    Sidecar {
+        /// The sidecar file.
+        path: PathBuf,
+        /// What is wrong.
+        message: String,
     },
     /// The BVH text is malformed.
     #[error("{}{}: {message}", path.display(), line.map(|l| format!(":{l}")).unwrap_or_default())]
@@ -26,7 +34,7 @@ pub enum Error {
         message: String,
     },
     /// The skeleton uses a feature mib does not support.
-    #[error("{path}: joint '{joint}': {message}")]
+    #[error("{}: joint '{joint}': {message}", path.display())]
     Unsupported {
         /// The file.
         path: PathBuf,

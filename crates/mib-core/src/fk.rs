@@ -1,5 +1,6 @@
 //! Forward kinematics: local joint poses to global (model-space) rotations and positions.
 
+use crate::error::{Error, Result};
 use crate::motion::Motion;
 use crate::skeleton::Skeleton;
 use glam::{DQuat, DVec3};
@@ -55,9 +56,16 @@ pub fn forward_kinematics_frame(
     }
 }
 
-/// Global poses of every frame of `motion`.
-pub fn forward_kinematics(skeleton: &Skeleton, motion: &Motion) -> GlobalPoses {
+/// Global poses of every frame of `motion`; an error if the motion's joints are not the
+/// skeleton's.
+pub fn forward_kinematics(skeleton: &Skeleton, motion: &Motion) -> Result<GlobalPoses> {
     let j = skeleton.len();
+    if motion.joints() != j {
+        return Err(Error::Mismatch(format!(
+            "forward kinematics: the motion has {} joints, the skeleton {j}",
+            motion.joints()
+        )));
+    }
     let n = motion.frames() * j;
     let mut rotations = vec![DQuat::IDENTITY; n];
     let mut positions = vec![DVec3::ZERO; n];
@@ -71,11 +79,11 @@ pub fn forward_kinematics(skeleton: &Skeleton, motion: &Motion) -> GlobalPoses {
             &mut positions[r],
         );
     }
-    GlobalPoses {
+    Ok(GlobalPoses {
         joints: j,
         rotations,
         positions,
-    }
+    })
 }
 
 #[cfg(test)]
@@ -107,7 +115,7 @@ mod tests {
         ];
         let local_pos = vec![DVec3::new(1.0, 0.0, 0.0), s.offsets()[1], s.offsets()[2]];
         let m = Motion::new(3, 1.0 / 30.0, local_rot, local_pos).expect("valid");
-        let g = forward_kinematics(&s, &m);
+        let g = forward_kinematics(&s, &m).expect("matching joints");
         // a: root + Rz(90)·(0,2,0) = (1,0,0) + (-2,0,0) = (-1,0,0).
         assert!(g.positions[1].abs_diff_eq(DVec3::new(-1.0, 0.0, 0.0), 1e-12));
         // b: a + Rz(90)·Ry(90)·(3,0,0); Ry(90)·x = -z, Rz(90)·(-z) = -z → (-1,0,-3).

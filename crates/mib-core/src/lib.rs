@@ -2,8 +2,8 @@
 //!
 //! Motion data for mib: BVH reading and writing, skeletons, forward kinematics, rotation
 //! conversions, the interpolation and zero-velocity baselines, windowing and canonicalisation,
-//! the LaFAN1 metrics and evaluation protocols. No tensors: this crate depends on glam and
-//! bvh_anim only.
+//! the LaFAN1 metrics and evaluation protocols. No tensors: this crate depends on glam, serde and
+//! serde_json (the mask sidecar) only.
 //!
 //! ## Conventions
 //! - Quaternions are glam's `DQuat`, components `(x, y, z, w)`; the metrics flatten them as
@@ -14,7 +14,9 @@
 //! - Motion is frame-major: frame `f`, joint `j` at `f * joints + j`. Joints are in file order,
 //!   parents before children.
 //! - ortho6D is the first two columns of the rotation matrix, column 0 first (Zhou et al. 2019).
-//! - Frame ranges are half-open (`a..b` excludes `b`).
+//! - Frame ranges that a person types or reads (command lines, messages, JSON files) name their
+//!   first and last frame, both included ([`FrameRange`]: `40..54`, `{"first": 40, "last": 54}`);
+//!   Rust `Range<usize>` values in the API are half-open as in Rust (`40..55`).
 //!
 //! ```
 //! use mib_core::{BvhClip, KnownFrames, baseline};
@@ -28,12 +30,15 @@
 
 pub mod baseline;
 pub mod bvh;
+mod bvh_hierarchy;
 mod error;
 pub mod fk;
+pub mod known;
 pub mod metrics;
 pub mod motion;
 pub mod protocol;
 pub mod rotation;
+pub mod sidecar;
 pub mod skeleton;
 pub mod window;
 
@@ -41,7 +46,9 @@ pub use bvh::{BvhClip, ChannelData, save_bvh, write_atomic, write_bvh_string};
 pub use error::{Error, Result};
 pub use fk::{GlobalPoses, forward_kinematics};
 pub use metrics::{Metrics, MetricsAccumulator, PosStats, PosStatsBuilder};
-pub use motion::{KnownFrames, Motion};
+pub use known::{FrameRange, KnownFrames};
+pub use motion::Motion;
+pub use sidecar::{MaskSidecar, ModelProvenance};
 pub use protocol::{Protocol, ProtocolKind};
 pub use rotation::{Axis, EulerOrder};
 pub use skeleton::{Channel, Skeleton};

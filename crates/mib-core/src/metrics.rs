@@ -11,16 +11,20 @@
 
 use crate::error::{Error, Result};
 use crate::fk::{GlobalPoses, forward_kinematics};
-use crate::motion::{KnownFrames, Motion};
+use crate::known::KnownFrames;
+use crate::motion::Motion;
 use crate::skeleton::Skeleton;
 use serde::{Deserialize, Serialize};
 
 /// Per-dimension statistics of global joint positions (flattened `(joint, xyz)`), for L2P.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct PosStats {
-    /// Mean of each dimension.
+    /// Mean of each dimension (`pos_mean` in JSON: bundles, statistics files).
+    #[serde(rename = "pos_mean")]
     pub mean: Vec<f64>,
-    /// Population standard deviation (ddof 0) of each dimension.
+    /// Population standard deviation (ddof 0) of each dimension (`pos_std` in JSON; 0 means
+    /// "use 1").
+    #[serde(rename = "pos_std")]
     pub std: Vec<f64>,
 }
 
@@ -42,9 +46,17 @@ impl PosStatsBuilder {
         }
     }
 
-    /// Adds every frame of a window.
-    pub fn add_window(&mut self, skeleton: &Skeleton, window: &Motion) {
-        let g = forward_kinematics(skeleton, window);
+    /// Adds every frame of a window; an error if the window's joints are not the skeleton's or
+    /// not the builder's.
+    pub fn add_window(&mut self, skeleton: &Skeleton, window: &Motion) -> Result<()> {
+        if self.mean.len() != skeleton.len() * 3 {
+            return Err(Error::Mismatch(format!(
+                "position statistics for {} joints, the skeleton has {}",
+                self.mean.len() / 3,
+                skeleton.len()
+            )));
+        }
+        let g = forward_kinematics(skeleton, window)?;
         for f in 0..g.frames() {
             self.n += 1;
             let n = self.n as f64;
@@ -58,6 +70,7 @@ impl PosStatsBuilder {
                 }
             }
         }
+        Ok(())
     }
 
     /// Number of frames added.
@@ -94,7 +107,6 @@ pub struct MetricsAccumulator {
     frames: u64,
     npss_weighted: f64,
     npss_weight: f64,
-    windows: usize,
 }
 
 /// The evaluated (generated) frames of a mask.
@@ -172,8 +184,8 @@ impl MetricsAccumulator {
                 "evaluated frame outside the window".into(),
             ));
         }
-        let gt = forward_kinematics(skeleton, truth);
-        let pr = forward_kinematics(skeleton, pred);
+        let gt = forward_kinematics(skeleton, truth)?;
+        let pr = forward_kinematics(skeleton, pred)?;
         for &f in frames {
             let dq: f64 = quat_dims(&gt, f)
                 .zip(quat_dims(&pr, f))
@@ -219,14 +231,9 @@ impl MetricsAccumulator {
                 self.npss_weight += wg;
             }
         }
-        self.windows += 1;
         Ok(())
     }
 
-    /// Number of windows added.
-    pub fn windows(&self) -> usize {
-        self.windows
-    }
 
     /// The metrics over everything added.
     pub fn finish(&self) -> Metrics {

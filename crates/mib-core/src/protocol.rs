@@ -2,7 +2,7 @@
 //! frame, and for each case the known-frame mask and the frames evaluated.
 
 use crate::error::{Error, Result};
-use crate::motion::KnownFrames;
+use crate::known::KnownFrames;
 use crate::window::window_starts;
 use serde::{Deserialize, Serialize};
 
@@ -32,6 +32,12 @@ impl ProtocolKind {
             ProtocolKind::Seed => &[5, 10, 15],
             ProtocolKind::Lafan1 => &[5, 15, 30, 45],
         }
+    }
+}
+
+impl std::fmt::Display for ProtocolKind {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.name())
     }
 }
 

@@ -170,12 +170,22 @@ pub fn remove_quat_discontinuities(quats: &mut [DQuat], joints: usize) {
         return;
     }
     for f in 1..quats.len() / joints {
-        for j in 0..joints {
-            let prev = quats[(f - 1) * joints + j];
-            let q = &mut quats[f * joints + j];
-            if prev.dot(*q) < 0.0 {
-                *q = -*q;
-            }
+        align_to_previous_frame(quats, joints, f);
+    }
+}
+
+/// One step of [`remove_quat_discontinuities`]: flips each quaternion of frame `frame` whose dot
+/// product with the same joint's quaternion at `frame − 1` is negative. Frame 0, and frames
+/// outside `quats`, are left alone.
+pub fn align_to_previous_frame(quats: &mut [DQuat], joints: usize, frame: usize) {
+    if frame == 0 || joints == 0 || (frame + 1) * joints > quats.len() {
+        return;
+    }
+    for j in 0..joints {
+        let prev = quats[(frame - 1) * joints + j];
+        let q = &mut quats[frame * joints + j];
+        if prev.dot(*q) < 0.0 {
+            *q = -*q;
         }
     }
 }

@@ -320,9 +320,9 @@ mod tests {
         let c = Canonical::default().resolve(&s, &m).expect("resolves");
         assert_eq!(c.trajectory_joint, 1);
         let mut w = m.slice(2..17).expect("slice");
-        let before = forward_kinematics(&s, &w);
+        let before = forward_kinematics(&s, &w).expect("matching joints");
         let t = canonicalize(&s, &mut w, &c).expect("canon");
-        let after = forward_kinematics(&s, &w);
+        let after = forward_kinematics(&s, &w).expect("matching joints");
         // Centred: mean XZ of hips is 0.
         let mean: DVec3 = (0..w.frames())
             .map(|f| after.positions[f * 3 + 1])
@@ -342,7 +342,7 @@ mod tests {
         }
         // The inverse restores the window.
         apply_to_trajectory(&s, &mut w, 1, t.inverse());
-        let back = forward_kinematics(&s, &w);
+        let back = forward_kinematics(&s, &w).expect("matching joints");
         for (a, b) in back.positions.iter().zip(&before.positions) {
             assert!(a.abs_diff_eq(*b, 1e-9));
         }

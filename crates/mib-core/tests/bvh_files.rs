@@ -40,8 +40,8 @@ fn mocapbank_capture_round_trips() {
     let text = mib_core::write_bvh_string(&clip.skeleton, &clip.motion, None).expect("writes");
     let again = BvhClip::parse(text.as_bytes(), Path::new("<no reference>")).expect("re-reads");
     let (a, b) = (
-        forward_kinematics(&clip.skeleton, &clip.motion),
-        forward_kinematics(&again.skeleton, &again.motion),
+        forward_kinematics(&clip.skeleton, &clip.motion).expect("fk"),
+        forward_kinematics(&again.skeleton, &again.motion).expect("fk"),
     );
     for (p, q) in a.positions.iter().zip(&b.positions) {
         assert!(p.abs_diff_eq(*q, 1e-4), "{p} vs {q}");
@@ -120,7 +120,7 @@ fn lafan1_layout_round_trips_and_canonicalises_on_joint_0() {
     assert_eq!(c.trajectory_joint, 0);
     assert_eq!(c.forward_axis, DVec3::Y);
     let w = canonical_windows(&clip.skeleton, &clip.motion, &[10], 50, &c).expect("windows");
-    let g = forward_kinematics(&clip.skeleton, &w[0]);
+    let g = forward_kinematics(&clip.skeleton, &w[0]).expect("fk");
     let fwd = g.rotations[9 * 22] * DVec3::Y;
     assert!(fwd.z.abs() < 1e-9 && fwd.x > 0.0);
 }
@@ -136,7 +136,7 @@ fn interpolation_beats_zero_velocity_on_a_real_clip() {
         canonical_windows(&clip.skeleton, &clip.motion, &starts, 50, &c).expect("windows");
     let mut stats = PosStatsBuilder::new(clip.skeleton.len());
     for w in &windows {
-        stats.add_window(&clip.skeleton, w);
+        stats.add_window(&clip.skeleton, w).expect("matching joints");
     }
     let stats = stats.finish();
     let known = KnownFrames::from_gaps(50, &[20..30]).expect("gap");

@@ -12,9 +12,12 @@ use burn::tensor::Device;
 use serde::{Deserialize, Serialize};
 
 use crate::error::{Error, Result};
+use mib_core::{PosStats, ResolvedCanonical, Skeleton};
+use safetensors::SafeTensors;
+
 use crate::lstm::{LstmConfig, PositionLstm};
 use crate::schedule::{Schedule, ScheduleConfig};
-use crate::unet::{Prediction, SimpleUnet, UnetConfig, UnetVariant};
+use crate::unet::{SimpleUnet, UnetConfig};
 use crate::weights::Weights;
 
 /// The `__metadata__` key holding the bundle JSON.
@@ -23,136 +26,34 @@ pub const BUNDLE_KEY: &str = "mib_bundle";
 /// The bundle format version this crate reads.
 pub const FORMAT_VERSION: u32 = 1;
 
-/// `"unet"` in the bundle metadata: the rotation UNet's architecture.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct UnetMeta {
-    /// `"angles"` or `"cond"`.
-    pub variant: UnetVariant,
-    /// Joints `J`.
-    pub n_joints: usize,
-    /// Window `N`.
-    pub window: usize,
-    /// Time-embedding width.
-    pub time_emb_dim: usize,
-    /// Down-path channels.
-    pub down_channels: Vec<usize>,
-    /// Convolution kernel.
-    pub kernel_size: usize,
-    /// Residual-from-interpolation option.
-    #[serde(default)]
-    pub residual: bool,
-    /// Scale of the residual (`residual` only); absent means 1.0.
-    #[serde(default = "one")]
-    pub residual_scale: f64,
-    /// What the output is; absent means `epsilon`.
-    #[serde(default)]
-    pub prediction: Prediction,
-}
-
-fn one() -> f64 {
-    1.0
-}
-
-impl UnetMeta {
-    /// The network configuration.
-    pub fn config(&self) -> UnetConfig {
-        UnetConfig::new()
-            .with_variant(self.variant)
-            .with_n_joints(self.n_joints)
-            .with_window(self.window)
-            .with_time_emb_dim(self.time_emb_dim)
-            .with_down_channels(self.down_channels.clone())
-            .with_kernel_size(self.kernel_size)
-            .with_residual(self.residual)
-            .with_residual_scale(self.residual_scale)
-            .with_prediction(self.prediction)
-    }
-}
-
-/// `"lstm"` in the bundle metadata: the position LSTM's architecture.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct LstmMeta {
-    /// Joints `J`.
-    pub n_joints: usize,
-    /// Window `N`.
-    pub window: usize,
-    /// Hidden size.
-    pub hidden: usize,
-    /// Layers.
-    pub num_layers: usize,
-    /// Residual-from-interpolation option.
-    #[serde(default)]
-    pub residual: bool,
-}
-
-impl LstmMeta {
-    /// The network configuration.
-    pub fn config(&self) -> LstmConfig {
-        LstmConfig::new()
-            .with_n_joints(self.n_joints)
-            .with_window(self.window)
-            .with_hidden(self.hidden)
-            .with_num_layers(self.num_layers)
-            .with_residual(self.residual)
-    }
-}
-
-/// `"skeleton"`: the skeleton the model was trained for.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub struct SkeletonMeta {
-    /// Joint names in file order.
-    pub names: Vec<String>,
-    /// Parent index of each joint, −1 for the root.
-    pub parents: Vec<i64>,
-    /// Rest offset of each joint, in the file's units.
-    #[serde(default)]
-    pub offsets: Vec<[f32; 3]>,
-}
-
-/// `"canonical"`: how training windows were canonicalised (FORMATS.md §1).
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub struct CanonicalMeta {
-    /// Joint carrying the trajectory.
-    pub trajectory_joint: usize,
-    /// Its local forward axis.
-    pub forward_axis: [f32; 3],
-    /// Frame at which the forward axis is turned to +X.
-    pub facing_frame: usize,
-}
-
-/// `"stats"`: L2P normalisation statistics of the training split.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub struct StatsMeta {
-    /// Mean of global positions, `J*3`.
-    pub pos_mean: Vec<f64>,
-    /// Population std of global positions, `J*3` (0 means "use 1").
-    pub pos_std: Vec<f64>,
-}
-
-/// The whole `mib_bundle` metadata document.
+/// The whole `mib_bundle` metadata document, in the types the rest of mib uses: the networks'
+/// configurations, the schedule, the skeleton, the canonicalisation and the L2P statistics
+/// (FORMATS.md §2). Parse it with [`BundleMeta::from_json`], which also checks it.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct BundleMeta {
     /// Must be [`FORMAT_VERSION`].
     pub format_version: u32,
-    /// Rotation UNet architecture.
-    pub unet: UnetMeta,
-    /// Position LSTM architecture; `null` when the bundle has none.
-    #[serde(default)]
-    pub lstm: Option<LstmMeta>,
+    /// Rotation UNet architecture; absent fields take [`UnetConfig`]'s defaults (the report's).
+    #[serde(deserialize_with = "config::unet")]
+    pub unet: UnetConfig,
+    /// Position LSTM architecture; `null` when the bundle has none. Absent fields take
+    /// [`LstmConfig`]'s defaults.
+    #[serde(default, deserialize_with = "config::lstm")]
+    pub lstm: Option<LstmConfig>,
     /// Diffusion schedule.
     #[serde(default)]
     pub schedule: ScheduleConfig,
-    /// Skeleton the model was trained for (required to fill motions).
-    #[serde(default)]
-    pub skeleton: Option<SkeletonMeta>,
+    /// Skeleton the model was trained for (required to fill motions): `names`, `parents` (−1
+    /// for the root) and `offsets` (f32, the file's units) in the JSON, a validated
+    /// [`Skeleton`] here (channels nominal: positions then ZXY rotations on every joint).
+    #[serde(default, with = "skeleton_json")]
+    pub skeleton: Option<Skeleton>,
     /// Canonicalisation of training windows (required to fill motions).
     #[serde(default)]
-    pub canonical: Option<CanonicalMeta>,
-    /// L2P statistics.
+    pub canonical: Option<ResolvedCanonical>,
+    /// L2P statistics of the training split (`pos_mean`, `pos_std`).
     #[serde(default)]
-    pub stats: Option<StatsMeta>,
+    pub stats: Option<PosStats>,
     /// Longest gap the model was trained for.
     #[serde(default)]
     pub max_gap: Option<usize>,
@@ -172,6 +73,23 @@ impl BundleMeta {
         Ok(meta)
     }
 
+    /// Reads and checks the metadata of bundle bytes without loading any tensor (for tools that
+    /// need only the statistics or the skeleton).
+    pub fn from_bundle_bytes(bytes: &[u8]) -> Result<Self> {
+        let (_, header) =
+            SafeTensors::read_metadata(bytes).map_err(|e| Error::Safetensors(e.to_string()))?;
+        let md = header.metadata().clone().unwrap_or_default();
+        let json = md.get(BUNDLE_KEY).ok_or_else(|| {
+            let mut found: Vec<String> = md.keys().cloned().collect();
+            found.sort();
+            Error::MissingMetadata {
+                key: BUNDLE_KEY.to_string(),
+                found,
+            }
+        })?;
+        Self::from_json(json)
+    }
+
     fn validate(&self) -> Result<()> {
         let bad = |message: String| {
             Err(Error::Metadata {
@@ -185,10 +103,10 @@ impl BundleMeta {
                 self.format_version
             ));
         }
-        self.unet.config().validate()?;
+        self.unet.validate()?;
         Schedule::new(&self.schedule)?;
         if let Some(l) = &self.lstm {
-            l.config().validate()?;
+            l.validate()?;
             if l.n_joints != self.unet.n_joints || l.window != self.unet.window {
                 return bad(format!(
                     "lstm (n_joints {}, window {}) disagrees with unet (n_joints {}, window {})",
@@ -196,54 +114,167 @@ impl BundleMeta {
                 ));
             }
         }
-        if let Some(s) = &self.skeleton {
-            let j = self.unet.n_joints;
-            if s.names.len() != j || s.parents.len() != j {
-                return bad(format!(
-                    "skeleton has {} names and {} parents, unet.n_joints is {j}",
-                    s.names.len(),
-                    s.parents.len()
-                ));
-            }
-            if !s.offsets.is_empty() && s.offsets.len() != j {
-                return bad(format!(
-                    "skeleton has {} offsets, unet.n_joints is {j}",
-                    s.offsets.len()
-                ));
-            }
-            for (i, &p) in s.parents.iter().enumerate() {
-                let ok = if i == 0 {
-                    p == -1
-                } else {
-                    p >= 0 && (p as usize) < i
-                };
-                if !ok {
-                    return bad(format!(
-                        "skeleton.parents[{i}] = {p}: parents must come before children, root -1"
-                    ));
-                }
-            }
+        let j = self.unet.n_joints;
+        if let Some(s) = &self.skeleton
+            && s.len() != j
+        {
+            return bad(format!(
+                "skeleton has {} joints, unet.n_joints is {j}",
+                s.len()
+            ));
         }
         if let Some(c) = &self.canonical
-            && (c.trajectory_joint >= self.unet.n_joints || c.facing_frame >= self.unet.window)
+            && (c.trajectory_joint >= j || c.facing_frame >= self.unet.window)
         {
             return bad(format!(
                 "canonical.trajectory_joint {} / facing_frame {} out of range \
-                 ({} joints, window {})",
-                c.trajectory_joint, c.facing_frame, self.unet.n_joints, self.unet.window
+                 ({j} joints, window {})",
+                c.trajectory_joint, c.facing_frame, self.unet.window
             ));
         }
-        if let Some(s) = &self.stats {
-            let n = 3 * self.unet.n_joints;
-            if s.pos_mean.len() != n || s.pos_std.len() != n {
-                return bad(format!(
-                    "stats.pos_mean/pos_std have {}/{} values, expected {n}",
-                    s.pos_mean.len(),
-                    s.pos_std.len()
-                ));
-            }
+        if let Some(s) = &self.stats
+            && (s.mean.len() != 3 * j || s.std.len() != 3 * j)
+        {
+            return bad(format!(
+                "stats.pos_mean/pos_std have {}/{} values, expected {}",
+                s.mean.len(),
+                s.std.len(),
+                3 * j
+            ));
         }
         Ok(())
+    }
+}
+
+/// The network configurations in the metadata: burn `Config`s, read strictly — absent fields
+/// take the configuration's defaults (the report's), unknown fields are errors naming them.
+mod config {
+    use burn::config::Config;
+    use serde::de::{DeserializeOwned, Error as _};
+    use serde::{Deserialize, Deserializer};
+
+    use crate::lstm::LstmConfig;
+    use crate::unet::UnetConfig;
+
+    fn strict<'de, D: Deserializer<'de>, C: Config + DeserializeOwned>(
+        what: &str,
+        defaults: C,
+        d: D,
+    ) -> Result<C, D::Error> {
+        let given = serde_json::Value::deserialize(d)?;
+        let mut merged = serde_json::to_value(defaults).map_err(D::Error::custom)?;
+        let (Some(given), Some(fields)) = (given.as_object(), merged.as_object_mut()) else {
+            return Err(D::Error::custom(format!("{what}: expected an object")));
+        };
+        for (key, value) in given {
+            if !fields.contains_key(key) {
+                let mut known: Vec<&String> = fields.keys().collect();
+                known.sort();
+                return Err(D::Error::custom(format!(
+                    "{what}: unknown field `{key}` (known: {known:?})"
+                )));
+            }
+            fields.insert(key.clone(), value.clone());
+        }
+        serde_json::from_value(merged).map_err(|e| D::Error::custom(format!("{what}: {e}")))
+    }
+
+    pub(super) fn unet<'de, D: Deserializer<'de>>(d: D) -> Result<UnetConfig, D::Error> {
+        strict("unet", UnetConfig::new(), d)
+    }
+
+    pub(super) fn lstm<'de, D: Deserializer<'de>>(d: D) -> Result<Option<LstmConfig>, D::Error> {
+        match Option::<serde_json::Value>::deserialize(d)? {
+            None | Some(serde_json::Value::Null) => Ok(None),
+            Some(v) => strict("lstm", LstmConfig::new(), v)
+                .map(Some)
+                .map_err(D::Error::custom),
+        }
+    }
+}
+
+/// The skeleton's JSON form: `{"names", "parents", "offsets"}`, turned into a validated
+/// [`Skeleton`] as it is read.
+mod skeleton_json {
+    use glam::DVec3;
+    use mib_core::{Channel, Skeleton};
+    use serde::de::Error as _;
+    use serde::{Deserialize, Deserializer, Serialize, Serializer};
+
+    #[derive(Serialize, Deserialize)]
+    #[serde(deny_unknown_fields)]
+    struct Topology {
+        names: Vec<String>,
+        parents: Vec<i64>,
+        #[serde(default)]
+        offsets: Vec<[f32; 3]>,
+    }
+
+    pub(super) fn serialize<S: Serializer>(
+        skeleton: &Option<Skeleton>,
+        s: S,
+    ) -> Result<S::Ok, S::Error> {
+        skeleton
+            .as_ref()
+            .map(|sk| Topology {
+                names: sk.names().to_vec(),
+                parents: sk.parents_i64(),
+                offsets: sk
+                    .offsets()
+                    .iter()
+                    .map(|o| o.as_vec3().to_array())
+                    .collect(),
+            })
+            .serialize(s)
+    }
+
+    pub(super) fn deserialize<'de, D: Deserializer<'de>>(
+        d: D,
+    ) -> Result<Option<Skeleton>, D::Error> {
+        let Some(t) = Option::<Topology>::deserialize(d)? else {
+            return Ok(None);
+        };
+        let j = t.names.len();
+        if t.parents.len() != j || !(t.offsets.is_empty() || t.offsets.len() == j) {
+            return Err(D::Error::custom(format!(
+                "skeleton has {j} names, {} parents and {} offsets",
+                t.parents.len(),
+                t.offsets.len()
+            )));
+        }
+        let mut parents = Vec::with_capacity(j);
+        for (i, &p) in t.parents.iter().enumerate() {
+            let ok = if i == 0 {
+                p == -1
+            } else {
+                p >= 0 && (p as usize) < i
+            };
+            if !ok {
+                return Err(D::Error::custom(format!(
+                    "skeleton.parents[{i}] = {p}: parents must come before children, root -1"
+                )));
+            }
+            parents.push(usize::try_from(p).ok());
+        }
+        let offsets = if t.offsets.is_empty() {
+            vec![DVec3::ZERO; j]
+        } else {
+            t.offsets
+                .iter()
+                .map(|o| DVec3::new(o[0] as f64, o[1] as f64, o[2] as f64))
+                .collect()
+        };
+        let six = vec![
+            Channel::Xposition,
+            Channel::Yposition,
+            Channel::Zposition,
+            Channel::Zrotation,
+            Channel::Xrotation,
+            Channel::Yrotation,
+        ];
+        Skeleton::new(t.names, parents, offsets, vec![six; j], vec![None; j])
+            .map(Some)
+            .map_err(|e| D::Error::custom(format!("skeleton: {e}")))
     }
 }
 
@@ -269,9 +300,9 @@ impl Bundle {
     /// Reads and loads a bundle file.
     pub fn from_file(path: impl AsRef<Path>, device: &Device) -> Result<Self> {
         let path = path.as_ref();
-        let bytes = std::fs::read(path).map_err(|source| Error::Io {
+        let bytes = std::fs::read(path).map_err(|error| Error::Io {
             path: path.to_path_buf(),
-            source,
+            error,
         })?;
         Self::from_bytes(&bytes, device)
     }
@@ -288,9 +319,9 @@ impl Bundle {
             }
         })?;
         let meta = BundleMeta::from_json(&json)?;
-        let unet = meta.unet.config().load(&mut weights, "unet.")?;
+        let unet = meta.unet.load(&mut weights, "unet.")?;
         let lstm = match &meta.lstm {
-            Some(l) => Some(l.config().load(&mut weights, "lstm.")?),
+            Some(l) => Some(l.load(&mut weights, "lstm.")?),
             None => None,
         };
         weights.finish(ignore)?;
@@ -363,15 +394,13 @@ pub(crate) mod tests {
         let m: BundleMeta = serde_json::from_value(tensors_for.clone()).expect("valid meta");
         let mut shapes: Vec<(String, Vec<usize>)> = m
             .unet
-            .config()
             .tensor_shapes()
             .into_iter()
             .map(|(n, s)| (format!("unet.{n}"), s))
             .collect();
         if let Some(l) = &m.lstm {
             shapes.extend(
-                l.config()
-                    .tensor_shapes()
+                l.tensor_shapes()
                     .into_iter()
                     .map(|(n, s)| (format!("lstm.{n}"), s)),
             );

@@ -13,13 +13,12 @@ pub type Result<T, E = Error> = std::result::Result<T, E>;
 #[non_exhaustive]
 pub enum Error {
     /// A bundle file could not be read.
-    #[error("cannot read model bundle {path}: {source}")]
+    #[error("cannot read model bundle {}: {error}", path.display())]
     Io {
         /// The file.
         path: PathBuf,
-        /// The I/O error.
-        #[source]
-        source: std::io::Error,
+        /// The I/O error (printed in this error's message, not as its source).
+        error: std::io::Error,
     },
     /// The bytes are not a valid safetensors file.
     #[error("not a safetensors file: {0}")]
@@ -58,8 +57,8 @@ pub enum Error {
         /// The shape stored in the bundle.
         found: Vec<usize>,
     },
-    /// A tensor has a dtype the loader does not accept (F32 and F16 are accepted).
-    #[error("tensor {name:?} has dtype {dtype}, expected F32 or F16")]
+    /// A tensor has a dtype the loader does not accept (F32, F16 and BF16 are accepted).
+    #[error("tensor {name:?} has dtype {dtype}, expected F32, F16 or BF16")]
     TensorDtype {
         /// Full tensor name.
         name: String,
@@ -119,4 +118,13 @@ pub enum Error {
     /// The tensor backend failed while reading a result back.
     #[error("tensor backend error: {0}")]
     Backend(String),
+}
+
+impl Error {
+    /// Whether the error is the caller's input (a bad bundle, motion, mask or option) rather
+    /// than a failure of the machine (the tensor backend), for exit codes: `mib` and `mib-view`
+    /// exit with 2 on bad input and 1 otherwise.
+    pub fn is_bad_input(&self) -> bool {
+        !matches!(self, Error::Backend(_) | Error::NoiseExhausted { .. })
+    }
 }

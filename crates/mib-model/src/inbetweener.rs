@@ -3,42 +3,35 @@
 //! with a model bundle, and gives every known frame back bit for bit.
 //!
 //! # How a fill runs
-//! 1. Clips shorter than the model's window are padded to it by repeating their first and last
-//!    frame (the copies inherit the edge frame's known flag) and cut back afterwards.
-//! 2. Every gap gets a window of `N` frames centred on it (clamped to the clip). Gaps that fit in
-//!    a window with context are generated in one batch of windows; a gap longer than the window
-//!    is generated in pieces, each piece using the previous one as known context.
-//! 3. Each window is prepared exactly as `mib export` prepared the training windows (FORMATS.md
-//!    §1): the gap frames are first filled by interpolation (so the trajectory is defined), then
-//!    the window is canonicalised (trajectory joint centred in XZ, facing +X at the facing frame,
-//!    the rigid transform folded into the trajectory joint's local pose).
-//! 4. The trajectory joint's translation on generated frames comes from the position LSTM or
-//!    from interpolation ([`RootSource`]); other joints keep their interpolated translations
-//!    (their offsets, for joints without position channels).
-//! 5. The UNet's input is assembled (FORMATS.md "Input assembly"), the sampler runs from seeded
-//!    noise with known frames written back after every step, and the rotations of generated
-//!    frames are read back by Gram–Schmidt (unit quaternions by construction).
-//! 6. The window is de-canonicalised (the inverse transform) and its generated frames are
-//!    written into a copy of the input motion. Quaternion signs of generated frames are made
+//! 1. [`Inbetweener::check`] applies every rule to the motion, the mask and the options — the
+//!    same rules for every front end (the CLI, the viewer, an engine): the model's joints, at
+//!    least one known frame, finite values, and under [`GapPolicy::Trained`] (the default) gaps
+//!    no longer than the model's longest gap with the clip's first and last frames kept.
+//! 2. The fill is planned (`plan.rs`): short clips are padded to the model's window, every gap
+//!    gets a window, and gaps longer than a window are taken in overlapping pieces over several
+//!    rounds (only under [`GapPolicy::Any`]).
+//! 3. Each batch of windows runs through the networks (`window_batch.rs`): canonicalised as the
+//!    training windows were, the trajectory from the position LSTM ([`RootSource`]), the
+//!    rotations sampled by the UNet, de-canonicalised.
+//! 4. Generated frames are written into a copy of the input motion, their quaternion signs made
 //!    continuous with the previous frame.
 
 use std::borrow::Cow;
-use std::ops::Range;
+use std::fmt;
+use std::str::FromStr;
 use std::sync::Mutex;
 
-use burn::tensor::{Tensor, TensorData};
-use glam::DVec3;
-use mib_core::rotation::{ortho6d_to_quat, quat_to_ortho6d};
-use mib_core::window::{ResolvedCanonical, apply_to_trajectory, canonicalize};
-use mib_core::{Channel, KnownFrames, Motion, Skeleton, baseline};
+use mib_core::rotation::align_to_previous_frame;
+use mib_core::window::ResolvedCanonical;
+use mib_core::{KnownFrames, Motion, Skeleton, baseline};
 
 use crate::backend::Backend;
-use crate::bundle::{Bundle, BundleMeta};
+use crate::bundle::{BUNDLE_KEY, Bundle, BundleMeta};
 use crate::error::{Error, Result};
 use crate::kernels::Kernels;
-use crate::sampler::{self, Noise, SamplerKind};
-use crate::unet::{UnetVariant, assemble_input};
-use crate::weights::to_host;
+use crate::plan::{Job, Padded, pad_to_window, plan};
+use crate::sampler::{Noise, SamplerKind};
+use crate::window_batch::BatchContext;
 
 /// Where the trajectory joint's translation on generated frames comes from.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Default)]
@@ -53,6 +46,53 @@ pub enum RootSource {
     Interpolation,
 }
 
+impl RootSource {
+    /// The name used on command lines: `auto`, `lstm`, `interp`.
+    pub fn name(self) -> &'static str {
+        match self {
+            RootSource::Auto => "auto",
+            RootSource::Lstm => "lstm",
+            RootSource::Interpolation => "interp",
+        }
+    }
+}
+
+impl fmt::Display for RootSource {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
+impl FromStr for RootSource {
+    type Err = Error;
+
+    /// `auto`, `lstm`, or `interp` (also `interpolation`).
+    fn from_str(s: &str) -> Result<Self> {
+        match s.trim().to_ascii_lowercase().as_str() {
+            "auto" => Ok(RootSource::Auto),
+            "lstm" => Ok(RootSource::Lstm),
+            "interp" | "interpolation" => Ok(RootSource::Interpolation),
+            other => Err(Error::Config {
+                what: "root source",
+                message: format!("unknown root source {other:?} (expected auto, lstm or interp)"),
+            }),
+        }
+    }
+}
+
+/// Which gaps a fill accepts.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Default)]
+#[non_exhaustive]
+pub enum GapPolicy {
+    /// What the model was trained for: every gap at most [`Inbetweener::max_gap`] frames long,
+    /// with a known frame before and after it (the clip's first and last frames kept).
+    #[default]
+    Trained,
+    /// Any gap: longer gaps are generated in overlapping pieces, gaps at the clip's ends are
+    /// extrapolated from one side. Outside what the model was trained for; quality unmeasured.
+    Any,
+}
+
 /// Options of one fill.
 #[derive(Debug, Clone, PartialEq)]
 pub struct FillOptions {
@@ -64,10 +104,12 @@ pub struct FillOptions {
     pub root: RootSource,
     /// burn backend to run on.
     pub backend: Backend,
-    /// Implementation of the UNet's layers (default: mib's fused CPU kernels).
+    /// Implementation of the networks' layers (default: mib's fused CPU kernels).
     pub kernels: Kernels,
     /// Most windows denoised together in one batch (at least 1).
     pub max_batch: usize,
+    /// Which gaps are accepted (default: those the model was trained for).
+    pub gaps: GapPolicy,
 }
 
 impl Default for FillOptions {
@@ -79,6 +121,7 @@ impl Default for FillOptions {
             backend: Backend::default(),
             kernels: Kernels::default(),
             max_batch: 16,
+            gaps: GapPolicy::default(),
         }
     }
 }
@@ -94,26 +137,19 @@ pub struct Progress {
     pub steps: usize,
 }
 
-/// One window to generate: frames `start .. start + N` of the (padded) clip, of which the
-/// frames in `accept` are kept.
-#[derive(Debug, Clone, PartialEq, Eq)]
-pub(crate) struct Job {
-    pub(crate) start: usize,
-    pub(crate) accept: Range<usize>,
-}
-
-/// A loaded model ready to fill motions. Cheap to share: `fill` takes `&self` and is safe to
-/// call from several threads (calls on the same backend run one at a time).
+/// A loaded model ready to fill motions. `fill` takes `&self` and may be called from several
+/// threads, but fills on the same backend are serialised: the backend's loaded networks are
+/// held under one lock for the whole of a fill.
 pub struct Inbetweener {
-    pub(crate) bytes: Cow<'static, [u8]>,
+    bytes: Cow<'static, [u8]>,
     meta: BundleMeta,
     skeleton: Skeleton,
     canonical: ResolvedCanonical,
-    pub(crate) loaded: Mutex<Vec<(Backend, Bundle)>>,
+    loaded: Mutex<Vec<(Backend, Bundle)>>,
 }
 
-impl std::fmt::Debug for Inbetweener {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+impl fmt::Debug for Inbetweener {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         f.debug_struct("Inbetweener")
             .field("meta", &self.meta)
             .finish_non_exhaustive()
@@ -131,54 +167,11 @@ impl Inbetweener {
         let bundle = Bundle::from_bytes(&bytes, &backend.device())?;
         let meta = bundle.meta.clone();
         let missing = |field: &str| Error::Metadata {
-            key: crate::bundle::BUNDLE_KEY.to_string(),
+            key: BUNDLE_KEY.to_string(),
             message: format!("the bundle has no {field:?}; it cannot fill motions"),
         };
-        let sk = meta.skeleton.as_ref().ok_or_else(|| missing("skeleton"))?;
-        let can = meta
-            .canonical
-            .as_ref()
-            .ok_or_else(|| missing("canonical"))?;
-        let j = sk.names.len();
-        let offsets = if sk.offsets.is_empty() {
-            vec![DVec3::ZERO; j]
-        } else {
-            sk.offsets
-                .iter()
-                .map(|o| DVec3::new(o[0] as f64, o[1] as f64, o[2] as f64))
-                .collect()
-        };
-        // Parents were checked when the metadata was parsed (root −1, parents before children).
-        let parents = sk
-            .parents
-            .iter()
-            .map(|&p| usize::try_from(p).ok())
-            .collect();
-        let six = vec![
-            Channel::Xposition,
-            Channel::Yposition,
-            Channel::Zposition,
-            Channel::Zrotation,
-            Channel::Xrotation,
-            Channel::Yrotation,
-        ];
-        let skeleton = Skeleton::new(
-            sk.names.clone(),
-            parents,
-            offsets,
-            vec![six; j],
-            vec![None; j],
-        )
-        .map_err(|e| Error::Metadata {
-            key: crate::bundle::BUNDLE_KEY.to_string(),
-            message: format!("skeleton: {e}"),
-        })?;
-        let f = can.forward_axis;
-        let canonical = ResolvedCanonical {
-            trajectory_joint: can.trajectory_joint,
-            forward_axis: DVec3::new(f[0] as f64, f[1] as f64, f[2] as f64),
-            facing_frame: can.facing_frame,
-        };
+        let skeleton = meta.skeleton.clone().ok_or_else(|| missing("skeleton"))?;
+        let canonical = meta.canonical.ok_or_else(|| missing("canonical"))?;
         Ok(Self {
             bytes,
             meta,
@@ -198,14 +191,22 @@ impl Inbetweener {
         self.meta.unet.window
     }
 
-    /// The longest gap the model was trained for, if the bundle says.
-    pub fn max_gap(&self) -> Option<usize> {
-        self.meta.max_gap
+    /// The longest gap a fill accepts under [`GapPolicy::Trained`]: the bundle's `max_gap`, or
+    /// the window less one known frame on each side when the bundle does not say.
+    pub fn max_gap(&self) -> usize {
+        self.meta
+            .max_gap
+            .unwrap_or(self.window().saturating_sub(2))
     }
 
     /// Whether the bundle has a position LSTM.
     pub fn has_lstm(&self) -> bool {
         self.meta.lstm.is_some()
+    }
+
+    /// Network evaluations per window batch of `sampler` on this model's schedule.
+    pub fn sampler_steps(&self, sampler: SamplerKind) -> usize {
+        sampler.steps(self.meta.schedule.steps)
     }
 
     /// The skeleton the model was trained for (parents, names, offsets; channels are nominal).
@@ -226,73 +227,28 @@ impl Inbetweener {
         }
     }
 
-    /// Fills the generated frames of `motion` (those not known in `known`).
-    ///
-    /// The motion must have the model's joints in the model's order (see
-    /// [`Inbetweener::check_skeleton`]) and at least one known frame. Known frames come back bit
-    /// for bit; generated frames get unit-quaternion rotations.
-    pub fn fill(&self, motion: &Motion, known: &KnownFrames, opts: &FillOptions) -> Result<Motion> {
-        self.fill_with_progress(motion, known, opts, &mut |_| {})
-    }
-
-    /// [`Inbetweener::fill`], calling `progress` after every sampler step.
-    pub fn fill_with_progress(
-        &self,
-        motion: &Motion,
-        known: &KnownFrames,
-        opts: &FillOptions,
-        progress: &mut dyn FnMut(Progress),
-    ) -> Result<Motion> {
-        self.check_input(motion, known, opts)?;
-        if known.generated_count() == 0 {
-            return Ok(motion.clone());
-        }
-        self.with_bundle(opts.backend, |bundle| {
-            self.fill_on(bundle, motion, known, opts, progress)
-        })
-    }
-
-    /// Runs `f` on the bundle loaded on `backend` (loading it on first use), holding the lock
-    /// for the duration: calls on the same backend run one at a time.
-    pub(crate) fn with_bundle<R>(
-        &self,
-        backend: Backend,
-        f: impl FnOnce(&Bundle) -> Result<R>,
-    ) -> Result<R> {
-        let mut loaded = self
-            .loaded
-            .lock()
-            .map_err(|_| Error::Fill("a previous fill panicked; the model is unusable".into()))?;
-        let i = match loaded.iter().position(|(b, _)| *b == backend) {
-            Some(i) => i,
-            None => {
-                loaded.push((backend, Bundle::from_bytes(&self.bytes, &backend.device())?));
-                loaded.len() - 1
-            }
-        };
-        f(&loaded[i].1)
-    }
-
-    pub(crate) fn check_input(
-        &self,
-        motion: &Motion,
-        known: &KnownFrames,
-        opts: &FillOptions,
-    ) -> Result<()> {
+    /// Checks everything [`Inbetweener::fill`] requires of its input, so that a front end can
+    /// refuse a request before starting it: the motion has the model's joint count and finite
+    /// values, the mask covers it with at least one known frame, the options fit the model
+    /// (DDIM steps within its schedule, an LSTM if [`RootSource::Lstm`], `max_batch ≥ 1`), and
+    /// under [`GapPolicy::Trained`] every gap is at most [`Inbetweener::max_gap`] frames long
+    /// with the clip's first and last frames known. Errors name the gap as a person writes it
+    /// (first and last frame, both included).
+    pub fn check(&self, motion: &Motion, known: &KnownFrames, opts: &FillOptions) -> Result<()> {
         let j = self.meta.unet.n_joints;
         if motion.joints() != j {
             return Err(Error::SkeletonMismatch {
                 message: format!("the motion has {} joints, the model {j}", motion.joints()),
             });
         }
-        if known.len() != motion.frames() {
+        let frames = motion.frames();
+        if known.len() != frames {
             return Err(Error::Fill(format!(
-                "the known-frame mask covers {} frames, the motion has {}",
+                "the known-frame mask covers {} frames, the motion has {frames}",
                 known.len(),
-                motion.frames()
             )));
         }
-        if motion.frames() == 0 {
+        if frames == 0 {
             return Err(Error::Fill("the motion has no frames".into()));
         }
         if known.generated_count() == known.len() {
@@ -313,9 +269,166 @@ impl Inbetweener {
                 "root source \"lstm\" requested, but the bundle has no position LSTM".into(),
             ));
         }
+        let total = self.meta.schedule.steps;
+        if let SamplerKind::Ddim { steps } = opts.sampler
+            && (steps == 0 || steps > total)
+        {
+            return Err(Error::Config {
+                what: "sampler",
+                message: format!(
+                    "DDIM needs 1 to {total} steps (the model's schedule), got {steps}"
+                ),
+            });
+        }
+        if opts.gaps == GapPolicy::Trained {
+            let max_gap = self.max_gap();
+            for g in known.ranges() {
+                if g.first == 0 {
+                    return Err(Error::Fill(format!(
+                        "gap {g} touches the clip's first frame; frame 0 must be kept"
+                    )));
+                }
+                if g.last + 1 == frames {
+                    return Err(Error::Fill(format!(
+                        "gap {g} touches the clip's last frame; frame {} must be kept",
+                        frames - 1
+                    )));
+                }
+                if g.len() > max_gap {
+                    return Err(Error::Fill(format!(
+                        "gap {g} is {} frames long; the model supports gaps of at most \
+                         {max_gap} frames",
+                        g.len()
+                    )));
+                }
+            }
+        }
         Ok(())
     }
 
+    /// Fills the generated frames of `motion` (those not known in `known`).
+    ///
+    /// The input must pass [`Inbetweener::check`]; the motion's joints must be the model's, in
+    /// the model's order (see [`Inbetweener::check_skeleton`]). Known frames come back bit for
+    /// bit; generated frames get unit-quaternion rotations.
+    pub fn fill(&self, motion: &Motion, known: &KnownFrames, opts: &FillOptions) -> Result<Motion> {
+        self.fill_with_progress(motion, known, opts, &mut |_| {})
+    }
+
+    /// [`Inbetweener::fill`], calling `progress` after every sampler step.
+    pub fn fill_with_progress(
+        &self,
+        motion: &Motion,
+        known: &KnownFrames,
+        opts: &FillOptions,
+        progress: &mut dyn FnMut(Progress),
+    ) -> Result<Motion> {
+        self.check(motion, known, opts)?;
+        if known.generated_count() == 0 {
+            return Ok(motion.clone());
+        }
+        self.with_bundle(opts.backend, |bundle| {
+            self.fill_on(bundle, motion, known, opts, progress)
+        })
+    }
+
+    /// Fills every motion of `motions` (generated frames: those not known in the matching entry
+    /// of `knowns`). Motions of exactly one model window whose first and last frames are known
+    /// are batched together, `max_batch` windows per network call, each window generating all
+    /// of its gaps at once; any other motion is filled on its own with
+    /// [`Inbetweener::fill`]. Known frames come back bit for bit. `progress` receives the number
+    /// of motions finished so far. The result depends on the seed and on how motions are
+    /// grouped into batches, deterministically.
+    pub fn fill_many(
+        &self,
+        motions: &[Motion],
+        knowns: &[KnownFrames],
+        opts: &FillOptions,
+        progress: &mut dyn FnMut(usize),
+    ) -> Result<Vec<Motion>> {
+        if motions.len() != knowns.len() {
+            return Err(Error::Fill(format!(
+                "{} motions but {} masks",
+                motions.len(),
+                knowns.len()
+            )));
+        }
+        let n = self.window();
+        let batchable = |m: &Motion, k: &KnownFrames| {
+            m.frames() == n && k.len() == n && k.is_known(0) && k.is_known(n - 1)
+        };
+        let mut out: Vec<Option<Motion>> = vec![None; motions.len()];
+        let mut done = 0;
+        // Motions that do not fit the batched path, one by one.
+        for (i, (m, k)) in motions.iter().zip(knowns).enumerate() {
+            if !batchable(m, k) {
+                out[i] = Some(self.fill(m, k, opts)?);
+                done += 1;
+                progress(done);
+            }
+        }
+        let batch: Vec<usize> = (0..motions.len())
+            .filter(|&i| batchable(&motions[i], &knowns[i]))
+            .collect();
+        if !batch.is_empty() {
+            // Check every input exactly as `fill` does before doing any work.
+            for &i in &batch {
+                self.check(&motions[i], &knowns[i], opts)?;
+            }
+            self.with_bundle(opts.backend, |bundle| {
+                let sampler = opts.sampler.build(&bundle.schedule)?;
+                let ctx = self.context(bundle, sampler.as_ref(), opts);
+                let mut noise = Noise::seeded(opts.seed);
+                for chunk in batch.chunks(opts.max_batch) {
+                    let windows = fill_chunk(&ctx, motions, knowns, chunk, &mut noise)?;
+                    for (&i, w) in chunk.iter().zip(windows) {
+                        out[i] = Some(w);
+                        done += 1;
+                    }
+                    progress(done);
+                }
+                Ok(())
+            })?;
+        }
+        out.into_iter()
+            .map(|m| m.ok_or_else(|| Error::Fill("a motion was not filled".into())))
+            .collect()
+    }
+
+    /// Runs `f` on the bundle loaded on `backend` (loading it on first use), holding the lock
+    /// for the duration: calls on the same backend run one at a time.
+    fn with_bundle<R>(&self, backend: Backend, f: impl FnOnce(&Bundle) -> Result<R>) -> Result<R> {
+        let mut loaded = self
+            .loaded
+            .lock()
+            .map_err(|_| Error::Fill("a previous fill panicked; the model is unusable".into()))?;
+        let i = match loaded.iter().position(|(b, _)| *b == backend) {
+            Some(i) => i,
+            None => {
+                loaded.push((backend, Bundle::from_bytes(&self.bytes, &backend.device())?));
+                loaded.len() - 1
+            }
+        };
+        f(&loaded[i].1)
+    }
+
+    fn context<'a>(
+        &'a self,
+        bundle: &'a Bundle,
+        sampler: &'a dyn crate::sampler::Sampler,
+        opts: &'a FillOptions,
+    ) -> BatchContext<'a> {
+        BatchContext {
+            bundle,
+            skeleton: &self.skeleton,
+            canonical: &self.canonical,
+            sampler,
+            opts,
+        }
+    }
+
+    /// The rounds of a fill (see `plan.rs`): each round generates a window for every remaining
+    /// gap, in batches, and marks the accepted frames known.
     fn fill_on(
         &self,
         bundle: &Bundle,
@@ -325,36 +438,32 @@ impl Inbetweener {
         progress: &mut dyn FnMut(Progress),
     ) -> Result<Motion> {
         let n = self.window();
-        let (mut work, mut mask, pad_left) = pad_to_window(motion, known, n)?;
+        let Padded {
+            motion: mut work,
+            known: mut mask,
+            left,
+        } = pad_to_window(motion, known, n)?;
         let frames = work.frames();
         let sampler = opts.sampler.build(&bundle.schedule)?;
+        let ctx = self.context(bundle, sampler.as_ref(), opts);
         let mut noise = Noise::seeded(opts.seed);
         let mut batches_done = 0;
         loop {
-            let gaps = KnownFrames::from_mask(mask.clone()).gaps();
+            let gaps = mask.gaps();
             if gaps.is_empty() {
                 break;
             }
             let jobs = plan(&gaps, frames, n);
             // The trajectory must be defined on every frame before windows are canonicalised.
-            let base = baseline::interpolate(&work, &KnownFrames::from_mask(mask.clone()))?;
+            let base = baseline::interpolate(&work, &mask)?;
             for chunk in jobs.chunks(opts.max_batch) {
-                let generated = self.run_batch(
-                    bundle,
-                    sampler.as_ref(),
-                    &base,
-                    &mask,
-                    chunk,
-                    opts,
-                    &mut noise,
-                    &mut |step, steps| {
-                        progress(Progress {
-                            batches_done,
-                            step,
-                            steps,
-                        })
-                    },
-                )?;
+                let generated = ctx.run(&base, &mask, chunk, &mut noise, &mut |step, steps| {
+                    progress(Progress {
+                        batches_done,
+                        step,
+                        steps,
+                    })
+                })?;
                 batches_done += 1;
                 for (job, win) in chunk.iter().zip(&generated) {
                     for f in job.accept.clone() {
@@ -363,281 +472,65 @@ impl Inbetweener {
                 }
             }
             for job in &jobs {
-                for f in job.accept.clone() {
-                    mask[f] = true;
-                }
+                mask.set_known(job.accept.clone());
             }
         }
         // Known frames stay the caller's bits; only generated frames are written.
         let mut out = motion.clone();
         let j = motion.joints();
-        for f in 0..motion.frames() {
-            if known.is_known(f) {
-                continue;
-            }
-            out.copy_frame_from(f, &work, f + pad_left);
-            if f > 0 {
-                for k in 0..j {
-                    let prev = out.rotation(f - 1, k);
-                    let q = &mut out.rotations_mut()[f * j + k];
-                    if prev.dot(*q) < 0.0 {
-                        *q = -*q;
-                    }
-                }
-            }
+        for f in known.generated() {
+            out.copy_frame_from(f, &work, f + left);
+            align_to_previous_frame(out.rotations_mut(), j, f);
         }
         Ok(out)
     }
-
-    /// Generates the windows of `jobs` in one batch; returns each window (all `N` frames, world
-    /// space, generated frames filled).
-    #[allow(clippy::too_many_arguments)]
-    pub(crate) fn run_batch(
-        &self,
-        bundle: &Bundle,
-        sampler: &dyn sampler::Sampler,
-        base: &Motion,
-        mask: &[bool],
-        jobs: &[Job],
-        opts: &FillOptions,
-        noise: &mut Noise,
-        progress: &mut dyn FnMut(usize, usize),
-    ) -> Result<Vec<Motion>> {
-        let cfg = bundle.unet.config();
-        let device = opts.backend.device();
-        let n = cfg.window;
-        let j = cfg.n_joints;
-        let b = jobs.len();
-        let traj = self.canonical.trajectory_joint;
-        let use_lstm = match opts.root {
-            RootSource::Interpolation => false,
-            RootSource::Lstm | RootSource::Auto => bundle.lstm.is_some(),
-        };
-
-        // Canonical windows, their masks, interpolation and translations.
-        let mut wins = Vec::with_capacity(b);
-        let mut interps = Vec::with_capacity(b);
-        let mut transforms = Vec::with_capacity(b);
-        let mut known_bn = Vec::with_capacity(b * n);
-        for job in jobs {
-            let mut win = base.slice(job.start..job.start + n)?;
-            let t = canonicalize(&self.skeleton, &mut win, &self.canonical)?;
-            let wk = KnownFrames::from_mask(mask[job.start..job.start + n].to_vec());
-            interps.push(baseline::interpolate(&win, &wk)?);
-            known_bn.extend_from_slice(wk.as_slice());
-            wins.push(win);
-            transforms.push(t);
-        }
-
-        // Translations X [b][frame][joint]: interpolated, then the LSTM's trajectory joint.
-        let mut xs: Vec<Vec<DVec3>> = interps.iter().map(|m| m.translations().to_vec()).collect();
-        if use_lstm && let Some(lstm) = &bundle.lstm {
-            let residual = lstm.config().residual;
-            let mut input = vec![0f32; b * 3 * j * n];
-            for (bi, (win, qi)) in wins.iter().zip(&interps).enumerate() {
-                for f in 0..n {
-                    let known_f = known_bn[bi * n + f];
-                    for k in 0..j {
-                        let v = if known_f {
-                            win.translation(f, k)
-                        } else if residual {
-                            qi.translation(f, k)
-                        } else {
-                            DVec3::ZERO
-                        };
-                        for d in 0..3 {
-                            input[(bi * 3 * j + 3 * k + d) * n + f] = v[d] as f32;
-                        }
-                    }
-                }
-            }
-            let input = Tensor::<3>::from_data(TensorData::new(input, [b, 3 * j, n]), &device);
-            let out = to_host(lstm.forward_kernels(input.clone(), opts.kernels))?;
-            let base_in = to_host(input)?;
-            for (bi, x) in xs.iter_mut().enumerate() {
-                for f in 0..n {
-                    if known_bn[bi * n + f] {
-                        continue;
-                    }
-                    let mut v = DVec3::ZERO;
-                    for d in 0..3 {
-                        let idx = (bi * 3 * j + 3 * traj + d) * n + f;
-                        let base_v = if residual { base_in.data[idx] } else { 0.0 };
-                        v[d] = (base_v + out.data[idx]) as f64;
-                    }
-                    x[f * j + traj] = v;
-                }
-            }
-        }
-
-        // UNet terms, channels-first [b, C, n].
-        let c6 = 6 * j;
-        let scale = cfg.residual_scale;
-        let mut x0 = vec![0f32; b * c6 * n];
-        let mut qi6 = vec![0f32; b * c6 * n];
-        for bi in 0..b {
-            for f in 0..n {
-                for k in 0..j {
-                    let q = quat_to_ortho6d(wins[bi].rotation(f, k));
-                    let qi = quat_to_ortho6d(interps[bi].rotation(f, k));
-                    for d in 0..6 {
-                        let idx = (bi * c6 + 6 * k + d) * n + f;
-                        qi6[idx] = qi[d] as f32;
-                        x0[idx] = if cfg.residual {
-                            // Known frames: Q_interp is Q itself, the residual exactly 0.
-                            0.0
-                        } else {
-                            q[d] as f32
-                        };
-                    }
-                }
-            }
-        }
-        let cond_pre = (cfg.variant == UnetVariant::Cond).then(|| {
-            let mut v = vec![0f32; b * 3 * j * n];
-            for (bi, x) in xs.iter().enumerate() {
-                for f in 0..n {
-                    for k in 0..j {
-                        for d in 0..3 {
-                            v[(bi * 3 * j + 3 * k + d) * n + f] = x[f * j + k][d] as f32;
-                        }
-                    }
-                }
-            }
-            Tensor::<3>::from_data(TensorData::new(v, [b, 3 * j, n]), &device)
-        });
-        let cond_post = cfg.residual.then(|| {
-            let mut v = Vec::with_capacity(b * (c6 + 1) * n);
-            for bi in 0..b {
-                v.extend_from_slice(&qi6[bi * c6 * n..(bi + 1) * c6 * n]);
-                v.extend(
-                    known_bn[bi * n..(bi + 1) * n]
-                        .iter()
-                        .map(|&k| if k { 1.0f32 } else { 0.0 }),
-                );
-            }
-            Tensor::<3>::from_data(TensorData::new(v, [b, c6 + 1, n]), &device)
-        });
-
-        let x0_t = Tensor::<3>::from_data(TensorData::new(x0, [b, c6, n]), &device);
-        let known_t = sampler::known_mask(&known_bn, [b, c6, n], &device)?;
-        let unet = &bundle.unet;
-        let steps = sampler.timesteps().len();
-        let mut denoise = |x: Tensor<3>, t: usize| {
-            let input = assemble_input(cond_pre.as_ref(), x, cond_post.as_ref());
-            unet.forward_kernels(input, &vec![t as f32; b], opts.kernels)
-        };
-        let out = sampler::sample(
-            sampler,
-            cfg.prediction,
-            &mut denoise,
-            &x0_t,
-            &known_t,
-            noise,
-            &mut |i, _| progress(i + 1, steps),
-        )?;
-        let out = to_host(out)?;
-
-        // Back to motions: generated frames from the sample, then de-canonicalised.
-        let mut result = Vec::with_capacity(b);
-        for (bi, (mut win, t)) in wins.into_iter().zip(transforms).enumerate() {
-            for f in 0..n {
-                if known_bn[bi * n + f] {
-                    continue;
-                }
-                for k in 0..j {
-                    let mut v = [0f64; 6];
-                    for (d, vd) in v.iter_mut().enumerate() {
-                        let idx = (bi * c6 + 6 * k + d) * n + f;
-                        let x = out.data[idx] as f64;
-                        *vd = if cfg.residual {
-                            qi6[idx] as f64 + x / scale
-                        } else {
-                            x
-                        };
-                    }
-                    win.rotations_mut()[f * j + k] = ortho6d_to_quat(v);
-                    win.translations_mut()[f * j + k] = xs[bi][f * j + k];
-                }
-            }
-            apply_to_trajectory(
-                &self.skeleton,
-                &mut win,
-                self.canonical.trajectory_joint,
-                t.inverse(),
-            );
-            result.push(win);
-        }
-        Ok(result)
-    }
 }
 
-/// Pads a clip shorter than `n` frames to `n` by repeating its first and last frames (half the
-/// padding on each side); the copies inherit the edge frames' known flags. Returns the padded
-/// motion, its mask and the number of frames added in front.
-fn pad_to_window(
-    motion: &Motion,
-    known: &KnownFrames,
-    n: usize,
-) -> Result<(Motion, Vec<bool>, usize)> {
-    let frames = motion.frames();
-    if frames >= n {
-        return Ok((motion.clone(), known.as_slice().to_vec(), 0));
+/// One batch of [`Inbetweener::fill_many`]: window-length motions laid end to end, so that the
+/// window batch sees one window per motion.
+fn fill_chunk(
+    ctx: &BatchContext<'_>,
+    motions: &[Motion],
+    knowns: &[KnownFrames],
+    chunk: &[usize],
+    noise: &mut Noise,
+) -> Result<Vec<Motion>> {
+    let first = &motions[chunk[0]];
+    let (n, j) = (first.frames(), first.joints());
+    let mut rot = Vec::with_capacity(chunk.len() * n * j);
+    let mut pos = Vec::with_capacity(chunk.len() * n * j);
+    let mut jobs = Vec::with_capacity(chunk.len());
+    for (slot, &i) in chunk.iter().enumerate() {
+        // Each window's gaps lie strictly inside it, so interpolating window by window is the
+        // same as interpolating the concatenation.
+        let interp = baseline::interpolate(&motions[i], &knowns[i])?;
+        rot.extend_from_slice(interp.rotations());
+        pos.extend_from_slice(interp.translations());
+        jobs.push(Job {
+            start: slot * n,
+            accept: 0..n,
+        });
     }
-    let left = (n - frames) / 2;
-    let j = motion.joints();
-    let mut rot = Vec::with_capacity(n * j);
-    let mut pos = Vec::with_capacity(n * j);
-    let mut mask = Vec::with_capacity(n);
-    for f in 0..n {
-        let src = f.saturating_sub(left).min(frames - 1);
-        rot.extend_from_slice(motion.frame_rotations(src));
-        pos.extend_from_slice(motion.frame_translations(src));
-        mask.push(known.is_known(src));
+    let base = Motion::new(j, first.frame_time(), rot, pos)?;
+    let mask = KnownFrames::concat(chunk.iter().map(|&i| &knowns[i]));
+    let windows = ctx.run(&base, &mask, &jobs, noise, &mut |_, _| {})?;
+    let mut result = Vec::with_capacity(chunk.len());
+    for (&i, win) in chunk.iter().zip(&windows) {
+        let mut filled = motions[i].clone();
+        for f in knowns[i].generated() {
+            filled.copy_frame_from(f, win, f);
+            align_to_previous_frame(filled.rotations_mut(), j, f);
+        }
+        result.push(filled);
     }
-    Ok((Motion::new(j, motion.frame_time(), rot, pos)?, mask, left))
-}
-
-/// Chooses the windows for one round: a window centred on every gap that fits in it with
-/// context; for a longer gap, a window starting a quarter window before it, keeping the part of
-/// the gap that has at least a quarter window of generated frames after it (or the whole rest,
-/// when the gap ends inside the window).
-fn plan(gaps: &[Range<usize>], frames: usize, n: usize) -> Vec<Job> {
-    let last_start = frames - n;
-    let tail = n / 4;
-    gaps.iter()
-        .map(|g| {
-            let len = g.end - g.start;
-            if len + 2 <= n {
-                let start = g.start.saturating_sub((n - len) / 2).min(last_start);
-                Job {
-                    start,
-                    accept: g.clone(),
-                }
-            } else {
-                let start = g.start.saturating_sub(tail).min(last_start);
-                let window_end = start + n;
-                let end = if g.end <= window_end {
-                    g.end
-                } else if window_end - tail > g.start {
-                    window_end - tail
-                } else {
-                    window_end
-                };
-                Job {
-                    start,
-                    accept: g.start..end.min(g.end),
-                }
-            }
-        })
-        .collect()
+    Ok(result)
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
     use crate::bundle::tests::{small_bundle_bytes, small_meta};
-    use glam::DQuat;
+    use glam::{DQuat, DVec3};
 
     fn motion(frames: usize) -> Motion {
         let j = 3;
@@ -691,23 +584,6 @@ mod tests {
     }
 
     #[test]
-    fn plans_cover_every_gap() {
-        assert_eq!(
-            plan(&[10..15], 100, 50),
-            vec![Job {
-                start: 0,
-                accept: 10..15
-            }]
-        );
-        assert_eq!(plan(&[60..70], 100, 50)[0].start, 40);
-        assert_eq!(plan(&[90..100], 100, 50)[0].start, 50);
-        // A gap longer than the window is taken in pieces.
-        let p = plan(&[5..95], 100, 50);
-        assert_eq!(p[0].start, 0);
-        assert_eq!(p[0].accept, 5..38);
-    }
-
-    #[test]
     fn fill_keeps_known_frames_and_is_deterministic() {
         for with_lstm in [false, true] {
             let inb = small(with_lstm);
@@ -716,6 +592,8 @@ mod tests {
             let opts = FillOptions {
                 sampler: SamplerKind::Ddim { steps: 4 },
                 seed: 9,
+                // 100..118 is longer than the small model's 15-frame limit.
+                gaps: GapPolicy::Any,
                 ..FillOptions::default()
             };
             let a = inb.fill(&m, &known, &opts).expect("fills");
@@ -741,6 +619,7 @@ mod tests {
         let inb = small(true);
         let opts = FillOptions {
             sampler: SamplerKind::Ddim { steps: 2 },
+            gaps: GapPolicy::Any,
             ..FillOptions::default()
         };
         // Shorter than the window.
@@ -811,5 +690,107 @@ mod tests {
             ..FillOptions::default()
         };
         assert!(inb.fill(&m, &known, &zero_batch).is_err());
+    }
+
+    fn window(n: usize, phase: f64) -> Motion {
+        let mut rot = Vec::new();
+        let mut pos = Vec::new();
+        for f in 0..n {
+            let a = phase + 0.05 * f as f64;
+            rot.extend([
+                DQuat::from_rotation_y(a),
+                DQuat::from_rotation_x(0.3 * a.sin()),
+                DQuat::from_rotation_z(0.2 * a.cos()),
+            ]);
+            pos.extend([
+                DVec3::new(10.0 * a, 90.0, 3.0 * f as f64),
+                DVec3::Y,
+                DVec3::Y,
+            ]);
+        }
+        Motion::new(3, 1.0 / 30.0, rot, pos).expect("valid")
+    }
+
+    #[test]
+    fn fill_many_keeps_known_frames_and_fills_every_motion() {
+        let inb = Inbetweener::from_bytes(small_bundle_bytes(&small_meta(true))).expect("bundle");
+        let n = inb.window();
+        let motions: Vec<Motion> = (0..5).map(|i| window(n, i as f64)).collect();
+        let mut knowns: Vec<KnownFrames> = (0..4)
+            .map(|i| KnownFrames::from_gaps(n, &[10 + i..20 + i]).expect("gap"))
+            .collect();
+        // One motion takes the unbatched path: its last frame is generated.
+        knowns.push(KnownFrames::from_gaps(n, &[n - 5..n]).expect("gap"));
+        let opts = FillOptions {
+            sampler: SamplerKind::Ddim { steps: 3 },
+            max_batch: 3,
+            // The unbatched motion's gap runs to its last frame.
+            gaps: GapPolicy::Any,
+            ..FillOptions::default()
+        };
+        let mut calls = Vec::new();
+        let out = inb
+            .fill_many(&motions, &knowns, &opts, &mut |d| calls.push(d))
+            .expect("fills");
+        assert_eq!(out.len(), 5);
+        assert_eq!(calls.last(), Some(&5));
+        for ((m, k), o) in motions.iter().zip(&knowns).zip(&out) {
+            for f in 0..n {
+                if k.is_known(f) {
+                    assert_eq!(m.frame_rotations(f), o.frame_rotations(f));
+                    assert_eq!(m.frame_translations(f), o.frame_translations(f));
+                } else {
+                    for q in o.frame_rotations(f) {
+                        assert!((q.length() - 1.0).abs() < 1e-9);
+                    }
+                }
+            }
+            assert_ne!(m, o);
+        }
+        // Deterministic.
+        let again = inb
+            .fill_many(&motions, &knowns, &opts, &mut |_| {})
+            .expect("fills");
+        assert_eq!(out, again);
+    }
+
+    #[test]
+    fn the_model_gap_rules_are_the_library_s() {
+        let inb = small(false);
+        let m = motion(60);
+        let opts = FillOptions {
+            sampler: SamplerKind::Ddim { steps: 2 },
+            ..FillOptions::default()
+        };
+        assert_eq!(inb.max_gap(), 15);
+        let refused = |gaps: &[std::ops::Range<usize>], want: &str| {
+            let known = KnownFrames::from_gaps(60, gaps).expect("valid mask");
+            let e = inb.fill(&m, &known, &opts).expect_err("refused");
+            assert!(e.to_string().contains(want), "{e} should mention {want}");
+            let any = FillOptions {
+                gaps: GapPolicy::Any,
+                ..opts.clone()
+            };
+            check_fill(&m, &known, &inb.fill(&m, &known, &any).expect("allowed"));
+        };
+        refused(&[10..26], "gap 10..25 is 16 frames long");
+        refused(&[0..3], "gap 0..2 touches the clip's first frame");
+        refused(&[55..60], "gap 55..59 touches the clip's last frame");
+        let known = KnownFrames::from_gaps(60, &[10..25]).expect("valid mask");
+        check_fill(&m, &known, &inb.fill(&m, &known, &opts).expect("15 frames fit"));
+        let too_many = FillOptions {
+            sampler: SamplerKind::Ddim { steps: 21 },
+            ..opts.clone()
+        };
+        let e = inb.fill(&m, &known, &too_many).expect_err("schedule has 20 steps");
+        assert!(e.to_string().contains("1 to 20 steps"), "{e}");
+    }
+
+    #[test]
+    fn root_source_names_round_trip() {
+        for r in [RootSource::Auto, RootSource::Lstm, RootSource::Interpolation] {
+            assert_eq!(r.to_string().parse::<RootSource>().expect("parses"), r);
+        }
+        assert!("sideways".parse::<RootSource>().is_err());
     }
 }

@@ -68,12 +68,14 @@
 //! [`include_bundle!`] (256-byte aligned) once it exists; until then build one from bytes.
 
 pub mod backend;
-mod batch;
 pub mod bundle;
 pub mod default_model;
 pub mod error;
+pub mod evaluation;
+pub mod export;
 pub mod inbetweener;
 pub mod kernels;
+mod plan;
 pub mod lstm;
 pub mod rng;
 pub mod sampler;
@@ -81,14 +83,18 @@ pub mod schedule;
 pub mod time_embedding;
 pub mod unet;
 pub mod weights;
+mod window_batch;
+mod dispatch_shim;
 
 pub use backend::Backend;
 pub use bundle::{Bundle, BundleMeta};
 pub use error::{Error, Result};
-pub use inbetweener::{FillOptions, Inbetweener, Progress, RootSource};
+pub use evaluation::{EvalResult, Evaluation, Method};
+pub use export::{ExportSettings, ExportSummary, TrainingExport};
+pub use inbetweener::{FillOptions, GapPolicy, Inbetweener, Progress, RootSource};
 pub use kernels::Kernels;
 pub use lstm::{LstmConfig, PositionLstm};
-pub use sampler::{Ddim, Ddpm, Noise, Sampler, SamplerKind};
+pub use sampler::{DEFAULT_DDIM_STEPS, Ddim, Ddpm, Noise, Sampler, SamplerKind};
 pub use schedule::{Schedule, ScheduleConfig};
 pub use unet::{Prediction, SimpleUnet, UnetConfig, UnetVariant};
 

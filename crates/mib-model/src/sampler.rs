@@ -9,6 +9,9 @@
 //!
 //! Coefficients are computed in f64 from the [`Schedule`] and applied to f32 tensors.
 
+use std::fmt;
+use std::str::FromStr;
+
 use burn::tensor::{Bool, Device, Tensor, TensorData};
 
 use crate::error::{Error, Result};
@@ -150,10 +153,15 @@ pub enum SamplerKind {
     },
 }
 
+/// DDIM steps of the default sampler.
+pub const DEFAULT_DDIM_STEPS: usize = 50;
+
 impl Default for SamplerKind {
-    /// DDIM with 50 steps.
+    /// DDIM with [`DEFAULT_DDIM_STEPS`] steps.
     fn default() -> Self {
-        SamplerKind::Ddim { steps: 50 }
+        SamplerKind::Ddim {
+            steps: DEFAULT_DDIM_STEPS,
+        }
     }
 }
 
@@ -164,6 +172,67 @@ impl SamplerKind {
             SamplerKind::Ddpm => Box::new(Ddpm::new(schedule.clone())),
             SamplerKind::Ddim { steps } => Box::new(Ddim::new(schedule.clone(), steps)?),
         })
+    }
+
+    /// The algorithm's name: `ddim` or `ddpm`.
+    pub fn name(self) -> &'static str {
+        match self {
+            SamplerKind::Ddpm => "ddpm",
+            SamplerKind::Ddim { .. } => "ddim",
+        }
+    }
+
+    /// Network evaluations on a schedule of `schedule_steps` steps (DDPM runs all of them).
+    pub fn steps(self, schedule_steps: usize) -> usize {
+        match self {
+            SamplerKind::Ddpm => schedule_steps,
+            SamplerKind::Ddim { steps } => steps,
+        }
+    }
+
+    /// DDIM with `steps` steps instead of its own; DDPM, which always runs every step of the
+    /// schedule, is returned unchanged.
+    pub fn with_steps(self, steps: usize) -> Self {
+        match self {
+            SamplerKind::Ddim { .. } => SamplerKind::Ddim { steps },
+            SamplerKind::Ddpm => SamplerKind::Ddpm,
+        }
+    }
+}
+
+impl fmt::Display for SamplerKind {
+    /// `ddpm`, or `ddim` followed by its steps (`ddim50`); [`FromStr`] reads it back.
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            SamplerKind::Ddpm => f.write_str("ddpm"),
+            SamplerKind::Ddim { steps } => write!(f, "ddim{steps}"),
+        }
+    }
+}
+
+impl FromStr for SamplerKind {
+    type Err = Error;
+
+    /// `ddpm`, `ddim` (with [`DEFAULT_DDIM_STEPS`]) or `ddim` with a step count (`ddim50`,
+    /// `ddim:50`).
+    fn from_str(s: &str) -> Result<Self> {
+        let lower = s.trim().to_ascii_lowercase();
+        let bad = || Error::Config {
+            what: "sampler",
+            message: format!("unknown sampler {s:?} (expected ddim, ddimN such as ddim50, or ddpm)"),
+        };
+        match lower.as_str() {
+            "ddpm" => Ok(SamplerKind::Ddpm),
+            "ddim" => Ok(SamplerKind::default()),
+            other => {
+                let steps = other.strip_prefix("ddim").ok_or_else(bad)?;
+                let steps = steps.strip_prefix(':').unwrap_or(steps);
+                match steps.parse::<usize>() {
+                    Ok(steps) if steps > 0 => Ok(SamplerKind::Ddim { steps }),
+                    _ => Err(bad()),
+                }
+            }
+        }
     }
 }
 
@@ -310,6 +379,27 @@ mod tests {
     use crate::backend::Backend;
     use crate::schedule::ScheduleConfig;
     use crate::weights::to_host;
+
+    #[test]
+    fn sampler_names_round_trip() {
+        for k in [
+            SamplerKind::Ddpm,
+            SamplerKind::Ddim { steps: 50 },
+            SamplerKind::Ddim { steps: 7 },
+        ] {
+            assert_eq!(k.to_string().parse::<SamplerKind>().expect("parses"), k);
+        }
+        assert_eq!("ddim".parse::<SamplerKind>().expect("ddim"), SamplerKind::default());
+        assert_eq!(
+            "DDIM:20".parse::<SamplerKind>().expect("ddim:20"),
+            SamplerKind::Ddim { steps: 20 }
+        );
+        for bad in ["ddim0", "ddimx", "euler", ""] {
+            assert!(bad.parse::<SamplerKind>().is_err(), "{bad:?}");
+        }
+        assert_eq!(SamplerKind::Ddpm.with_steps(5), SamplerKind::Ddpm);
+        assert_eq!(SamplerKind::Ddpm.steps(1000), 1000);
+    }
 
     fn schedule(steps: usize) -> Schedule {
         Schedule::new(&ScheduleConfig {

@@ -3,8 +3,8 @@
 //! root-trajectory plots, the `--compare` overlay and error curve, and the fill panel (baselines
 //! and the learned model with its sampler settings).
 
-use crate::fill::{FillJob, FillMethod, FillRequest, ModelFill, fill_masks};
-use crate::mask::{self, FillProvenance};
+use crate::fill::{FillJob, FillMethod, FillProvenance, FillRequest, ModelFill, fill_masks};
+use mib_core::{FrameRange, MaskSidecar};
 use crate::render::{Renderer, Target};
 use crate::scene::{Camera, CompareMode, SceneOptions, build_scene, layout, scene_bounds};
 use crate::track::{Track, position_error};
@@ -25,8 +25,8 @@ pub struct ViewerOptions {
     pub follow: bool,
     /// Show the reference beside instead of overlaid.
     pub side_by_side: bool,
-    /// Preselected fill range (half-open).
-    pub select: Option<std::ops::Range<usize>>,
+    /// Preselected fill range (first and last frame, both included).
+    pub select: Option<FrameRange>,
     /// Run this fill on the selection once the window opens.
     pub fill_on_start: Option<FillMethod>,
     /// The learned model and its initial sampler settings; `None` leaves only the baselines.
@@ -132,9 +132,7 @@ impl ViewerApp {
             },
             gpu: None,
             samples: opts.samples.max(1),
-            selection: opts
-                .select
-                .map(|r| (r.start, r.end.saturating_sub(1).max(r.start))),
+            selection: opts.select.map(|r| (r.first, r.last)),
             drag_anchor: None,
             method: if opts.model.is_some() {
                 FillMethod::Model
@@ -246,7 +244,7 @@ impl ViewerApp {
                 .flatten(),
         };
         // A clip the model was not trained for is refused here, before any work starts.
-        if let Err(e) = request.check(&track.skeleton) {
+        if let Err(e) = request.check(&track.skeleton, &track.motion, &input) {
             self.status = format!("cannot fill {}: {e}", track.name);
             return;
         }
@@ -304,7 +302,6 @@ impl ViewerApp {
                     None => format!("filled {} frames with {}", range.len(), method.name()),
                 };
                 t.fill = Some(FillProvenance {
-                    input: String::new(),
                     method: method.name().into(),
                     model,
                 });
@@ -334,25 +331,16 @@ impl ViewerApp {
                     .as_ref()
                     .and_then(|p| p.file_name())
                     .map(|n| n.to_string_lossy().into_owned());
-                let prov = match &t.fill {
-                    Some(made) => FillProvenance {
-                        input: input.unwrap_or_default(),
-                        ..made.clone()
-                    },
-                    None => FillProvenance {
-                        input: input.unwrap_or_default(),
-                        // A clip loaded with its own sidecar: the method that made it is not
-                        // known here.
-                        method: if t.known.generated_count() == 0 {
-                            "none"
-                        } else {
-                            "unknown"
-                        }
-                        .into(),
-                        model: None,
-                    },
+                let (method, model) = match &t.fill {
+                    Some(made) => (made.method.clone(), made.model.clone()),
+                    // A clip loaded with its own sidecar: the method that made it is not known
+                    // here.
+                    None if t.known.generated_count() == 0 => ("none".to_string(), None),
+                    None => ("unknown".to_string(), None),
                 };
-                mask::write_mask(&path, &t.known, &prov)
+                MaskSidecar::new(&t.known, input.unwrap_or_default(), method, model)
+                    .write_beside(&path)
+                    .map_err(crate::Error::from)
             });
         self.status = match result {
             Ok(m) => format!("saved {} and {}", path.display(), m.display()),
@@ -610,14 +598,11 @@ impl ViewerApp {
             ui.label("seed");
             ui.add(egui::DragValue::new(&mut m.seed));
         });
-        let gap = m
-            .model
-            .max_gap()
-            .map_or_else(String::new, |g| format!(" · gaps up to {g}"));
         ui.small(format!(
-            "model: {} · window {}{gap}",
+            "model: {} · window {} · gaps up to {} frames",
             m.name,
-            m.model.window()
+            m.model.window(),
+            m.model.max_gap()
         ));
     }
 

@@ -8,27 +8,20 @@ use std::path::PathBuf;
 #[derive(Debug, thiserror::Error)]
 #[non_exhaustive]
 pub enum Error {
-    /// Reading or processing motion failed in mib-core (bad BVH, mismatched mask, …).
+    /// Reading or processing motion failed in mib-core (bad BVH, bad or mismatched mask sidecar,
+    /// …).
     #[error(transparent)]
     Core(#[from] mib_core::Error),
     /// Loading or running the learned model failed in mib-model (bad bundle, skeleton mismatch).
     #[error("model: {0}")]
     Model(#[from] mib_model::Error),
     /// A file could not be read or written.
-    #[error("{path}: {source}")]
+    #[error("{}: {error}", path.display())]
     Io {
         /// The file.
         path: PathBuf,
-        /// The operating-system error.
-        source: std::io::Error,
-    },
-    /// A mask sidecar (`*.mask.json`) is malformed or does not fit its clip.
-    #[error("{path}: {message}")]
-    Mask {
-        /// The sidecar file.
-        path: PathBuf,
-        /// What was wrong.
-        message: String,
+        /// The operating-system error (printed in this error's message, not as its source).
+        error: std::io::Error,
     },
     /// No graphics adapter is available (no GPU and no software driver).
     #[error(
@@ -40,7 +33,7 @@ pub enum Error {
     #[error("GPU: {0}")]
     Gpu(String),
     /// Encoding or writing a PNG/GIF failed.
-    #[error("{path}: {message}")]
+    #[error("{}: {message}", path.display())]
     Image {
         /// The output file.
         path: PathBuf,
@@ -62,13 +55,9 @@ impl Error {
         match self {
             // A bad bundle or a motion the model cannot fill is the user's; a failing tensor
             // backend is the machine's.
-            Error::Model(e) => !matches!(
-                e,
-                mib_model::Error::Backend(_) | mib_model::Error::NoiseExhausted { .. }
-            ),
+            Error::Model(e) => e.is_bad_input(),
             Error::Core(_)
             | Error::Io { .. }
-            | Error::Mask { .. }
             | Error::InvalidArgument(_)
             | Error::Mismatch(_) => true,
             Error::NoAdapter(_) | Error::Gpu(_) | Error::Image { .. } => false,

@@ -6,8 +6,7 @@
 //! sampler steps as they finish.
 
 use crate::error::{Error, Result};
-use crate::mask::ModelProvenance;
-use mib_core::{KnownFrames, Motion, Skeleton, baseline};
+use mib_core::{KnownFrames, ModelProvenance, Motion, Skeleton, baseline};
 use mib_model::{FillOptions, Inbetweener, Progress, SamplerKind};
 use std::sync::mpsc::{Receiver, TryRecvError};
 use std::sync::{Arc, Mutex};
@@ -41,6 +40,16 @@ impl FillMethod {
     }
 }
 
+/// How the viewer filled a clip: the `method` and model fields of the mask sidecar it saves
+/// (`mib_core::MaskSidecar`).
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct FillProvenance {
+    /// [`FillMethod::name`] of the method.
+    pub method: String,
+    /// For the model: its sampler settings and which model.
+    pub model: Option<ModelProvenance>,
+}
+
 /// A loaded model and how to sample it: what [`FillMethod::Model`] needs.
 #[derive(Debug, Clone)]
 pub struct ModelFill {
@@ -55,22 +64,22 @@ pub struct ModelFill {
 }
 
 impl ModelFill {
-    /// Sampler name and network evaluations, as the sidecar records them (DDPM runs every step
-    /// of the model's schedule).
-    pub fn sampler_steps(&self) -> (&'static str, usize) {
-        match self.sampler {
-            SamplerKind::Ddim { steps } => ("ddim", steps),
-            // DDPM, and any sampler a later mib-model adds, runs over the whole schedule.
-            _ => ("ddpm", self.model.meta().schedule.steps),
+    /// The fill options of these settings (everything else the library's defaults, so the
+    /// viewer follows the same rules as `mib fill` and an engine).
+    pub fn options(&self) -> FillOptions {
+        FillOptions {
+            sampler: self.sampler,
+            seed: self.seed,
+            ..FillOptions::default()
         }
     }
 
-    /// The sidecar's informative fields for a fill with these settings.
+    /// The sidecar's informative fields for a fill with these settings (DDPM runs every step of
+    /// the model's schedule).
     pub fn provenance(&self) -> ModelProvenance {
-        let (sampler, steps) = self.sampler_steps();
         ModelProvenance {
-            sampler: sampler.into(),
-            steps,
+            sampler: self.sampler.name().into(),
+            steps: self.model.sampler_steps(self.sampler),
             seed: self.seed,
             model: self.name.clone(),
         }
@@ -95,9 +104,10 @@ impl FillRequest {
         }
     }
 
-    /// Checks that the request can fill a clip with `skeleton` (the model is loaded and was
-    /// trained for these joints) before any work starts.
-    pub fn check(&self, skeleton: &Skeleton) -> Result<()> {
+    /// Checks that the request can fill `motion` (a clip with `skeleton`) with the mask
+    /// `known` before any work starts: for the model, that it is loaded, was trained for these
+    /// joints, and accepts the gaps (`mib_model::Inbetweener::check`).
+    pub fn check(&self, skeleton: &Skeleton, motion: &Motion, known: &KnownFrames) -> Result<()> {
         if self.method != FillMethod::Model {
             return Ok(());
         }
@@ -107,6 +117,7 @@ impl FillRequest {
             )
         })?;
         m.model.check_skeleton(skeleton)?;
+        m.model.check(motion, known, &m.options())?;
         Ok(())
     }
 
@@ -119,16 +130,12 @@ impl FillRequest {
         progress: &mut dyn FnMut(JobProgress),
     ) -> Result<Motion> {
         progress(JobProgress::default());
-        self.check(skeleton)?;
+        self.check(skeleton, motion, known)?;
         let out = match (self.method, &self.model) {
             (FillMethod::Interpolation, _) => baseline::interpolate(motion, known)?,
             (FillMethod::ZeroVelocity, _) => baseline::zero_velocity(motion, known)?,
             (FillMethod::Model, Some(m)) => {
-                let opts = FillOptions {
-                    sampler: m.sampler,
-                    seed: m.seed,
-                    ..FillOptions::default()
-                };
+                let opts = m.options();
                 m.model
                     .fill_with_progress(motion, known, &opts, &mut |p: Progress| {
                         progress(JobProgress {
@@ -321,7 +328,7 @@ mod tests {
         let (skeleton, motion) = fixture::walker(20, true).expect("fixture");
         let (input, _) = fill_masks(&KnownFrames::all(20), 5..9).expect("valid range");
         let none = FillRequest::baseline(FillMethod::Model);
-        assert!(none.check(&skeleton).is_err());
+        assert!(none.check(&skeleton, &motion, &input).is_err());
         let request = FillRequest {
             method: FillMethod::Model,
             model: Some(default_model(SamplerKind::Ddim { steps: 2 })),

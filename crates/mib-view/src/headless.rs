@@ -164,9 +164,9 @@ impl<'a> Headless<'a> {
         }
         let frame_time = self.tracks[0].motion.frame_time();
         let delay_ms = (frame_time * step as f64 * 1000.0).round().max(10.0) as u32;
-        let file = std::fs::File::create(path).map_err(|source| Error::Io {
+        let file = std::fs::File::create(path).map_err(|error| Error::Io {
             path: path.to_path_buf(),
-            source,
+            error,
         })?;
         let mut enc = GifEncoder::new_with_speed(std::io::BufWriter::new(file), 10);
         let image_err = |e: image::ImageError| Error::Image {

@@ -19,7 +19,6 @@ mod error;
 pub mod fill;
 pub mod fixture;
 pub mod headless;
-pub mod mask;
 pub mod render;
 pub mod scene;
 pub mod track;

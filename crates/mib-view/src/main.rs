@@ -1,10 +1,12 @@
 //! `mib-view`: the command line of the skeleton player. With `--png`, `--gif` or
 //! `--contact-sheet` it renders without a window and exits; otherwise it opens the player.
-//! Exit codes: 0 success, 1 failure, 2 bad input or no graphics adapter.
+//! Exit codes, the same as `mib`'s: 0 success; 2 refused input (a bad file or argument, a gap
+//! the model does not accept) or no graphics adapter; 1 any other failure.
 
 use anyhow::Context as _;
 use clap::Parser;
-use mib_model::{Inbetweener, SamplerKind};
+use mib_core::FrameRange;
+use mib_model::{FillOptions, Inbetweener, SamplerKind};
 use mib_view::fill::{FillMethod, ModelFill};
 use mib_view::headless::{Headless, HeadlessOptions, save_png};
 use mib_view::scene::{CompareMode, SceneOptions};
@@ -81,23 +83,23 @@ struct Args {
     /// Window: start playing.
     #[arg(long)]
     play: bool,
-    /// Window: preselect a fill range `A:B` (half-open).
-    #[arg(long, value_name = "A:B", value_parser = parse_range)]
-    select: Option<std::ops::Range<usize>>,
+    /// Window: preselect a fill range A..B, first and last frame included (as in `mib fill`).
+    #[arg(long, value_name = "A..B")]
+    select: Option<FrameRange>,
     /// Window: fill the `--select` range with this method as soon as it opens.
     #[arg(long, value_name = "METHOD", value_parser = parse_method)]
     fill: Option<FillMethod>,
     /// Window: model bundle for the "model" fill method [default: the embedded default model].
     #[arg(long, value_name = "PATH")]
     model: Option<PathBuf>,
-    /// Window: sampler of the "model" method: ddim or ddpm.
-    #[arg(long, default_value = "ddim", value_parser = ["ddim", "ddpm"])]
-    sampler: String,
-    /// Window: DDIM steps of the "model" method.
-    #[arg(long, default_value_t = 50, value_parser = clap::value_parser!(u64).range(1..))]
-    steps: u64,
+    /// Window: sampler of the "model" method: ddim (ddimN for N steps) or ddpm.
+    #[arg(long, value_name = "SAMPLER", default_value_t = FillOptions::default().sampler)]
+    sampler: SamplerKind,
+    /// Window: DDIM steps of the "model" method, instead of the sampler's.
+    #[arg(long, value_name = "N")]
+    steps: Option<usize>,
     /// Window: seed of the "model" method.
-    #[arg(long, default_value_t = 0)]
+    #[arg(long, default_value_t = FillOptions::default().seed)]
     seed: u64,
     /// Window: show the root-trajectory plots.
     #[arg(long)]
@@ -127,16 +129,6 @@ fn parse_msaa(s: &str) -> Result<u32, String> {
     }
 }
 
-fn parse_range(s: &str) -> Result<std::ops::Range<usize>, String> {
-    let (a, b) = s.split_once(':').ok_or("expected A:B, e.g. 40:55")?;
-    let a: usize = a.trim().parse().map_err(|e| format!("start: {e}"))?;
-    let b: usize = b.trim().parse().map_err(|e| format!("end: {e}"))?;
-    if a >= b {
-        return Err(format!("empty range {a}:{b}"));
-    }
-    Ok(a..b)
-}
-
 fn parse_method(s: &str) -> Result<FillMethod, String> {
     FillMethod::ALL
         .into_iter()
@@ -152,9 +144,9 @@ fn parse_method(s: &str) -> Result<FillMethod, String> {
 fn load_model(args: &Args) -> anyhow::Result<Option<ModelFill>> {
     let (model, name) = match &args.model {
         Some(p) => {
-            let bytes = std::fs::read(p).map_err(|source| Error::Io {
+            let bytes = std::fs::read(p).map_err(|error| Error::Io {
                 path: p.clone(),
-                source,
+                error,
             })?;
             let model = Inbetweener::from_bytes(bytes)
                 .map_err(Error::from)
@@ -175,12 +167,9 @@ fn load_model(args: &Args) -> anyhow::Result<Option<ModelFill>> {
             }
         },
     };
-    let sampler = match args.sampler.as_str() {
-        "ddpm" => SamplerKind::Ddpm,
-        // clap allows only ddim and ddpm.
-        _ => SamplerKind::Ddim {
-            steps: usize::try_from(args.steps).unwrap_or(usize::MAX),
-        },
+    let sampler = match args.steps {
+        Some(steps) => args.sampler.with_steps(steps),
+        None => args.sampler,
     };
     Ok(Some(ModelFill {
         model: Arc::new(model),
@@ -282,7 +271,7 @@ fn run(args: Args) -> anyhow::Result<()> {
     }
 
     if args.fill.is_some() && args.select.is_none() {
-        anyhow::bail!(Error::InvalidArgument("--fill needs --select A:B".into()));
+        anyhow::bail!(Error::InvalidArgument("--fill needs --select A..B".into()));
     }
     let model = load_model(&args)?;
     if args.fill == Some(FillMethod::Model) && model.is_none() {
@@ -295,7 +284,7 @@ fn run(args: Args) -> anyhow::Result<()> {
         frame: args.frame,
         follow: args.follow,
         side_by_side: args.side_by_side,
-        select: args.select.clone(),
+        select: args.select,
         fill_on_start: args.fill,
         model,
         fps_log: args.fps_log,
@@ -324,4 +313,23 @@ fn run(args: Args) -> anyhow::Result<()> {
     .context(
         "opening the window (for pictures without a display use --png, --gif or --contact-sheet)",
     )
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn select_names_first_and_last_frame_like_mib_fill() {
+        let args = Args::try_parse_from(["mib-view", "a.bvh", "--select", "40..54"])
+            .expect("parses");
+        assert_eq!(args.select, Some(FrameRange { first: 40, last: 54 }));
+        assert_eq!(args.select.map(|r| r.len()), Some(15));
+        let e = Args::try_parse_from(["mib-view", "a.bvh", "--select", "40:55"])
+            .expect_err("the old half-open syntax is refused");
+        assert!(e.to_string().contains("both ends included"), "{e}");
+        let d = Args::try_parse_from(["mib-view", "a.bvh"]).expect("parses");
+        assert_eq!(d.sampler, FillOptions::default().sampler);
+        assert_eq!(d.seed, FillOptions::default().seed);
+    }
 }

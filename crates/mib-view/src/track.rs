@@ -3,9 +3,9 @@
 //! joint, bounds, size); plus the per-frame position error against a reference clip.
 
 use crate::error::{Error, Result};
-use crate::mask;
 use glam::{DVec3, Vec3};
-use mib_core::{
+use mib_core::sidecar::sidecar_path;
+use mib_core::{MaskSidecar, 
     BvhClip, ChannelData, GlobalPoses, KnownFrames, Motion, Skeleton, forward_kinematics,
 };
 use std::path::{Path, PathBuf};
@@ -107,7 +107,7 @@ pub struct Track {
     /// Character size: the largest extent of the first frame's pose.
     pub size: f32,
     /// How the viewer filled this clip, for the sidecar it saves (`None`: loaded from a file).
-    pub fill: Option<mask::FillProvenance>,
+    pub fill: Option<crate::fill::FillProvenance>,
 }
 
 impl Track {
@@ -116,11 +116,11 @@ impl Track {
         let clip = BvhClip::load(path)?;
         let frames = clip.motion.frames();
         let known = match mask_path {
-            Some(m) => mask::read_mask(m, frames)?,
+            Some(m) => MaskSidecar::read(m)?.known(frames, m)?,
             None => {
-                let side = mask::sidecar_path(path);
+                let side = sidecar_path(path);
                 if side.is_file() {
-                    mask::read_mask(&side, frames)?
+                    MaskSidecar::read(&side)?.known(frames, &side)?
                 } else {
                     KnownFrames::all(frames)
                 }
@@ -167,7 +167,7 @@ impl Track {
                 "{name}: the motion contains NaN or infinite values"
             )));
         }
-        let poses = forward_kinematics(&skeleton, &motion);
+        let poses = forward_kinematics(&skeleton, &motion)?;
         let (bones, drawn_joints) = bones_to_draw(&skeleton, &poses);
         // The root trajectory: the first joint whose position moves (Bandai: Hips under the
         // static joint_Root), else mib-core's choice (first joint whose rotation changes).

@@ -6,9 +6,8 @@
 //! after installing `mesa-vulkan-drivers`) they fail instead.
 
 use image::RgbaImage;
-use mib_core::{KnownFrames, save_bvh};
+use mib_core::{KnownFrames, MaskSidecar, save_bvh};
 use mib_view::fixture;
-use mib_view::mask::{FillProvenance, write_mask};
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 
@@ -25,12 +24,9 @@ fn fixture_clip(dir: &Path, placeholder_root: bool) -> PathBuf {
     });
     save_bvh(&path, &skeleton, &motion, None).expect("fixture saves");
     let known = KnownFrames::from_gaps(FRAMES, std::slice::from_ref(&GAP)).expect("valid gap");
-    let prov = FillProvenance {
-        input: "walk.bvh".into(),
-        method: "interpolation".into(),
-        model: None,
-    };
-    write_mask(&path, &known, &prov).expect("mask saves");
+    MaskSidecar::new(&known, "walk.bvh", "interpolation", None)
+        .write_beside(&path)
+        .expect("mask saves");
     path
 }
 
@@ -248,6 +244,23 @@ fn bad_input_exits_2_with_a_message() {
             "{stderr}"
         );
     }
+    // A sidecar from an older mib (half-open [start, end] gaps) is refused, saying why.
+    let old = fixture_clip(dir.path(), false);
+    std::fs::write(
+        dir.path().join("walk_plain.bvh.mask.json"),
+        r#"{"format_version": 1, "frames": 24, "generated": [10], "gaps": [[10, 11]]}"#,
+    )
+    .expect("write");
+    let out = Command::new(env!("CARGO_BIN_EXE_mib-view"))
+        .args([old.as_os_str(), "--png".as_ref(), out_png.as_os_str()])
+        .output()
+        .expect("mib-view runs");
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "{stderr}");
+    assert!(
+        stderr.contains("walk_plain.bvh.mask.json") && stderr.contains("format_version 1"),
+        "{stderr}"
+    );
     // A frame outside the clip is bad input too (needs the renderer to get that far).
     let bvh = fixture_clip(dir.path(), true);
     let out = Command::new(env!("CARGO_BIN_EXE_mib-view"))

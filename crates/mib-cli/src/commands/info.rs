@@ -14,7 +14,7 @@ pub fn run(args: InfoArgs) -> Result<()> {
         let s = &clip.skeleton;
         let m = &clip.motion;
         let traj = detect_trajectory_joint(m);
-        let g = forward_kinematics(s, m);
+        let g = forward_kinematics(s, m)?;
         let (mut lo, mut hi) = (
             glam::DVec3::splat(f64::INFINITY),
             glam::DVec3::splat(f64::NEG_INFINITY),

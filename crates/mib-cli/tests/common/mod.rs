@@ -120,7 +120,7 @@ pub fn check_export_windows(
     }
     .resolve(&clip.skeleton, &clip.motion)
     .expect("resolves");
-    let src = forward_kinematics(&clip.skeleton, &clip.motion);
+    let src = forward_kinematics(&clip.skeleton, &clip.motion).expect("fk");
     let mut checked = 0;
     for w in 0..clips.len() {
         if clips[w] != clip_index || checked == max_windows {
@@ -137,10 +137,10 @@ pub fn check_export_windows(
             pos.push(DVec3::new(x[b3] as f64, x[b3 + 1] as f64, x[b3 + 2] as f64));
         }
         let m = Motion::new(j, clip.motion.frame_time(), rot, pos).expect("motion");
-        let got = forward_kinematics(&clip.skeleton, &m);
+        let got = forward_kinematics(&clip.skeleton, &m).expect("fk");
         let want_w =
             canonical_windows(&clip.skeleton, &clip.motion, &[start], n, &c).expect("window");
-        let want = forward_kinematics(&clip.skeleton, &want_w[0]);
+        let want = forward_kinematics(&clip.skeleton, &want_w[0]).expect("fk");
         for (a, b) in got.positions.iter().zip(&want.positions) {
             assert!(a.abs_diff_eq(*b, 2e-3), "window {w}: {a} vs {b}");
         }

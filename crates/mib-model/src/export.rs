@@ -1,0 +1,228 @@
+//! Training tensors (FORMATS.md §1): BVH clips cut into canonical windows and written as one
+//! safetensors file (`Q` ortho6D rotations, `X` translations, window provenance, L2P
+//! statistics, and the `mib_export` metadata) for `weights_convert/train.py`. `mib export` is
+//! this module plus file discovery and printing.
+
+use std::collections::HashMap;
+
+use mib_core::rotation::quat_to_ortho6d;
+use mib_core::window::{canonical_windows, detect_trajectory_joint, window_starts};
+use mib_core::{BvhClip, Canonical, PosStatsBuilder, ResolvedCanonical, Skeleton};
+use safetensors::{Dtype, tensor::TensorView};
+use serde::Serialize;
+
+use crate::error::{Error, Result};
+
+/// How clips are cut into windows.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ExportSettings {
+    /// Frames per window.
+    pub window: usize,
+    /// Frames between window starts.
+    pub offset: usize,
+    /// Canonicalisation (its `facing_frame` inside the window); automatic choices are resolved
+    /// on the first clip and used for every clip.
+    pub canonical: Canonical,
+}
+
+/// A clip too short for one window.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize)]
+pub struct SkippedClip {
+    /// The clip's name as given to [`TrainingExport::add_clip`].
+    pub path: String,
+    /// Its frames.
+    pub frames: usize,
+    /// Why it was skipped.
+    pub reason: String,
+}
+
+/// Training tensors being collected, clip by clip.
+#[derive(Debug)]
+pub struct TrainingExport {
+    settings: ExportSettings,
+    first: Option<(Skeleton, ResolvedCanonical, f64)>,
+    stats: Option<PosStatsBuilder>,
+    q: Vec<f32>,
+    x: Vec<f32>,
+    window_clip: Vec<i64>,
+    window_start: Vec<i64>,
+    clips: Vec<String>,
+    skipped: Vec<SkippedClip>,
+    trajectory_disagreements: usize,
+}
+
+/// A finished export.
+#[derive(Debug)]
+pub struct ExportSummary {
+    /// The safetensors file.
+    pub bytes: Vec<u8>,
+    /// Windows written.
+    pub windows: usize,
+    /// Clips that gave windows.
+    pub clips: usize,
+    /// Clips too short for one window.
+    pub skipped: Vec<SkippedClip>,
+    /// The skeleton of every clip.
+    pub skeleton: Skeleton,
+    /// The canonicalisation used.
+    pub canonical: ResolvedCanonical,
+    /// Clips in which automatic detection would have chosen another trajectory joint than the
+    /// first clip's (only counted when the joint was not given).
+    pub trajectory_disagreements: usize,
+}
+
+impl TrainingExport {
+    /// An empty export; fails on a zero window or offset or a facing frame outside the window.
+    pub fn new(settings: ExportSettings) -> Result<Self> {
+        let bad = |message: String| Err(Error::Config {
+            what: "export",
+            message,
+        });
+        if settings.window == 0 || settings.offset == 0 {
+            return bad("window and offset must be positive".into());
+        }
+        if settings.canonical.facing_frame >= settings.window {
+            return bad(format!(
+                "facing frame {} is outside the {}-frame window",
+                settings.canonical.facing_frame, settings.window
+            ));
+        }
+        Ok(Self {
+            settings,
+            first: None,
+            stats: None,
+            q: Vec::new(),
+            x: Vec::new(),
+            window_clip: Vec::new(),
+            window_start: Vec::new(),
+            clips: Vec::new(),
+            skipped: Vec::new(),
+            trajectory_disagreements: 0,
+        })
+    }
+
+    /// Adds the windows of one clip, named `name` in the metadata. Every clip must have the
+    /// first clip's skeleton.
+    pub fn add_clip(&mut self, name: &str, clip: &BvhClip) -> Result<()> {
+        let first = match self.first.take() {
+            Some(f) => f,
+            None => {
+                let resolved = self
+                    .settings
+                    .canonical
+                    .resolve(&clip.skeleton, &clip.motion)?;
+                self.stats = Some(PosStatsBuilder::new(clip.skeleton.len()));
+                (clip.skeleton.clone(), resolved, clip.motion.frame_time())
+            }
+        };
+        let (skeleton, resolved, _) = self.first.insert(first);
+        let diffs = skeleton.topology_differences(&clip.skeleton);
+        if !diffs.is_empty() {
+            return Err(Error::Core(mib_core::Error::Mismatch(format!(
+                "{name}: skeleton differs from the first clip's ({})",
+                diffs.join("; ")
+            ))));
+        }
+        if self.settings.canonical.trajectory_joint.is_none()
+            && detect_trajectory_joint(&clip.motion) != resolved.trajectory_joint
+        {
+            self.trajectory_disagreements += 1;
+        }
+        let (window, offset) = (self.settings.window, self.settings.offset);
+        let starts = window_starts(clip.motion.frames(), window, offset);
+        if starts.is_empty() {
+            self.skipped.push(SkippedClip {
+                path: name.to_string(),
+                frames: clip.motion.frames(),
+                reason: format!(
+                    "too short for a {window}-frame window (needs at least {} frames)",
+                    window + 1
+                ),
+            });
+            return Ok(());
+        }
+        let windows = canonical_windows(&clip.skeleton, &clip.motion, &starts, window, resolved)?;
+        let clip_index = self.clips.len() as i64;
+        self.clips.push(name.to_string());
+        for (w, s) in windows.iter().zip(&starts) {
+            if let Some(st) = self.stats.as_mut() {
+                st.add_window(&clip.skeleton, w)?;
+            }
+            for (r, t) in w.rotations().iter().zip(w.translations()) {
+                self.q.extend(quat_to_ortho6d(*r).map(|v| v as f32));
+                self.x.extend(t.to_array().map(|v| v as f32));
+            }
+            self.window_clip.push(clip_index);
+            self.window_start.push(*s as i64);
+        }
+        Ok(())
+    }
+
+    /// The safetensors file of everything added.
+    pub fn finish(self) -> Result<ExportSummary> {
+        let (Some((skeleton, resolved, frame_time)), Some(stats)) = (self.first, self.stats) else {
+            return Err(Error::Config {
+                what: "export",
+                message: "no clips to export".into(),
+            });
+        };
+        let n_windows = self.window_clip.len();
+        let n = self.settings.window;
+        if n_windows == 0 {
+            return Err(Error::Config {
+                what: "export",
+                message: format!(
+                    "every clip is shorter than the {n}-frame window; nothing to export"
+                ),
+            });
+        }
+        let stats = stats.finish();
+        let j = skeleton.len();
+        let meta = serde_json::json!({
+            "format_version": 1,
+            "window": n,
+            "offset": self.settings.offset,
+            "facing_frame": resolved.facing_frame,
+            "trajectory_joint": resolved.trajectory_joint,
+            "forward_axis": resolved.forward_axis.to_array(),
+            "frame_time": frame_time,
+            "skeleton": {
+                "names": skeleton.names(),
+                "parents": skeleton.parents_i64(),
+                "offsets": skeleton.offsets().iter().map(|o| o.to_array()).collect::<Vec<_>>(),
+            },
+            "clips": self.clips,
+            "skipped": self.skipped,
+            "ortho6d": "columns01",
+        });
+        let le = |v: &[f32]| -> Vec<u8> { v.iter().flat_map(|x| x.to_le_bytes()).collect() };
+        let le64 = |v: &[i64]| -> Vec<u8> { v.iter().flat_map(|x| x.to_le_bytes()).collect() };
+        let lef64 = |v: &[f64]| -> Vec<u8> { v.iter().flat_map(|x| x.to_le_bytes()).collect() };
+        let (qb, xb) = (le(&self.q), le(&self.x));
+        let (cb, sb) = (le64(&self.window_clip), le64(&self.window_start));
+        let (mb, db) = (lef64(&stats.mean), lef64(&stats.std));
+        fn view(dtype: Dtype, shape: Vec<usize>, data: &[u8]) -> Result<TensorView<'_>> {
+            TensorView::new(dtype, shape, data).map_err(|e| Error::Safetensors(e.to_string()))
+        }
+        let tensors = vec![
+            ("Q", view(Dtype::F32, vec![n_windows, n, j, 6], &qb)?),
+            ("X", view(Dtype::F32, vec![n_windows, n, j, 3], &xb)?),
+            ("window_clip", view(Dtype::I64, vec![n_windows], &cb)?),
+            ("window_start", view(Dtype::I64, vec![n_windows], &sb)?),
+            ("pos_mean", view(Dtype::F64, vec![j * 3], &mb)?),
+            ("pos_std", view(Dtype::F64, vec![j * 3], &db)?),
+        ];
+        let md = HashMap::from([("mib_export".to_string(), meta.to_string())]);
+        let bytes = safetensors::serialize(tensors, Some(md))
+            .map_err(|e| Error::Safetensors(e.to_string()))?;
+        Ok(ExportSummary {
+            bytes,
+            windows: n_windows,
+            clips: self.clips.len(),
+            skipped: self.skipped,
+            skeleton,
+            canonical: resolved,
+            trajectory_disagreements: self.trajectory_disagreements,
+        })
+    }
+}

@@ -1,0 +1,265 @@
+//! One batch of model windows, from motion to motion: each window is cut from the
+//! interpolated clip and canonicalised exactly as `mib export` prepared the training windows
+//! (FORMATS.md §1); the trajectory joint's translation on generated frames comes from the
+//! position LSTM or from interpolation ([`RootSource`]); the UNet's input is assembled
+//! (FORMATS.md "Input assembly") and sampled from seeded noise with known frames written back
+//! after every step; the generated rotations are read back by Gram–Schmidt (unit quaternions by
+//! construction) and the window is de-canonicalised.
+//!
+//! Tensors are channels-first `[B, C, N]`; on the host, element `(b, c, f)` is at
+//! `(b·C + c)·N + f`.
+
+use burn::tensor::{Tensor, TensorData};
+use glam::DVec3;
+use mib_core::rotation::{ortho6d_to_quat, quat_to_ortho6d};
+use mib_core::window::{ResolvedCanonical, Rigid, apply_to_trajectory, canonicalize};
+use mib_core::{KnownFrames, Motion, Skeleton, baseline};
+
+use crate::bundle::Bundle;
+use crate::error::Result;
+use crate::inbetweener::{FillOptions, RootSource};
+use crate::plan::Job;
+use crate::sampler::{self, Noise, Sampler};
+use crate::unet::{UnetVariant, assemble_input};
+use crate::weights::to_host;
+
+/// What every batch of one fill shares.
+pub(crate) struct BatchContext<'a> {
+    pub(crate) bundle: &'a Bundle,
+    pub(crate) skeleton: &'a Skeleton,
+    pub(crate) canonical: &'a ResolvedCanonical,
+    pub(crate) sampler: &'a dyn Sampler,
+    pub(crate) opts: &'a FillOptions,
+}
+
+/// The canonical windows of a batch.
+struct Windows {
+    /// Each window, canonicalised (generated frames interpolated).
+    wins: Vec<Motion>,
+    /// Each window's interpolation between its known frames.
+    interps: Vec<Motion>,
+    /// The transform that canonicalised each window.
+    transforms: Vec<Rigid>,
+    /// The windows' masks end to end, `[B·N]`.
+    known: KnownFrames,
+}
+
+impl BatchContext<'_> {
+    /// Generates the windows of `jobs` from `base` (the clip with every generated frame
+    /// interpolated) and `known` (its mask). Returns each window: all `N` frames, world space,
+    /// generated frames filled. `progress(step, steps)` follows the sampler.
+    pub(crate) fn run(
+        &self,
+        base: &Motion,
+        known: &KnownFrames,
+        jobs: &[Job],
+        noise: &mut Noise,
+        progress: &mut dyn FnMut(usize, usize),
+    ) -> Result<Vec<Motion>> {
+        let windows = self.windows(base, known, jobs)?;
+        let xs = self.translations(&windows)?;
+        let (out, qi6) = self.sample_rotations(&windows, &xs, noise, progress)?;
+        Ok(self.decode(windows, &xs, &out, &qi6))
+    }
+
+    /// Cuts, canonicalises and interpolates the windows of `jobs`.
+    fn windows(&self, base: &Motion, known: &KnownFrames, jobs: &[Job]) -> Result<Windows> {
+        let n = self.bundle.unet.config().window;
+        let b = jobs.len();
+        let mut wins = Vec::with_capacity(b);
+        let mut interps = Vec::with_capacity(b);
+        let mut transforms = Vec::with_capacity(b);
+        let mut masks = Vec::with_capacity(b);
+        for job in jobs {
+            let mut win = base.slice(job.start..job.start + n)?;
+            let t = canonicalize(self.skeleton, &mut win, self.canonical)?;
+            let wk = known.slice(job.start..job.start + n);
+            interps.push(baseline::interpolate(&win, &wk)?);
+            masks.push(wk);
+            wins.push(win);
+            transforms.push(t);
+        }
+        Ok(Windows {
+            wins,
+            interps,
+            transforms,
+            known: KnownFrames::concat(&masks),
+        })
+    }
+
+    /// Translations `[b][frame·J + joint]`: interpolated, with the trajectory joint's generated
+    /// frames from the position LSTM when it is used.
+    fn translations(&self, w: &Windows) -> Result<Vec<Vec<DVec3>>> {
+        let mut xs: Vec<Vec<DVec3>> = w
+            .interps
+            .iter()
+            .map(|m| m.translations().to_vec())
+            .collect();
+        let use_lstm = match self.opts.root {
+            RootSource::Interpolation => false,
+            RootSource::Lstm | RootSource::Auto => self.bundle.lstm.is_some(),
+        };
+        let Some(lstm) = self.bundle.lstm.as_ref().filter(|_| use_lstm) else {
+            return Ok(xs);
+        };
+        let cfg = self.bundle.unet.config();
+        let (n, j, b) = (cfg.window, cfg.n_joints, w.wins.len());
+        let traj = self.canonical.trajectory_joint;
+        let residual = lstm.config().residual;
+        let mut input = vec![0f32; b * 3 * j * n];
+        for (bi, (win, qi)) in w.wins.iter().zip(&w.interps).enumerate() {
+            for f in 0..n {
+                let known_f = w.known.is_known(bi * n + f);
+                for k in 0..j {
+                    let v = if known_f {
+                        win.translation(f, k)
+                    } else if residual {
+                        qi.translation(f, k)
+                    } else {
+                        DVec3::ZERO
+                    };
+                    for d in 0..3 {
+                        input[(bi * 3 * j + 3 * k + d) * n + f] = v[d] as f32;
+                    }
+                }
+            }
+        }
+        let device = self.opts.backend.device();
+        let input = Tensor::<3>::from_data(TensorData::new(input, [b, 3 * j, n]), &device);
+        let out = to_host(self.bundle.lstm_forward(input.clone(), self.opts.kernels)?)?;
+        let base_in = to_host(input)?;
+        for (bi, x) in xs.iter_mut().enumerate() {
+            for f in 0..n {
+                if w.known.is_known(bi * n + f) {
+                    continue;
+                }
+                let mut v = DVec3::ZERO;
+                for d in 0..3 {
+                    let idx = (bi * 3 * j + 3 * traj + d) * n + f;
+                    let base_v = if residual { base_in.data[idx] } else { 0.0 };
+                    v[d] = (base_v + out.data[idx]) as f64;
+                }
+                x[f * j + traj] = v;
+            }
+        }
+        Ok(xs)
+    }
+
+    /// Runs the sampler on the UNet; returns its final state `[B, J·6, N]` on the host and the
+    /// interpolated rotations as ortho6D in the same layout.
+    fn sample_rotations(
+        &self,
+        w: &Windows,
+        xs: &[Vec<DVec3>],
+        noise: &mut Noise,
+        progress: &mut dyn FnMut(usize, usize),
+    ) -> Result<(Vec<f32>, Vec<f32>)> {
+        let cfg = self.bundle.unet.config();
+        let (n, j, b) = (cfg.window, cfg.n_joints, w.wins.len());
+        let device = self.opts.backend.device();
+        let c6 = 6 * j;
+        let mut x0 = vec![0f32; b * c6 * n];
+        let mut qi6 = vec![0f32; b * c6 * n];
+        for bi in 0..b {
+            for f in 0..n {
+                for k in 0..j {
+                    let q = quat_to_ortho6d(w.wins[bi].rotation(f, k));
+                    let qi = quat_to_ortho6d(w.interps[bi].rotation(f, k));
+                    for d in 0..6 {
+                        let idx = (bi * c6 + 6 * k + d) * n + f;
+                        qi6[idx] = qi[d] as f32;
+                        x0[idx] = if cfg.residual {
+                            // Known frames: Q_interp is Q itself, the residual exactly 0.
+                            0.0
+                        } else {
+                            q[d] as f32
+                        };
+                    }
+                }
+            }
+        }
+        let cond_pre = (cfg.variant == UnetVariant::Cond).then(|| {
+            let mut v = vec![0f32; b * 3 * j * n];
+            for (bi, x) in xs.iter().enumerate() {
+                for f in 0..n {
+                    for k in 0..j {
+                        for d in 0..3 {
+                            v[(bi * 3 * j + 3 * k + d) * n + f] = x[f * j + k][d] as f32;
+                        }
+                    }
+                }
+            }
+            Tensor::<3>::from_data(TensorData::new(v, [b, 3 * j, n]), &device)
+        });
+        let known = w.known.as_slice();
+        let cond_post = cfg.residual.then(|| {
+            let mut v = Vec::with_capacity(b * (c6 + 1) * n);
+            for bi in 0..b {
+                v.extend_from_slice(&qi6[bi * c6 * n..(bi + 1) * c6 * n]);
+                v.extend(
+                    known[bi * n..(bi + 1) * n]
+                        .iter()
+                        .map(|&k| if k { 1.0f32 } else { 0.0 }),
+                );
+            }
+            Tensor::<3>::from_data(TensorData::new(v, [b, c6 + 1, n]), &device)
+        });
+
+        let x0_t = Tensor::<3>::from_data(TensorData::new(x0, [b, c6, n]), &device);
+        let known_t = sampler::known_mask(known, [b, c6, n], &device)?;
+        let steps = self.sampler.timesteps().len();
+        let kernels = self.opts.kernels;
+        let mut denoise = |x: Tensor<3>, t: usize| {
+            let input = assemble_input(cond_pre.as_ref(), x, cond_post.as_ref());
+            self.bundle.unet_forward(input, &vec![t as f32; b], kernels)
+        };
+        let out = sampler::sample(
+            self.sampler,
+            cfg.prediction,
+            &mut denoise,
+            &x0_t,
+            &known_t,
+            noise,
+            &mut |i, _| progress(i + 1, steps),
+        )?;
+        Ok((to_host(out)?.data, qi6))
+    }
+
+    /// Writes the generated frames into the windows and undoes the canonicalisation.
+    fn decode(&self, w: Windows, xs: &[Vec<DVec3>], out: &[f32], qi6: &[f32]) -> Vec<Motion> {
+        let cfg = self.bundle.unet.config();
+        let (n, j) = (cfg.window, cfg.n_joints);
+        let c6 = 6 * j;
+        let scale = cfg.residual_scale;
+        let mut result = Vec::with_capacity(w.wins.len());
+        for (bi, (mut win, t)) in w.wins.into_iter().zip(w.transforms).enumerate() {
+            for f in 0..n {
+                if w.known.is_known(bi * n + f) {
+                    continue;
+                }
+                for k in 0..j {
+                    let mut v = [0f64; 6];
+                    for (d, vd) in v.iter_mut().enumerate() {
+                        let idx = (bi * c6 + 6 * k + d) * n + f;
+                        let x = out[idx] as f64;
+                        *vd = if cfg.residual {
+                            qi6[idx] as f64 + x / scale
+                        } else {
+                            x
+                        };
+                    }
+                    win.rotations_mut()[f * j + k] = ortho6d_to_quat(v);
+                    win.translations_mut()[f * j + k] = xs[bi][f * j + k];
+                }
+            }
+            apply_to_trajectory(
+                self.skeleton,
+                &mut win,
+                self.canonical.trajectory_joint,
+                t.inverse(),
+            );
+            result.push(win);
+        }
+        result
+    }
+}
