@@ -4,7 +4,7 @@
 //! motion (a sanity bound against the interpolation baseline, not a quality claim).
 
 use mib_core::{BvhClip, KnownFrames, Motion, baseline};
-use mib_model::{Backend, FillOptions, Inbetweener, RootSource, SamplerKind};
+use mib_model::{Backend, FillOptions, GapPolicy, Inbetweener, RootSource, SamplerKind};
 
 fn sample_clip() -> BvhClip {
     let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
@@ -99,6 +99,8 @@ fn several_gaps_keyframes_and_interpolated_root() {
         sampler: SamplerKind::Ddim { steps: 5 },
         seed: 3,
         root: RootSource::Interpolation,
+        // Keyframes every 12 frames leave the clip's last frames to extrapolate.
+        gaps: GapPolicy::Any,
         ..FillOptions::default()
     };
     let gaps = KnownFrames::from_gaps(n, &[10..20, 50..55, 90..104]).expect("valid");

@@ -261,14 +261,7 @@ mod tests {
             vec!["r".into()],
             vec![None],
             vec![DVec3::ZERO],
-            vec![vec![
-                Channel::Xposition,
-                Channel::Yposition,
-                Channel::Zposition,
-                Channel::Zrotation,
-                Channel::Xrotation,
-                Channel::Yrotation,
-            ]],
+            vec![Channel::POSITION_ZXY.to_vec()],
             vec![None],
         )
         .expect("valid")

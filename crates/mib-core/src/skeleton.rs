@@ -24,6 +24,17 @@ pub enum Channel {
 }
 
 impl Channel {
+    /// Positions then `Zrotation Xrotation Yrotation`: the six channels of a Bandai or LaFAN1
+    /// joint, and the nominal layout of skeletons that come without a file (model bundles).
+    pub const POSITION_ZXY: [Channel; 6] = [
+        Channel::Xposition,
+        Channel::Yposition,
+        Channel::Zposition,
+        Channel::Zrotation,
+        Channel::Xrotation,
+        Channel::Yrotation,
+    ];
+
     /// The axis this channel acts on.
     pub fn axis(self) -> Axis {
         match self {

@@ -275,14 +275,7 @@ mod tests {
     use crate::skeleton::Channel;
 
     fn bandai_like() -> (Skeleton, Motion) {
-        let six = vec![
-            Channel::Xposition,
-            Channel::Yposition,
-            Channel::Zposition,
-            Channel::Zrotation,
-            Channel::Xrotation,
-            Channel::Yrotation,
-        ];
+        let six = Channel::POSITION_ZXY.to_vec();
         let s = Skeleton::new(
             vec!["static".into(), "hips".into(), "spine".into()],
             vec![None, Some(0), Some(1)],

@@ -264,14 +264,7 @@ mod skeleton_json {
                 .map(|o| DVec3::new(o[0] as f64, o[1] as f64, o[2] as f64))
                 .collect()
         };
-        let six = vec![
-            Channel::Xposition,
-            Channel::Yposition,
-            Channel::Zposition,
-            Channel::Zrotation,
-            Channel::Xrotation,
-            Channel::Yrotation,
-        ];
+        let six = Channel::POSITION_ZXY.to_vec();
         Skeleton::new(t.names, parents, offsets, vec![six; j], vec![None; j])
             .map(Some)
             .map_err(|e| D::Error::custom(format!("skeleton: {e}")))
@@ -344,7 +337,7 @@ pub struct Aligned256<T: ?Sized>(pub T);
 /// Embeds a bundle file as a 256-byte aligned `&'static [u8]`.
 ///
 /// ```ignore
-/// static DEFAULT: &[u8] = mib_model::include_bundle!("../models/default.mib.safetensors");
+/// static DEFAULT: &[u8] = mib_model::include_bundle!("../assets/default.mib.safetensors");
 /// ```
 #[macro_export]
 macro_rules! include_bundle {

@@ -533,23 +533,7 @@ mod tests {
     use glam::{DQuat, DVec3};
 
     fn motion(frames: usize) -> Motion {
-        let j = 3;
-        let mut rot = Vec::new();
-        let mut pos = Vec::new();
-        for f in 0..frames {
-            let a = 0.05 * f as f64;
-            rot.extend([
-                DQuat::from_rotation_y(a),
-                DQuat::from_rotation_x(0.3 * a.sin()),
-                DQuat::from_rotation_z(0.2 * a.cos()),
-            ]);
-            pos.extend([
-                DVec3::new(10.0 * a, 90.0, 3.0 * f as f64),
-                DVec3::new(0.0, 1.0, 0.0),
-                DVec3::new(0.0, 1.0, 0.0),
-            ]);
-        }
-        Motion::new(j, 1.0 / 30.0, rot, pos).expect("valid")
+        window(frames, 0.0)
     }
 
     fn small(with_lstm: bool) -> Inbetweener {

@@ -64,8 +64,13 @@
 //! ```
 //!
 //! # The embedded default model
-//! `Inbetweener::default()` will embed the trained default bundle with
-//! [`include_bundle!`] (256-byte aligned) once it exists; until then build one from bytes.
+//! [`Inbetweener::default_model`] loads the trained default bundle embedded in the crate with
+//! [`include_bundle!`] (256-byte aligned); `MODEL_CARD.md` gives its provenance and measured
+//! quality. The weights are trained on CC BY-NC 4.0 data: non-commercial use only.
+//!
+//! # Threads
+//! An [`Inbetweener`] is shared by reference (`fill` takes `&self`), but fills on the same
+//! backend are serialised: the loaded networks are held under one lock for a whole fill.
 
 pub mod backend;
 pub mod bundle;

@@ -8,14 +8,7 @@ use glam::{DQuat, DVec3};
 use mib_core::{Channel, KnownFrames, Motion, Skeleton};
 
 const ROT: [Channel; 3] = [Channel::Zrotation, Channel::Xrotation, Channel::Yrotation];
-const ALL: [Channel; 6] = [
-    Channel::Xposition,
-    Channel::Yposition,
-    Channel::Zposition,
-    Channel::Zrotation,
-    Channel::Xrotation,
-    Channel::Yrotation,
-];
+const ALL: [Channel; 6] = Channel::POSITION_ZXY;
 
 /// A joint of the walker: name, parent (index into the list), offset, End Site offset.
 type JointSpec = (&'static str, Option<usize>, [f64; 3], Option<[f64; 3]>);
