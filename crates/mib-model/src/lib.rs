@@ -89,7 +89,6 @@ pub mod time_embedding;
 pub mod unet;
 pub mod weights;
 mod window_batch;
-mod dispatch_shim;
 
 pub use backend::Backend;
 pub use bundle::{Bundle, BundleMeta};
