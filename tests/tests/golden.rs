@@ -31,7 +31,7 @@ fn unet_case(name: &str) {
         assert_eq!(input.dims()[1], cfg.in_channels(), "{name}: input channels");
         let t = g.host("t").data;
         for kernels in Kernels::ALL {
-            let tr = bundle.unet.forward_trace_with(input.clone(), &t, kernels);
+            let tr = bundle.unet_trace(input.clone(), &t, kernels);
             let mut checks: Vec<(String, mib_model::weights::HostTensor)> = vec![
                 ("time_emb".into(), host(tr.time_emb)),
                 ("conv0".into(), host(tr.conv0)),
@@ -79,9 +79,10 @@ fn lstm_forward_matches_pytorch() {
     for backend in Backend::ALL {
         let device = backend.device();
         let bundle = g.bundle(&device).expect("lstm fixture loads");
-        let lstm = bundle.lstm.expect("the lstm fixture has an LSTM");
         for kernels in Kernels::ALL {
-            let out = lstm.forward_kernels(g.tensor("input", &device), kernels);
+            let out = bundle
+                .lstm_forward(g.tensor("input", &device), kernels)
+                .expect("the lstm fixture has an LSTM");
             let d = assert_close(
                 &format!("lstm/{backend}/{kernels}/output"),
                 &host(out),
@@ -112,14 +113,17 @@ fn every_wrong_lstm_gate_order_fails_the_golden_comparison() {
                     if order == TORCH_GATE_ORDER {
                         continue;
                     }
-                    let lstm = g
+                    let bundle = g
                         .bundle(&device)
                         .expect("lstm fixture loads")
-                        .lstm
-                        .expect("has an LSTM")
-                        .with_gate_order(order);
+                        .with_lstm_gate_order(order)
+                        .expect("has an LSTM");
                     for kernels in Kernels::ALL {
-                        let got = host(lstm.forward_kernels(g.tensor("input", &device), kernels));
+                        let got = host(
+                            bundle
+                                .lstm_forward(g.tensor("input", &device), kernels)
+                                .expect("has an LSTM"),
+                        );
                         let cmp = compare(&got, &want).expect("same shape");
                         assert!(
                             cmp.max_abs > FORWARD_ATOL,
@@ -182,10 +186,9 @@ fn sampler_case(name: &str, ddim: bool) {
             SamplerKind::Ddpm
         };
         let sampler = kind.build(&bundle.schedule).expect("valid sampler");
-        let unet = &bundle.unet;
         let mut denoise = |x: Tensor<3>, t: usize| {
             let input = assemble_input(pre.as_ref(), x, post.as_ref());
-            unet.forward(input, &vec![t as f32; b])
+            bundle.unet_forward(input, &vec![t as f32; b], Kernels::default())
         };
         let mut first = None;
         let out = sampler::sample(

@@ -10,7 +10,7 @@ use std::path::PathBuf;
 
 use mib_model::burn::tensor::Tensor;
 use mib_model::weights::HostTensor;
-use mib_model::{Backend, Bundle};
+use mib_model::{Backend, Bundle, Kernels};
 use mib_tests::{assert_close, host, to_tensor};
 
 const ATOL: f32 = 1e-4;
@@ -54,7 +54,7 @@ fn full_size_bundle_matches_pytorch() {
         eprintln!("{backend}: bundle loaded in {:.2?}", start.elapsed());
         let input: Tensor<3> = to_tensor(&golden("input", &st), &device);
         let t = golden("t", &st).data;
-        let tr = bundle.unet.forward_trace(input, &t);
+        let tr = bundle.unet_trace(input, &t, Kernels::default());
         let mut worst = 0f32;
         let mut checks = vec![
             ("time_emb".to_string(), host(tr.time_emb)),
@@ -84,8 +84,12 @@ fn full_size_bundle_matches_pytorch() {
             eprintln!("parity_full {backend:<8} unet {key:<12} max abs diff {d:.3e}");
             worst = worst.max(d);
         }
-        let lstm = bundle.lstm.expect("the full-size bundle has an LSTM");
-        let out = lstm.forward(to_tensor(&golden("lstm_input", &st), &device));
+        let out = bundle
+            .lstm_forward(
+                to_tensor(&golden("lstm_input", &st), &device),
+                Kernels::default(),
+            )
+            .expect("the full-size bundle has an LSTM");
         let d = assert_close(
             &format!("parity_full/{backend}/lstm_output"),
             &host(out),

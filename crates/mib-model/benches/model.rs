@@ -53,9 +53,7 @@ fn forward_bundle(c: &mut Criterion, label: &str, bytes: &[u8], slow_ok: bool) {
             &format!("unet forward b1/{label}/{backend}/{kernels}"),
             |b| {
                 b.iter(|| {
-                    let y = bundle
-                        .unet
-                        .forward_kernels(black_box(x.clone()), &[500.0], kernels);
+                    let y = bundle.unet_forward(black_box(x.clone()), &[500.0], kernels);
                     to_host(y).expect("f32")
                 })
             },
@@ -86,7 +84,10 @@ fn forwards(c: &mut Criterion) {
             &format!("lstm forward b1/default 3x256/{backend}/{kernels}"),
             |b| {
                 b.iter(|| {
-                    to_host(lstm.forward_kernels(black_box(x.clone()), kernels)).expect("f32")
+                    let y = bundle
+                        .lstm_forward(black_box(x.clone()), kernels)
+                        .expect("the default model has an LSTM");
+                    to_host(y).expect("f32")
                 })
             },
         );

@@ -1,10 +1,16 @@
 //! Timing binary for `cargo xtask bench-vs-torch`: runs mib's networks and samplers on fixed,
 //! seeded inputs and prints one JSON object per case on stdout (`case`, `backend`, `bundle`,
 //! `times_ms`). The inputs mirror `weights_convert/bench_torch.py` exactly in shape and step
-//! count, so the two sides time the same work. `--profile` instead times the phases of a DDIM
-//! fill (input assembly, time conditioning, each layer kind of the UNet, sampler arithmetic, host
-//! copies) with burn's ops, op by op, next to the same work on mib's fused kernels and the two
-//! results' largest difference.
+//! count, so the two sides time the same work. Everything runs through mib-model's public API
+//! ([`Bundle::unet_forward`], [`Bundle::lstm_forward`], [`sampler::sample`],
+//! [`Inbetweener::fill`]).
+//!
+//! `--profile` instead times the phases of the network part of a DDIM-50 fill that the public API
+//! separates — the LSTM forward, input assembly, the UNet forwards, the sampler's arithmetic and
+//! write-back, the host copy of the result — on each of [`Kernels::ALL`], and the largest
+//! difference between the kernels' results. (It no longer times burn's ops layer by layer: that
+//! needed a third copy of the UNet's forward pass. Profile inside a forward with `perf`, see
+//! BENCHMARKS.md.)
 //!
 //! ```text
 //! bench_fill [--bundle PATH] [--backend flex|ndarray] [--kernels mib|burn] [--reps N] [--warmup N]
@@ -18,11 +24,10 @@ use std::time::Instant;
 
 use glam::{DQuat, DVec3};
 use mib_core::{KnownFrames, Motion};
-use mib_model::burn::tensor::activation::mish;
 use mib_model::burn::tensor::{Bool, Device, Tensor, TensorData};
 use mib_model::rng::Rng;
-use mib_model::sampler::{self, Ddim, Noise, Sampler};
-use mib_model::unet::{Block, SimpleUnet, TimeConditioning, assemble_input};
+use mib_model::sampler::{self, Ddim, Noise};
+use mib_model::unet::assemble_input;
 use mib_model::weights::to_host;
 use mib_model::{Backend, Bundle, FillOptions, Inbetweener, Kernels, SamplerKind};
 
@@ -112,26 +117,29 @@ fn run(args: &Args) -> Result<(), Box<dyn std::error::Error>> {
                 let b = if case == "forward_b1" { 1 } else { 16 };
                 let x = inputs.unet_input(b, &device);
                 let t = vec![FORWARD_T; b];
-                let unet = &bundle.unet;
+                let bundle = &bundle;
                 let kernels = args.kernels;
                 Box::new(move || {
-                    to_host(unet.forward_kernels(x.clone(), &t, kernels))?;
+                    to_host(bundle.unet_forward(x.clone(), &t, kernels))?;
                     Ok(())
                 })
             }
             "lstm_b1" => {
-                let Some(lstm) = &bundle.lstm else {
+                if bundle.lstm.is_none() {
                     eprintln!("bench_fill: {name} has no LSTM; skipping lstm_b1");
                     continue;
-                };
+                }
                 let x = inputs.lstm_input.clone();
+                let bundle = &bundle;
                 Box::new(move || {
-                    to_host(lstm.forward(x.clone()))?;
+                    // The default kernels whatever `--kernels` says, as this case has always
+                    // been measured (BENCHMARKS.md).
+                    to_host(bundle.lstm_forward(x.clone(), Kernels::default())?)?;
                     Ok(())
                 })
             }
             "ddim50" => Box::new(|| {
-                inputs.ddim(&bundle, 50, args.kernels)?;
+                inputs.ddim(&bundle, 50, args.kernels, &mut Phases::default())?;
                 Ok(())
             }),
             "fill_ddim50" | "fill_ddpm1000" => {
@@ -239,27 +247,49 @@ impl Inputs {
     }
 
     /// The network part of one fill: one LSTM forward, then DDIM with input assembly, the
-    /// sampler arithmetic and write-back, then the result copied to the host.
-    fn ddim(&self, bundle: &Bundle, steps: usize, kernels: Kernels) -> mib_model::Result<Vec<f32>> {
-        if let Some(lstm) = &bundle.lstm {
-            to_host(lstm.forward(self.lstm_input.clone()))?;
+    /// sampler arithmetic and write-back, then the result copied to the host; the UNet on
+    /// `kernels` (the LSTM on the default kernels, as `lstm_b1`). Each phase's time is added to
+    /// `phases`.
+    fn ddim(
+        &self,
+        bundle: &Bundle,
+        steps: usize,
+        kernels: Kernels,
+        phases: &mut Phases,
+    ) -> mib_model::Result<Vec<f32>> {
+        if bundle.lstm.is_some() {
+            phases.time("lstm forward + host copy", || {
+                to_host(bundle.lstm_forward(self.lstm_input.clone(), Kernels::default())?)
+            })?;
         }
         let ddim = Ddim::new(bundle.schedule.clone(), steps)?;
-        let unet = &bundle.unet;
+        let network = |p: &Phases| p.get("input assembly (cat)") + p.get("unet forward");
+        let network_before = network(phases);
+        let t0 = Instant::now();
         let mut denoise = |x: Tensor<3>, t: usize| {
-            let input = assemble_input(self.cond_pre.as_ref(), x, self.cond_post.as_ref());
-            unet.forward_kernels(input, &[t as f32], kernels)
+            let input = phases.time("input assembly (cat)", || {
+                assemble_input(self.cond_pre.as_ref(), x, self.cond_post.as_ref())
+            });
+            phases.time("unet forward", || {
+                bundle.unet_forward(input, &[t as f32], kernels)
+            })
         };
         let out = sampler::sample(
             &ddim,
-            unet.config().prediction,
+            bundle.unet.config().prediction,
             &mut denoise,
             &self.x0,
             &self.known,
             &mut Noise::seeded(3),
             &mut |_, _| {},
         )?;
-        Ok(to_host(out)?.data)
+        // What the sampler spent outside the denoiser.
+        let sampling = t0.elapsed().as_secs_f64() * 1e3;
+        let outside = sampling - (network(phases) - network_before);
+        phases.add("sampler arithmetic + write-back", outside);
+        Ok(phases
+            .time("host copy of the result", || to_host(out))?
+            .data)
     }
 }
 
@@ -298,155 +328,61 @@ impl Phases {
         *self.0.entry(name).or_default() += t0.elapsed().as_secs_f64() * 1e3;
         out
     }
-}
 
-/// A UNet block run op by op with burn's ops ([`Kernels::Burn`]), each op timed (the CPU
-/// backends run eagerly, so each op's time is spent when it returns).
-fn block_timed(
-    p: &mut Phases,
-    block: &Block,
-    x: Tensor<3>,
-    time: Tensor<3>,
-    up: bool,
-) -> Tensor<3> {
-    let conv1 = if up {
-        "conv1 (up)"
-    } else {
-        "conv1 (down, stride 2)"
-    };
-    let h = p.time(conv1, || block.conv1.forward(x));
-    let h = p.time("mish", || mish(h));
-    let h = p.time("batchnorm", || block.bnorm1.forward(h));
-    let h = p.time("time add", || h.add(time));
-    let h = p.time("conv2", || block.conv2.forward(h));
-    let h = p.time("mish", || mish(h));
-    let h = p.time("batchnorm", || block.bnorm2.forward(h));
-    match &block.transform {
-        Some(t) => p.time("conv_transpose", || t.forward(h)),
-        None => h,
+    fn get(&self, name: &'static str) -> f64 {
+        self.0.get(name).copied().unwrap_or(0.0)
+    }
+
+    fn add(&mut self, name: &'static str, ms: f64) {
+        *self.0.entry(name).or_default() += ms;
     }
 }
 
-/// The UNet forward of `SimpleUnet::run` (burn's ops), op by op and timed.
-fn unet_timed(
-    p: &mut Phases,
-    unet: &SimpleUnet,
-    x: Tensor<3>,
-    cond: &TimeConditioning,
-) -> Tensor<3> {
-    let mut h = p.time("conv0", || unet.conv0.forward(x));
-    let mut skips = Vec::new();
-    for (block, time) in unet.downs.iter().zip(&cond.downs) {
-        h = block_timed(p, block, h, time.clone(), false);
-        skips.push(h.clone());
-    }
-    for (block, time) in unet.ups.iter().zip(&cond.ups) {
-        let skip = skips.pop().unwrap_or_else(|| h.clone());
-        let n = h.dims()[2].min(skip.dims()[2]);
-        let joined = p.time("narrow+cat", || {
-            Tensor::cat(vec![h.narrow(2, 0, n), skip.narrow(2, 0, n)], 1)
-        });
-        h = block_timed(p, block, joined, time.clone(), true);
-    }
-    let h = p.time("output conv 1x1", || unet.output.forward(h));
-    p.time("output linear (+2 swaps)", || {
-        unet.output_linear
-            .forward(h.swap_dims(1, 2))
-            .swap_dims(1, 2)
-    })
-}
-
-/// `--profile`: the phases of `reps` DDIM-50 runs of the network part of a fill with burn's ops,
-/// op by op, then the same work on mib's kernels (total only: they fuse those phases; profile
-/// them with `perf`, see BENCHMARKS.md) and the two results' largest difference. Prints one JSON
-/// object.
+/// `--profile`: `reps` DDIM-50 runs of the network part of a fill ([`Inputs::ddim`]) after one
+/// warm-up, on each of [`Kernels::ALL`]: the median total and the mean time per phase, and the
+/// largest difference between the kernels' results. Prints one JSON object.
 fn profile(
     bundle: &Bundle,
     device: &Device,
     reps: usize,
 ) -> Result<(), Box<dyn std::error::Error>> {
     let inputs = Inputs::new(bundle, device);
-    let unet = &bundle.unet;
-    let cfg = unet.config().clone();
-    let ddim = Ddim::new(bundle.schedule.clone(), 50)?;
     let mut results = serde_json::Map::new();
-    let mut p = Phases::default();
-    let mut totals = Vec::new();
-    let mut burn_out = Vec::new();
-    for rep in 0..=reps {
-        let mut ph = Phases::default();
-        let t0 = Instant::now();
-        if let Some(lstm) = &bundle.lstm {
-            ph.time("lstm forward + host copy", || {
-                to_host(lstm.forward_kernels(inputs.lstm_input.clone(), Kernels::Burn))
-            })?;
-        }
-        let shape = inputs.x0.dims();
-        let mut noise = Rng::new(3);
-        let mut x = ph.time("sampler arithmetic + write-back", || {
-            let z = Tensor::<3>::from_data(
-                TensorData::new(noise.normals_f32(shape.iter().product()), shape),
-                device,
-            );
-            sampler::write_back(z, &inputs.x0, &inputs.known)
-        });
-        for (i, &t) in ddim.timesteps().iter().enumerate() {
-            let input = ph.time("input assembly (cat)", || {
-                assemble_input(
-                    inputs.cond_pre.as_ref(),
-                    x.clone(),
-                    inputs.cond_post.as_ref(),
-                )
-            });
-            let cond = ph.time("time conditioning", || unet.condition(&[t as f32]));
-            let out = unet_timed(&mut ph, unet, input, &cond);
-            x = ph.time("sampler arithmetic + write-back", || {
-                let eps = cfg
-                    .prediction
-                    .to_epsilon(out, x.clone(), ddim.schedule().alpha_bar[t]);
-                sampler::write_back(ddim.step(i, x, eps, None), &inputs.x0, &inputs.known)
-            });
-        }
-        let host = ph.time("host copy of the result", || to_host(x.clone()))?;
-        let total = t0.elapsed().as_secs_f64() * 1e3;
-        if rep > 0 {
-            // rep 0 warms up
-            totals.push(total);
-            for (k, v) in ph.0 {
-                *p.0.entry(k).or_default() += v / reps as f64;
+    let mut outputs: Vec<Vec<f32>> = Vec::new();
+    for kernels in Kernels::ALL {
+        let mut mean = Phases::default();
+        let mut totals = Vec::with_capacity(reps);
+        let mut out = Vec::new();
+        for rep in 0..=reps {
+            let mut phases = Phases::default();
+            let t0 = Instant::now();
+            out = inputs.ddim(bundle, 50, kernels, &mut phases)?;
+            let total = t0.elapsed().as_secs_f64() * 1e3;
+            if rep > 0 {
+                // rep 0 warms up
+                totals.push(total);
+                for (k, v) in phases.0 {
+                    *mean.0.entry(k).or_default() += v / reps as f64;
+                }
             }
         }
-        burn_out = host.data;
+        totals.sort_by(f64::total_cmp);
+        results.insert(
+            kernels.name().to_string(),
+            serde_json::json!({
+                "median_total_ms": totals[totals.len() / 2],
+                "phases_ms_per_fill": mean.0,
+            }),
+        );
+        outputs.push(out);
     }
-    totals.sort_by(f64::total_cmp);
-    results.insert(
-        "burn".to_string(),
-        serde_json::json!({
-            "median_total_ms": totals[totals.len() / 2],
-            "phases_ms_per_fill": p.0,
-        }),
-    );
-    let mut mib_totals = Vec::new();
-    let mut mib_out = Vec::new();
-    for rep in 0..=reps {
-        let t0 = Instant::now();
-        mib_out = inputs.ddim(bundle, 50, Kernels::Mib)?;
-        if rep > 0 {
-            mib_totals.push(t0.elapsed().as_secs_f64() * 1e3);
-        }
-    }
-    mib_totals.sort_by(f64::total_cmp);
-    let d = mib_out
-        .iter()
-        .zip(&burn_out)
-        .map(|(a, b)| (a - b).abs())
+    let d = outputs
+        .windows(2)
+        .flat_map(|w| w[0].iter().zip(&w[1]).map(|(a, b)| (a - b).abs()))
         .fold(0f32, f32::max);
     results.insert(
-        "mib".to_string(),
-        serde_json::json!({
-            "median_total_ms": mib_totals[mib_totals.len() / 2],
-            "max_abs_diff_vs_burn_after_50_steps": d,
-        }),
+        "max_abs_diff_between_kernels_after_50_steps".to_string(),
+        serde_json::json!(d),
     );
     println!("{}", serde_json::Value::Object(results));
     Ok(())

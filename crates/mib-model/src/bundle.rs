@@ -13,6 +13,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::error::{Error, Result};
 use crate::lstm::{LstmConfig, PositionLstm};
+use crate::networks::Packed;
 use crate::schedule::{Schedule, ScheduleConfig};
 use crate::unet::{Prediction, SimpleUnet, UnetConfig, UnetVariant};
 use crate::weights::Weights;
@@ -258,6 +259,9 @@ pub struct Bundle {
     pub lstm: Option<PositionLstm>,
     /// The diffusion schedule.
     pub schedule: Schedule,
+    /// `unet` and `lstm` packed for mib's kernels when the bundle loads (`networks.rs`);
+    /// replacing those fields afterwards leaves these as they were.
+    pub(crate) packed: Packed,
 }
 
 impl Bundle {
@@ -295,11 +299,13 @@ impl Bundle {
         };
         weights.finish(ignore)?;
         let schedule = Schedule::new(&meta.schedule)?;
+        let packed = Packed::new(&unet, lstm.as_ref())?;
         Ok(Self {
             meta,
             unet,
             lstm,
             schedule,
+            packed,
         })
     }
 }

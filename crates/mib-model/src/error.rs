@@ -58,8 +58,8 @@ pub enum Error {
         /// The shape stored in the bundle.
         found: Vec<usize>,
     },
-    /// A tensor has a dtype the loader does not accept (F32 and F16 are accepted).
-    #[error("tensor {name:?} has dtype {dtype}, expected F32 or F16")]
+    /// A tensor has a dtype the loader does not accept (F32, F16 and BF16 are accepted).
+    #[error("tensor {name:?} has dtype {dtype}, expected F32, F16 or BF16")]
     TensorDtype {
         /// Full tensor name.
         name: String,

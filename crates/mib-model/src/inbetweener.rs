@@ -452,7 +452,7 @@ impl Inbetweener {
                 }
             }
             let input = Tensor::<3>::from_data(TensorData::new(input, [b, 3 * j, n]), &device);
-            let out = to_host(lstm.forward_kernels(input.clone(), opts.kernels))?;
+            let out = to_host(bundle.lstm_forward(input.clone(), opts.kernels)?)?;
             let base_in = to_host(input)?;
             for (bi, x) in xs.iter_mut().enumerate() {
                 for f in 0..n {
@@ -521,11 +521,10 @@ impl Inbetweener {
 
         let x0_t = Tensor::<3>::from_data(TensorData::new(x0, [b, c6, n]), &device);
         let known_t = sampler::known_mask(&known_bn, [b, c6, n], &device)?;
-        let unet = &bundle.unet;
         let steps = sampler.timesteps().len();
         let mut denoise = |x: Tensor<3>, t: usize| {
             let input = assemble_input(cond_pre.as_ref(), x, cond_post.as_ref());
-            unet.forward_kernels(input, &vec![t as f32; b], opts.kernels)
+            bundle.unet_forward(input, &vec![t as f32; b], opts.kernels)
         };
         let out = sampler::sample(
             sampler,

@@ -13,7 +13,8 @@
 //! A batch of several windows is split over rayon's current pool (the pool burn-flex uses;
 //! `RAYON_NUM_THREADS` sets its size); each part is a single-threaded GEMM.
 //!
-//! The LSTM's recurrence (`lstm.rs`) and the elementwise passes here run through macerator's
+//! The packed networks built on these kernels are `unet_packed.rs` and `lstm_packed.rs`. The
+//! LSTM's recurrence (`lstm_packed.rs`) and the elementwise passes here run through macerator's
 //! run-time SIMD dispatch (`vectorized`), so plain loops compile to the CPU's widest vectors.
 //!
 //! Numerically these kernels differ from burn's and PyTorch's only by summation order and by
@@ -28,16 +29,22 @@ use rayon::prelude::*;
 
 /// Which implementation runs the networks' layers (UNet and LSTM). Both compute the same
 /// networks; they differ by summation order only (within the golden tolerances, `tests/golden.rs`).
+/// Chosen per call in [`Bundle::unet_forward`](crate::Bundle::unet_forward),
+/// [`Bundle::unet_trace`](crate::Bundle::unet_trace) and
+/// [`Bundle::lstm_forward`](crate::Bundle::lstm_forward) (and by
+/// [`FillOptions::kernels`](crate::FillOptions::kernels) for a fill).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Default)]
 #[non_exhaustive]
 pub enum Kernels {
-    /// mib's CPU kernels (this module): each convolution is one GEMM with the bias,
-    /// Mish, BatchNorm and time term fused into one pass over its output, on weights packed at
-    /// load time. The default; several times faster than `Burn` on the CPU backends.
+    /// mib's CPU kernels: each convolution is one GEMM with the bias, Mish, BatchNorm and time
+    /// term fused into one pass over its output, on weights packed when the bundle loads; the
+    /// LSTM's recurrence on the host. The default; several times faster than `Burn` on the CPU
+    /// backends.
     #[default]
     Mib,
     /// burn's own tensor operations (`Conv1d`, `mish`, …), layer by layer as the module tree
-    /// describes them: the reference the fused path is tested against.
+    /// describes them ([`SimpleUnet`](crate::SimpleUnet),
+    /// [`PositionLstm`](crate::PositionLstm)): the reference the fused path is tested against.
     Burn,
 }
 

@@ -8,24 +8,29 @@
 //! tests in `tests/` compare every layer and both samplers against tensors PyTorch wrote.
 //!
 //! # Layout surgery
-//! PyTorch and burn store two things differently, and each difference is handled in one place:
-//! matrices of `y = x Wᵀ` layers (Linear, LSTM) are transposed at load time in
-//! [`weights::Weights::transposed`]; the LSTM's four packed gates (PyTorch order i, f, g, o) are
-//! split in [`lstm::Lstm::split_gates`]. Everything else (Conv1d, ConvTranspose1d, BatchNorm) has
-//! the same layout in both.
+//! PyTorch and burn store two things differently, and each difference is handled by one
+//! function: matrices of `y = x Wᵀ` layers (Linear, LSTM) are PyTorch's `[out, in]` and burn's
+//! `[in, out]`, converted by the one transpose of [`weights`] (applied at load time by
+//! [`weights::Weights::transposed`], and undone once by the packed UNet for the per-frame Linear
+//! its kernels read as `[out, in]`); the LSTM's four packed gates (PyTorch order i, f, g, o) are
+//! located by [`lstm::GateOrder::blocks`], which both LSTM implementations read them through.
+//! Everything else (Conv1d, ConvTranspose1d, BatchNorm) has the same layout in both.
 //!
 //! # Backends and kernels
 //! [`Backend::Flex`] (default) and [`Backend::Ndarray`] are chosen at run time; burn 0.22 carries
 //! the backend in the [`burn::tensor::Device`], so the networks are written once.
 //!
-//! The networks' layers run on one of two implementations, [`Kernels`]: burn's own tensor ops
-//! layer by layer as the module tree describes them ([`Kernels::Burn`], the reference), or mib's
-//! CPU kernels ([`Kernels::Mib`], the default; [`kernels`]): every convolution one im2col copy
-//! and one GEMM on weights packed at load time, with bias, Mish, BatchNorm and the block's time
-//! term fused into one pass over its output; the time conditioning cached per diffusion step;
-//! the LSTM's recurrence on the host at the CPU's SIMD width. Both are held to the same golden
-//! tolerances against PyTorch; on the default model mib's kernels make a DDIM-50 fill about 3×
-//! faster than burn's ops and faster than PyTorch on the same CPU (`BENCHMARKS.md`).
+//! The networks run on one of two implementations, [`Kernels`]: the reference modules
+//! ([`SimpleUnet`], [`PositionLstm`]) on burn's own tensor ops, layer by layer as the module tree
+//! describes them ([`Kernels::Burn`]), or mib's CPU kernels ([`Kernels::Mib`], the default):
+//! copies of the same weights packed when a bundle loads, every convolution one im2col copy and
+//! one GEMM with bias, Mish, BatchNorm and the block's time term fused into one pass over its
+//! output; the time conditioning cached per diffusion step; the LSTM's recurrence on the host at
+//! the CPU's SIMD width. The choice is made in one place, [`Bundle::unet_forward`],
+//! [`Bundle::unet_trace`] and [`Bundle::lstm_forward`] (the [`Inbetweener`] passes
+//! [`FillOptions::kernels`] to them); the packed networks are internal. Both are held to the same
+//! golden tolerances against PyTorch; on the default model mib's kernels make a DDIM-50 fill
+//! about 3× faster than burn's ops and faster than PyTorch on the same CPU (`BENCHMARKS.md`).
 //!
 //! # Example
 //! Fill a 15-frame gap of a motion with a model bundle (file I/O is the caller's: the API takes
@@ -48,16 +53,16 @@
 //!
 //! The networks can also be run directly:
 //! ```no_run
-//! use mib_model::{Backend, Bundle};
+//! use mib_model::{Backend, Bundle, Kernels};
 //! use mib_model::burn::tensor::Tensor;
 //!
 //! # fn main() -> Result<(), mib_model::Error> {
 //! let device = Backend::Flex.device();
 //! let bundle = Bundle::from_file("model.mib.safetensors", &device)?;
 //! let cfg = bundle.unet.config();
-//! // Predict the noise of a batch of two windows at diffusion step 999.
+//! // Predict the noise of a batch of two windows at diffusion step 999, on mib's kernels.
 //! let x = Tensor::<3>::zeros([2, cfg.in_channels(), cfg.window], &device);
-//! let eps = bundle.unet.forward(x, &[999.0, 999.0]);
+//! let eps = bundle.unet_forward(x, &[999.0, 999.0], Kernels::Mib);
 //! assert_eq!(eps.dims(), [2, cfg.x_channels(), cfg.window]);
 //! # Ok(())
 //! # }
@@ -73,13 +78,16 @@ pub mod bundle;
 pub mod default_model;
 pub mod error;
 pub mod inbetweener;
-pub mod kernels;
+mod kernels;
 pub mod lstm;
+mod lstm_packed;
+mod networks;
 pub mod rng;
 pub mod sampler;
 pub mod schedule;
 pub mod time_embedding;
 pub mod unet;
+mod unet_packed;
 pub mod weights;
 
 pub use backend::Backend;
@@ -90,7 +98,7 @@ pub use kernels::Kernels;
 pub use lstm::{LstmConfig, PositionLstm};
 pub use sampler::{Ddim, Ddpm, Noise, Sampler, SamplerKind};
 pub use schedule::{Schedule, ScheduleConfig};
-pub use unet::{Prediction, SimpleUnet, UnetConfig, UnetVariant};
+pub use unet::{Prediction, SimpleUnet, UnetConfig, UnetTrace, UnetVariant};
 
 /// burn, re-exported so that users name the same `Tensor` and `Device` types.
 pub use burn;

@@ -5,10 +5,15 @@
 //! # Gate layout
 //! PyTorch packs the four gates of a layer into one `[4H, ·]` matrix and one `[4H]` bias, in
 //! the order **input, forget, cell (g), output** — [`TORCH_GATE_ORDER`]. mib keeps that packing
-//! (one matmul per step computes all four gates) and splits the pre-activations in exactly one
-//! place, [`Lstm::split_gates`]. A wrong order loads without error and is silently wrong, so the
-//! golden tests run the LSTM with a deliberately wrong order ([`Lstm::with_gate_order`]) and
-//! require the comparison to fail.
+//! (one matmul per step computes all four gates); the layout is read in exactly one place,
+//! [`GateOrder::blocks`], which both this reference ([`Lstm::split_gates`]) and mib's host
+//! recurrence (`lstm_packed.rs`) ask for the block of each gate. A wrong order loads without error
+//! and is silently wrong, so the golden tests run the LSTM with a deliberately wrong order
+//! ([`Lstm::with_gate_order`]) on both implementations and require the comparison to fail.
+//!
+//! This file is the reference network on burn's ops; [`Kernels::Mib`](crate::Kernels::Mib) runs
+//! the same weights through `lstm_packed.rs`, chosen in
+//! [`Bundle::lstm_forward`](crate::Bundle::lstm_forward).
 //!
 //! Tensor paths: PyTorch's `temporal_processing.weight_ih_l{k}` is
 //! `temporal_processing.layers.{k}.weight_ih` here (burn's derive names a `Vec` by index); the
@@ -18,14 +23,11 @@ use burn::config::Config;
 use burn::module::{Module, Param};
 use burn::nn::Linear;
 use burn::tensor::activation::sigmoid;
-use std::sync::Arc;
 
-use burn::tensor::{Device, Tensor, TensorData};
+use burn::tensor::{Device, Tensor};
 
 use crate::error::{Error, Result};
-use crate::kernels::{self, Kernels, matmul};
-use crate::weights::{Weights, to_host};
-use macerator::{Simd, WithSimd};
+use crate::weights::Weights;
 
 /// One of the four LSTM gates.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
@@ -61,6 +63,21 @@ impl GateOrder {
     /// The gates in storage order.
     pub fn gates(self) -> [Gate; 4] {
         self.0
+    }
+
+    /// The storage block of each gate, in the order input, forget, cell, output: gate `i`'s
+    /// pre-activations are columns `blocks()[0]·H .. (blocks()[0] + 1)·H` of a packed `[·, 4H]`
+    /// row, and so on. The only place the gate layout is interpreted; both implementations of
+    /// the LSTM read the packed gates through it.
+    pub fn blocks(self) -> [usize; 4] {
+        [Gate::Input, Gate::Forget, Gate::Cell, Gate::Output].map(|gate| {
+            // `GateOrder` is a permutation (checked in `GateOrder::new`), so every gate has
+            // exactly one block.
+            self.0
+                .iter()
+                .position(|g| *g == gate)
+                .expect("GateOrder is a permutation")
+        })
     }
 }
 
@@ -138,7 +155,7 @@ impl LstmConfig {
                 bias_hh: weights.param(&format!("{p}.bias_hh_l{k}"), [4 * h])?,
             });
         }
-        let mut model = PositionLstm {
+        let model = PositionLstm {
             temporal_processing: Lstm {
                 layers,
                 hidden: h,
@@ -146,9 +163,7 @@ impl LstmConfig {
             },
             output_layer: weights.linear(&format!("{prefix}output_layer"), h, self.window)?,
             config: self.clone(),
-            packed: None,
         };
-        model.packed = Some(Arc::new(PackedLstm::pack(&model)?));
         Ok(model)
     }
 }
@@ -189,26 +204,11 @@ impl Lstm {
     }
 
     /// Splits packed gate pre-activations `[B, 4H]` into `(i, f, g, o)`, each `[B, H]`,
-    /// according to [`Lstm::gate_order`]. The only place the gate layout is interpreted.
+    /// according to [`Lstm::gate_order`] (read through [`GateOrder::blocks`]).
     pub fn split_gates(&self, packed: Tensor<2>) -> [Tensor<2>; 4] {
+        // `chunk(4)` of a `4H`-wide tensor gives four blocks, and every block index is < 4.
         let blocks = packed.chunk(4, 1);
-        let pick = |gate: Gate| {
-            // `GateOrder` is a permutation (checked in `GateOrder::new`), so every gate has
-            // exactly one block, and `chunk(4)` of a `4H`-wide tensor gives four blocks.
-            let k = self
-                .gate_order
-                .0
-                .iter()
-                .position(|g| *g == gate)
-                .expect("GateOrder is a permutation");
-            blocks[k].clone()
-        };
-        [
-            pick(Gate::Input),
-            pick(Gate::Forget),
-            pick(Gate::Cell),
-            pick(Gate::Output),
-        ]
+        self.gate_order.blocks().map(|k| blocks[k].clone())
     }
 
     /// Runs all layers over the sequence.
@@ -265,10 +265,6 @@ pub struct PositionLstm {
     /// The configuration the model was built from.
     #[module(skip)]
     pub config: LstmConfig,
-    /// The same weights on the host for [`Kernels::Mib`] (built by [`LstmConfig::load`];
-    /// `None` makes every forward pass use burn's ops).
-    #[module(skip)]
-    pub packed: Option<Arc<PackedLstm>>,
 }
 
 impl PositionLstm {
@@ -277,211 +273,25 @@ impl PositionLstm {
         &self.config
     }
 
-    /// The same model reading its gates in `order` (see [`Lstm::with_gate_order`]).
+    /// The same model reading its gates in `order` (see [`Lstm::with_gate_order`]; for both
+    /// implementations of a bundle's LSTM,
+    /// [`Bundle::with_lstm_gate_order`](crate::Bundle::with_lstm_gate_order)).
     pub fn with_gate_order(mut self, order: GateOrder) -> Self {
         self.temporal_processing = self.temporal_processing.with_gate_order(order);
         self
     }
 
-    /// Predicts translations (or, `residual`, their difference from interpolation).
+    /// Predicts translations (or, `residual`, their difference from interpolation), on burn's
+    /// ops (the reference; [`Bundle::lstm_forward`](crate::Bundle::lstm_forward) chooses between
+    /// this and mib's kernels).
     ///
     /// # Shapes
     /// - input: `[B, J*3, N]`, one channel's trajectory per sequence step; generated frames 0
     ///   (or interpolated, `residual`)
     /// - output: `[B, J*3, N]`
     pub fn forward(&self, input: Tensor<3>) -> Tensor<3> {
-        self.forward_kernels(input, Kernels::default())
-    }
-
-    /// [`PositionLstm::forward`] on the chosen implementation: [`Kernels::Mib`] runs the
-    /// recurrence on the host (one GEMM for all input projections of a layer, one small GEMM
-    /// and one fused gate pass per step), [`Kernels::Burn`] as burn tensor ops.
-    ///
-    /// # Shapes
-    /// As [`PositionLstm::forward`].
-    pub fn forward_kernels(&self, input: Tensor<3>, kernels: Kernels) -> Tensor<3> {
-        match (&self.packed, kernels) {
-            (Some(p), Kernels::Mib) => p.forward(input, self.temporal_processing.gate_order),
-            _ => self
-                .output_layer
-                .forward(self.temporal_processing.forward(input)),
-        }
-    }
-}
-
-/// A [`PositionLstm`]'s weights on the host, in the layouts of burn's modules (`[in, 4H]`,
-/// `[H, 4H]`, `[H, out]`, gates still packed in PyTorch's order).
-#[derive(Debug)]
-pub struct PackedLstm {
-    layers: Vec<PackedLayer>,
-    hidden: usize,
-    /// `[H, out]`.
-    out_weight: Vec<f32>,
-    out_bias: Vec<f32>,
-}
-
-/// One layer's recurrence over the sequence, given every step's input projection `pre`
-/// (`[B, L, 4H]`, bias included): `out[b, t] = h_t` (`[B, L, H]`). One [`kernels::vectorized`]
-/// op, so the matrix-vector product and the gate pass run at the CPU's SIMD width.
-struct Recurrence<'a> {
-    /// `[H, 4H]`.
-    w_hh: &'a [f32],
-    pre: &'a [f32],
-    out: &'a mut [f32],
-    b: usize,
-    l: usize,
-    h_dim: usize,
-    /// Offsets of the i, f, g, o blocks in a packed row.
-    gates: [usize; 4],
-}
-
-impl WithSimd for Recurrence<'_> {
-    type Output = ();
-
-    #[inline(always)]
-    fn with_simd<S: Simd>(self) {
-        let (h_dim, g4) = (self.h_dim, 4 * self.h_dim);
-        let [oi, of, og, oo] = self.gates;
-        let mut h = vec![0f32; h_dim];
-        let mut c = vec![0f32; h_dim];
-        let mut rec = vec![0f32; g4];
-        for bi in 0..self.b {
-            h.fill(0.0);
-            c.fill(0.0);
-            for step in 0..self.l {
-                let row = (bi * self.l + step) * g4;
-                rec.copy_from_slice(&self.pre[row..row + g4]);
-                if step > 0 {
-                    add_vec_mat(&mut rec, &h, self.w_hh);
-                }
-                for j in 0..h_dim {
-                    let i = kernels::sigmoid(rec[oi + j]);
-                    let f = kernels::sigmoid(rec[of + j]);
-                    let g = kernels::tanh(rec[og + j]);
-                    let o = kernels::sigmoid(rec[oo + j]);
-                    c[j] = f * c[j] + i * g;
-                    h[j] = o * kernels::tanh(c[j]);
-                }
-                self.out[(bi * self.l + step) * h_dim..][..h_dim].copy_from_slice(&h);
-            }
-        }
-    }
-}
-
-/// `acc += v · W` for `W` `[v.len(), acc.len()]` row-major, 64 outputs at a time kept in
-/// registers while the rows stream by.
-#[inline(always)]
-fn add_vec_mat(acc: &mut [f32], v: &[f32], w: &[f32]) {
-    const BLOCK: usize = 64;
-    let n = acc.len();
-    let full = n / BLOCK * BLOCK;
-    for j0 in (0..full).step_by(BLOCK) {
-        let mut a = [0f32; BLOCK];
-        a.copy_from_slice(&acc[j0..j0 + BLOCK]);
-        for (k, &vk) in v.iter().enumerate() {
-            let row = &w[k * n + j0..k * n + j0 + BLOCK];
-            for (x, &wk) in a.iter_mut().zip(row) {
-                *x += vk * wk;
-            }
-        }
-        acc[j0..j0 + BLOCK].copy_from_slice(&a);
-    }
-    for j in full..n {
-        acc[j] += v
-            .iter()
-            .enumerate()
-            .map(|(k, &vk)| vk * w[k * n + j])
-            .sum::<f32>();
-    }
-}
-
-#[derive(Debug)]
-struct PackedLayer {
-    d_in: usize,
-    /// `[in, 4H]`.
-    w_ih: Vec<f32>,
-    /// `[H, 4H]`.
-    w_hh: Vec<f32>,
-    /// `b_ih + b_hh`, `[4H]`.
-    bias: Vec<f32>,
-}
-
-impl PackedLstm {
-    /// Copies the weights of `model` to the host.
-    pub fn pack(model: &PositionLstm) -> Result<Self> {
-        let lstm = &model.temporal_processing;
-        let layers = lstm
-            .layers
-            .iter()
-            .map(|l| {
-                let w_ih = to_host(l.weight_ih.val())?;
-                let b_ih = to_host(l.bias_ih.val())?.data;
-                let b_hh = to_host(l.bias_hh.val())?.data;
-                Ok(PackedLayer {
-                    d_in: w_ih.shape[0],
-                    w_ih: w_ih.data,
-                    w_hh: to_host(l.weight_hh.val())?.data,
-                    bias: b_ih.iter().zip(&b_hh).map(|(a, b)| a + b).collect(),
-                })
-            })
-            .collect::<Result<_>>()?;
-        let out_bias = match &model.output_layer.bias {
-            Some(b) => to_host(b.val())?.data,
-            None => vec![0.0; model.config.window],
-        };
-        Ok(Self {
-            layers,
-            hidden: lstm.hidden,
-            out_weight: to_host(model.output_layer.weight.val())?.data,
-            out_bias,
-        })
-    }
-
-    /// The forward pass of [`PositionLstm`], reading the packed gate blocks in `order`.
-    fn forward(&self, input: Tensor<3>, order: GateOrder) -> Tensor<3> {
-        let device = input.device();
-        let [b, l, _] = input.dims();
-        let h_dim = self.hidden;
-        let g4 = 4 * h_dim;
-        // Offsets of the i, f, g, o blocks in a packed row (the one reading of `order` here).
-        let at = |gate: Gate| order.0.iter().position(|g| *g == gate).unwrap_or(0) * h_dim;
-        let (oi, of, og, oo) = (
-            at(Gate::Input),
-            at(Gate::Forget),
-            at(Gate::Cell),
-            at(Gate::Output),
-        );
-        let mut x = kernels::host_f32(input);
-        let mut pre = vec![0f32; b * l * g4];
-        for layer in &self.layers {
-            // Input projections of every step: [B·L, in] × [in, 4H] + bias.
-            matmul(&mut pre, &x, &layer.w_ih, b * l, layer.d_in, g4);
-            for row in pre.chunks_exact_mut(g4) {
-                for (v, bias) in row.iter_mut().zip(&layer.bias) {
-                    *v += bias;
-                }
-            }
-            let mut out = vec![0f32; b * l * h_dim];
-            kernels::vectorized(Recurrence {
-                w_hh: &layer.w_hh,
-                pre: &pre,
-                out: &mut out,
-                b,
-                l,
-                h_dim,
-                gates: [oi, of, og, oo],
-            });
-            x = out;
-        }
-        let n_out = self.out_bias.len();
-        let mut y = vec![0f32; b * l * n_out];
-        matmul(&mut y, &x, &self.out_weight, b * l, h_dim, n_out);
-        for row in y.chunks_exact_mut(n_out) {
-            for (v, bias) in row.iter_mut().zip(&self.out_bias) {
-                *v += bias;
-            }
-        }
-        Tensor::from_data(TensorData::new(y, [b, l, n_out]), &device)
+        self.output_layer
+            .forward(self.temporal_processing.forward(input))
     }
 }
 
@@ -490,6 +300,7 @@ mod tests {
     use super::*;
     use crate::backend::Backend;
     use crate::weights::{HostTensor, synthetic_tensors, to_host};
+    use burn::tensor::TensorData;
     use std::collections::HashMap;
 
     fn sig(x: f64) -> f64 {
@@ -634,11 +445,16 @@ mod tests {
             TensorData::new(crate::rng::Rng::new(8).normals_f32(2 * 6 * 7), [2, 6, 7]),
             &device,
         );
-        let out = to_host(model.forward(input.clone())).expect("f32");
+        let out = to_host(model.forward(input)).expect("f32");
         assert_eq!(out.shape, vec![2, 6, 7]);
-        // mib's host recurrence equals burn's ops (multi-layer, batch 2).
-        let burn = to_host(model.forward_kernels(input, Kernels::Burn)).expect("f32");
-        let d = kernels::max_abs_diff(&out.data, &burn.data);
-        assert!(d < 1e-5, "mib vs burn kernels {d}");
+    }
+
+    #[test]
+    fn gate_blocks_follow_the_storage_order() {
+        assert_eq!(TORCH_GATE_ORDER.blocks(), [0, 1, 2, 3]);
+        let order = GateOrder::new([Gate::Output, Gate::Input, Gate::Cell, Gate::Forget])
+            .expect("a permutation");
+        // Input is stored second, forget fourth, cell third, output first.
+        assert_eq!(order.blocks(), [1, 3, 2, 0]);
     }
 }

@@ -5,23 +5,24 @@
 //! Module paths equal the PyTorch state-dict names (`downs.0.conv1.weight`,
 //! `ups.1.transform.bias`, `output_linear.weight`, …) except `time_mlp.1`, which is
 //! `time_mlp.linear` here (see [`TimeEmbedding`]).
+//!
+//! This file is the configuration, the tensor list, the loader and the reference network on
+//! burn's ops, layer by layer as the module tree describes it. mib's fast path
+//! ([`Kernels::Mib`](crate::Kernels::Mib)) is `unet_packed.rs`, built from the loaded modules;
+//! the choice between the two is made in [`Bundle::unet_forward`](crate::Bundle::unet_forward).
 
 use burn::config::Config;
 use burn::module::{Module, Param};
+use burn::nn::Linear;
 use burn::nn::conv::{Conv1d, ConvTranspose1d};
-use burn::nn::{Linear, PaddingConfig1d};
 use burn::tensor::activation::mish;
-use std::collections::HashMap;
-use std::fmt;
-use std::sync::{Arc, Mutex};
 
-use burn::tensor::{Device, Tensor, TensorData};
+use burn::tensor::{Device, Tensor};
 use serde::{Deserialize, Serialize};
 
 use crate::error::{Error, Result};
-use crate::kernels::{Conv1dPacked, ConvTranspose1dPacked, Epilogue, Kernels, host_f32};
 use crate::time_embedding::TimeEmbedding;
-use crate::weights::{Weights, to_host};
+use crate::weights::Weights;
 
 /// Which inputs the UNet sees besides the diffused rotations.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize, Default)]
@@ -294,7 +295,7 @@ impl UnetConfig {
         let last = up[up.len() - 1];
         let output = weights.conv1d(&format!("{prefix}output"), [last, j6, 1], 1, 0)?;
         let output_linear = weights.linear(&format!("{prefix}output_linear"), j6, j6)?;
-        let mut unet = SimpleUnet {
+        Ok(SimpleUnet {
             time_mlp,
             conv0,
             downs,
@@ -302,10 +303,7 @@ impl UnetConfig {
             output,
             output_linear,
             config: self.clone(),
-            packed: None,
-        };
-        unet.packed = Some(Arc::new(PackedUnet::pack(&unet)?));
-        Ok(unet)
+        })
     }
 }
 
@@ -422,7 +420,7 @@ impl Block {
     /// The time term `mish(time_mlp(t_emb))` as `[B, out, 1]`; it depends only on the step, so a
     /// sampler can compute it once per step for every window.
     pub fn time_term(&self, t_emb: Tensor<2>) -> Tensor<3> {
-        mish(self.time_mlp.forward(t_emb)).unsqueeze_dim(2)
+        time_term(&self.time_mlp, t_emb)
     }
 
     /// # Shapes
@@ -440,8 +438,15 @@ impl Block {
     }
 }
 
-/// The step-dependent part of a forward pass: the time embedding and every block's time term.
-/// Compute it once per diffusion step with [`SimpleUnet::condition`] and reuse it.
+/// A block's time term `mish(time_mlp(t_emb))` as `[B, out, 1]` ([`Block::time_term`]; mib's
+/// packed UNet calls it with its copies of the blocks' time MLPs).
+pub(crate) fn time_term(time_mlp: &Linear, t_emb: Tensor<2>) -> Tensor<3> {
+    mish(time_mlp.forward(t_emb)).unsqueeze_dim(2)
+}
+
+/// The step-dependent part of a forward pass: the time embedding and every block's time term,
+/// from [`SimpleUnet::condition`]. It depends on the steps only; mib's packed UNet keeps it per
+/// step for the next call.
 #[derive(Debug, Clone)]
 pub struct TimeConditioning {
     /// `time_mlp(t)`, `[B, time_emb_dim]`.
@@ -450,30 +455,6 @@ pub struct TimeConditioning {
     pub downs: Vec<Tensor<3>>,
     /// Time term of each up block, `[B, C, 1]`.
     pub ups: Vec<Tensor<3>>,
-}
-
-impl TimeConditioning {
-    /// The batch size this conditioning was computed for.
-    pub fn batch(&self) -> usize {
-        self.emb.dims()[0]
-    }
-
-    /// The same conditioning repeated for a batch `times` as large (all elements share a step).
-    pub fn repeat(&self, times: usize) -> Self {
-        Self {
-            emb: self.emb.clone().repeat_dim(0, times),
-            downs: self
-                .downs
-                .iter()
-                .map(|t| t.clone().repeat_dim(0, times))
-                .collect(),
-            ups: self
-                .ups
-                .iter()
-                .map(|t| t.clone().repeat_dim(0, times))
-                .collect(),
-        }
-    }
 }
 
 /// Every intermediate activation of one forward pass, named as the golden fixtures name them
@@ -494,6 +475,21 @@ pub struct UnetTrace {
     pub output: Tensor<3>,
 }
 
+impl UnetTrace {
+    /// A trace of embedding `time_emb` whose activations are still to be recorded (placeholders
+    /// `x`, overwritten by the forward pass).
+    pub(crate) fn empty(time_emb: Tensor<2>, x: &Tensor<3>) -> Self {
+        Self {
+            time_emb,
+            conv0: x.clone(),
+            downs: Vec::new(),
+            ups: Vec::new(),
+            output_conv: x.clone(),
+            output: x.clone(),
+        }
+    }
+}
+
 /// The rotation denoiser. Build it with [`UnetConfig::load`] (or through a bundle).
 #[derive(Module, Debug)]
 pub struct SimpleUnet {
@@ -512,10 +508,6 @@ pub struct SimpleUnet {
     /// The configuration the network was built from.
     #[module(skip)]
     pub config: UnetConfig,
-    /// The same weights packed for [`Kernels::Mib`] (built by [`UnetConfig::load`]; `None`
-    /// makes every forward pass use [`Kernels::Burn`]).
-    #[module(skip)]
-    pub packed: Option<Arc<PackedUnet>>,
 }
 
 impl SimpleUnet {
@@ -543,7 +535,9 @@ impl SimpleUnet {
         }
     }
 
-    /// Predicts the noise ε.
+    /// Predicts the noise ε, on burn's ops (the reference;
+    /// [`Bundle::unet_forward`](crate::Bundle::unet_forward) chooses between this and mib's
+    /// kernels).
     ///
     /// # Shapes
     /// - `x`: `[B, C_in, N]`, the assembled input (see [`assemble_input`]), `C_in =
@@ -554,79 +548,17 @@ impl SimpleUnet {
     /// # Panics
     /// If `x` does not have `C_in` channels or `t.len() != B` (burn's shape checks).
     pub fn forward(&self, x: Tensor<3>, t: &[f32]) -> Tensor<3> {
-        self.forward_kernels(x, t, Kernels::default())
+        self.run(x, &self.condition(t), None)
     }
 
-    /// [`SimpleUnet::forward`] on the chosen implementation. With [`Kernels::Mib`] the time
-    /// conditioning of each step is computed once and cached.
-    ///
-    /// # Shapes
-    /// As [`SimpleUnet::forward`].
-    pub fn forward_kernels(&self, x: Tensor<3>, t: &[f32], kernels: Kernels) -> Tensor<3> {
-        match (&self.packed, kernels) {
-            (Some(p), Kernels::Mib) => p.run(x, &p.cached_time_terms(self, t), None),
-            _ => self.run(x, &self.condition(t), None),
-        }
-    }
-
-    /// [`SimpleUnet::forward`] with the step-dependent part precomputed.
-    ///
-    /// # Shapes
-    /// - `x`: `[B, C_in, N]`; `cond` computed for the same `B`
-    /// - output: `[B, J*6, N]`
-    pub fn forward_conditioned(&self, x: Tensor<3>, cond: &TimeConditioning) -> Tensor<3> {
-        self.forward_with(x, cond, Kernels::default())
-    }
-
-    /// [`SimpleUnet::forward_conditioned`] on the chosen implementation.
-    ///
-    /// # Shapes
-    /// As [`SimpleUnet::forward_conditioned`].
-    pub fn forward_with(
-        &self,
-        x: Tensor<3>,
-        cond: &TimeConditioning,
-        kernels: Kernels,
-    ) -> Tensor<3> {
-        match (&self.packed, kernels) {
-            (Some(p), Kernels::Mib) => {
-                let time = PackedUnet::time_terms(cond, x_batch(&x));
-                p.run(x, &time, None)
-            }
-            _ => self.run(x, cond, None),
-        }
-    }
-
-    /// A forward pass that also returns every intermediate activation (golden tests), with the
-    /// default [`Kernels`].
+    /// A forward pass that also returns every intermediate activation (golden tests).
     ///
     /// # Shapes
     /// As [`SimpleUnet::forward`].
     pub fn forward_trace(&self, x: Tensor<3>, t: &[f32]) -> UnetTrace {
-        self.forward_trace_with(x, t, Kernels::default())
-    }
-
-    /// [`SimpleUnet::forward_trace`] on the chosen implementation.
-    ///
-    /// # Shapes
-    /// As [`SimpleUnet::forward`].
-    pub fn forward_trace_with(&self, x: Tensor<3>, t: &[f32], kernels: Kernels) -> UnetTrace {
         let cond = self.condition(t);
-        let mut trace = UnetTrace {
-            time_emb: cond.emb.clone(),
-            conv0: x.clone(),
-            downs: Vec::new(),
-            ups: Vec::new(),
-            output_conv: x.clone(),
-            output: x.clone(),
-        };
-        trace.output = match (&self.packed, kernels) {
-            (Some(p), Kernels::Mib) => {
-                let time = PackedUnet::time_terms(&cond, x_batch(&x));
-                p.run(x, &time, Some(&mut trace))
-            }
-            _ => self.run(x, &cond, Some(&mut trace)),
-        };
+        let mut trace = UnetTrace::empty(cond.emb.clone(), &x);
+        trace.output = self.run(x, &cond, Some(&mut trace));
         trace
     }
 
@@ -669,366 +601,6 @@ impl SimpleUnet {
     }
 }
 
-/// A [`SimpleUnet`]'s weights packed for mib's CPU kernels ([`Kernels::Mib`]): convolution
-/// weights as `[C_out, C_in·K]` (PyTorch's own layout), transposed convolutions as
-/// `[C_out·K, C_in]`, each BatchNorm reduced to its per-channel `(scale, shift)`, the per-frame
-/// Linear as a 1×1 convolution. Built once by [`UnetConfig::load`]; the time MLPs stay burn
-/// modules (they run once per step on `[B, 32]`).
-pub struct PackedUnet {
-    conv0: Conv1dPacked,
-    downs: Vec<PackedBlock>,
-    ups: Vec<PackedBlock>,
-    output: Conv1dPacked,
-    output_linear: Conv1dPacked,
-    /// `output_linear ∘ output` folded into one 1×1 convolution (both are linear per frame):
-    /// `W = W_lin·W_out`, `b = W_lin·b_out + b_lin`, computed in f64 at load.
-    head: Conv1dPacked,
-    /// Time terms per diffusion step (by the step's f32 bits): a sampler visits the same steps
-    /// in every fill, so each is computed once per model.
-    time_cache: Mutex<HashMap<u32, Arc<Vec<Vec<f32>>>>>,
-}
-
-/// Most steps whose time terms [`PackedUnet`] keeps (DDPM's 1,000 fit).
-const TIME_CACHE_STEPS: usize = 4096;
-
-impl fmt::Debug for PackedUnet {
-    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        f.debug_struct("PackedUnet")
-            .field("conv0", &[self.conv0.c_in, self.conv0.c_out])
-            .field("downs", &self.downs.len())
-            .field("ups", &self.ups.len())
-            .finish_non_exhaustive()
-    }
-}
-
-struct PackedBlock {
-    conv1: Conv1dPacked,
-    conv2: Conv1dPacked,
-    bn1: (Vec<f32>, Vec<f32>),
-    bn2: (Vec<f32>, Vec<f32>),
-    transform: Option<ConvTranspose1dPacked>,
-}
-
-/// One activation on the host: data `[b, c, l]`.
-struct Act {
-    data: Vec<f32>,
-    b: usize,
-    c: usize,
-    l: usize,
-}
-
-impl Act {
-    fn tensor(&self, device: &Device) -> Tensor<3> {
-        Tensor::from_data(
-            TensorData::new(self.data.clone(), [self.b, self.c, self.l]),
-            device,
-        )
-    }
-}
-
-fn host(t: Tensor<1>) -> Result<Vec<f32>> {
-    Ok(to_host(t)?.data)
-}
-
-fn pack_conv(conv: &Conv1d) -> Result<Conv1dPacked> {
-    let [c_out, c_in, kernel] = conv.weight.val().dims();
-    let padding = match conv.padding {
-        PaddingConfig1d::Explicit(a, b) if a == b => a,
-        PaddingConfig1d::Valid => 0,
-        ref other => {
-            return Err(Error::Config {
-                what: "unet",
-                message: format!("mib's kernels need symmetric explicit padding, got {other:?}"),
-            });
-        }
-    };
-    if conv.groups != 1 || conv.dilation != 1 {
-        return Err(Error::Config {
-            what: "unet",
-            message: "mib's kernels need groups 1 and dilation 1".into(),
-        });
-    }
-    let bias = match &conv.bias {
-        Some(b) => host(b.val())?,
-        None => vec![0.0; c_out],
-    };
-    Ok(Conv1dPacked {
-        c_in,
-        c_out,
-        kernel,
-        stride: conv.stride,
-        padding,
-        weight: to_host(conv.weight.val())?.data,
-        bias,
-    })
-}
-
-impl PackedBlock {
-    fn pack(block: &Block) -> Result<Self> {
-        let affine = |bn: &BatchNorm1d| -> Result<(Vec<f32>, Vec<f32>)> {
-            let (scale, shift) = bn.affine();
-            Ok((host(scale)?, host(shift)?))
-        };
-        let transform = match &block.transform {
-            Some(t) => {
-                let [c_in, c_out, kernel] = t.weight.val().dims();
-                let bias = match &t.bias {
-                    Some(b) => host(b.val())?,
-                    None => vec![0.0; c_out],
-                };
-                Some(ConvTranspose1dPacked::from_pytorch(
-                    &to_host(t.weight.val())?.data,
-                    bias,
-                    [c_in, c_out, kernel],
-                    t.stride,
-                    t.padding,
-                ))
-            }
-            None => None,
-        };
-        Ok(Self {
-            conv1: pack_conv(&block.conv1)?,
-            conv2: pack_conv(&block.conv2)?,
-            bn1: affine(&block.bnorm1)?,
-            bn2: affine(&block.bnorm2)?,
-            transform,
-        })
-    }
-
-    /// `transform(bnorm2(mish(conv2(bnorm1(mish(conv1(x))) + time))))`, `time` as `[b, C_out]`.
-    fn forward(&self, x: &Act, time: &[f32]) -> Act {
-        let l1 = self.conv1.out_len(x.l);
-        let h = self.conv1.forward(
-            &x.data,
-            x.b,
-            x.l,
-            Epilogue::MishAffine {
-                scale: &self.bn1.0,
-                shift: &self.bn1.1,
-                shift_b: Some(time),
-            },
-        );
-        let h = self.conv2.forward(
-            &h,
-            x.b,
-            l1,
-            Epilogue::MishAffine {
-                scale: &self.bn2.0,
-                shift: &self.bn2.1,
-                shift_b: None,
-            },
-        );
-        let c = self.conv2.c_out;
-        match &self.transform {
-            Some(t) => Act {
-                data: t.forward(&h, x.b, l1),
-                b: x.b,
-                c: t.c_out,
-                l: t.out_len(l1),
-            },
-            None => Act {
-                data: h,
-                b: x.b,
-                c,
-                l: l1,
-            },
-        }
-    }
-}
-
-impl PackedUnet {
-    /// Packs the weights of `unet`.
-    pub fn pack(unet: &SimpleUnet) -> Result<Self> {
-        // output_linear is stored as burn's `[in, out]`; the kernel wants PyTorch's `[out, in]`.
-        let lw = to_host(unet.output_linear.weight.val())?;
-        let (d_in, d_out) = (lw.shape[0], lw.shape[1]);
-        let mut weight = vec![0f32; d_in * d_out];
-        for i in 0..d_in {
-            for o in 0..d_out {
-                weight[o * d_in + i] = lw.data[i * d_out + o];
-            }
-        }
-        let bias = match &unet.output_linear.bias {
-            Some(b) => host(b.val())?,
-            None => vec![0.0; d_out],
-        };
-        let output = pack_conv(&unet.output)?;
-        let output_linear = Conv1dPacked {
-            c_in: d_in,
-            c_out: d_out,
-            kernel: 1,
-            stride: 1,
-            padding: 0,
-            weight,
-            bias,
-        };
-        let head = fold_1x1(&output_linear, &output);
-        Ok(Self {
-            conv0: pack_conv(&unet.conv0)?,
-            downs: unet
-                .downs
-                .iter()
-                .map(PackedBlock::pack)
-                .collect::<Result<_>>()?,
-            ups: unet
-                .ups
-                .iter()
-                .map(PackedBlock::pack)
-                .collect::<Result<_>>()?,
-            output,
-            output_linear,
-            head,
-            time_cache: Mutex::new(HashMap::new()),
-        })
-    }
-
-    /// The time terms of `cond` on the host, one `[b, C]` vector per down then up block (a
-    /// batch-1 conditioning is broadcast to `b`).
-    fn time_terms(cond: &TimeConditioning, b: usize) -> Vec<Vec<f32>> {
-        cond.downs
-            .iter()
-            .chain(&cond.ups)
-            .map(|t| {
-                let [tb, tc, _] = t.dims();
-                let v = host_f32(t.clone());
-                if tb == b { v } else { v.repeat(b) }
-                    .into_iter()
-                    .take(b * tc)
-                    .collect()
-            })
-            .collect()
-    }
-
-    /// The time terms for steps `t` from the per-step cache, computing (with burn's time MLPs
-    /// of `unet`) and keeping those of steps not seen before.
-    fn cached_time_terms(&self, unet: &SimpleUnet, t: &[f32]) -> Vec<Vec<f32>> {
-        let per_step: Vec<Arc<Vec<Vec<f32>>>> = t
-            .iter()
-            .map(|&ti| {
-                let key = ti.to_bits();
-                let hit = self
-                    .time_cache
-                    .lock()
-                    .ok()
-                    .and_then(|c| c.get(&key).cloned());
-                hit.unwrap_or_else(|| {
-                    let terms = Arc::new(Self::time_terms(&unet.condition(&[ti]), 1));
-                    if let Ok(mut c) = self.time_cache.lock()
-                        && c.len() < TIME_CACHE_STEPS
-                    {
-                        c.insert(key, terms.clone());
-                    }
-                    terms
-                })
-            })
-            .collect();
-        let blocks = self.downs.len() + self.ups.len();
-        (0..blocks)
-            .map(|i| per_step.iter().flat_map(|s| s[i].iter().copied()).collect())
-            .collect()
-    }
-
-    /// The forward pass of [`SimpleUnet::run`] on mib's kernels; `time` from
-    /// [`PackedUnet::time_terms`].
-    fn run(&self, x: Tensor<3>, time: &[Vec<f32>], mut trace: Option<&mut UnetTrace>) -> Tensor<3> {
-        let device = x.device();
-        let [b, _, l] = x.dims();
-        let input = &host_f32(x);
-        let (time_downs, time_ups) = time.split_at(self.downs.len());
-        let mut h = Act {
-            data: self.conv0.forward(input, b, l, Epilogue::Bias),
-            b,
-            c: self.conv0.c_out,
-            l: self.conv0.out_len(l),
-        };
-        if let Some(tr) = trace.as_deref_mut() {
-            tr.conv0 = h.tensor(&device);
-        }
-        let mut skips = Vec::with_capacity(self.downs.len());
-        for (block, t) in self.downs.iter().zip(time_downs) {
-            h = block.forward(&h, t);
-            if let Some(tr) = trace.as_deref_mut() {
-                tr.downs.push(h.tensor(&device));
-            }
-            skips.push(Act {
-                data: h.data.clone(),
-                ..h
-            });
-        }
-        for (block, t) in self.ups.iter().zip(time_ups) {
-            // As in `SimpleUnet::run`: the first up block's skip is the current activation.
-            let skip = skips.pop();
-            let skip = skip.as_ref().unwrap_or(&h);
-            let n = h.l.min(skip.l);
-            let mut joined = Vec::with_capacity(b * (h.c + skip.c) * n);
-            for bi in 0..b {
-                for (a, ch) in [(&h, h.c), (skip, skip.c)] {
-                    for ci in 0..ch {
-                        joined.extend_from_slice(&a.data[(bi * ch + ci) * a.l..][..n]);
-                    }
-                }
-            }
-            let joined = Act {
-                data: joined,
-                b,
-                c: h.c + skip.c,
-                l: n,
-            };
-            h = block.forward(&joined, t);
-            if let Some(tr) = trace.as_deref_mut() {
-                tr.ups.push(h.tensor(&device));
-            }
-        }
-        let y = match trace {
-            Some(tr) => {
-                // Unfolded, to record the 1×1 convolution's output.
-                let out = self.output.forward(&h.data, b, h.l, Epilogue::Bias);
-                tr.output_conv = Tensor::from_data(
-                    TensorData::new(out.clone(), [b, self.output.c_out, h.l]),
-                    &device,
-                );
-                self.output_linear.forward(&out, b, h.l, Epilogue::Bias)
-            }
-            None => self.head.forward(&h.data, b, h.l, Epilogue::Bias),
-        };
-        Tensor::from_data(
-            TensorData::new(y, [b, self.output_linear.c_out, h.l]),
-            &device,
-        )
-    }
-}
-
-/// The 1×1 convolution `second ∘ first`, in f64.
-fn fold_1x1(second: &Conv1dPacked, first: &Conv1dPacked) -> Conv1dPacked {
-    let (ci, cm, co) = (first.c_in, first.c_out, second.c_out);
-    let mut weight = vec![0f32; co * ci];
-    let mut bias = vec![0f32; co];
-    for o in 0..co {
-        for i in 0..ci {
-            weight[o * ci + i] = (0..cm)
-                .map(|m| second.weight[o * cm + m] as f64 * first.weight[m * ci + i] as f64)
-                .sum::<f64>() as f32;
-        }
-        bias[o] = ((0..cm)
-            .map(|m| second.weight[o * cm + m] as f64 * first.bias[m] as f64)
-            .sum::<f64>()
-            + second.bias[o] as f64) as f32;
-    }
-    Conv1dPacked {
-        c_in: ci,
-        c_out: co,
-        kernel: 1,
-        stride: 1,
-        padding: 0,
-        weight,
-        bias,
-    }
-}
-
-fn x_batch(x: &Tensor<3>) -> usize {
-    x.dims()[0]
-}
-
 /// Concatenates the network input `[cond_pre, x_t, cond_post]` on channels (FORMATS.md "Input
 /// assembly"); absent parts have zero channels.
 ///
@@ -1057,13 +629,13 @@ pub fn assemble_input(
 }
 
 #[cfg(test)]
-mod tests {
+pub(crate) mod tests {
     use super::*;
     use crate::backend::Backend;
     use crate::weights::synthetic_tensors;
     use std::collections::HashMap;
 
-    fn small(variant: UnetVariant, residual: bool) -> UnetConfig {
+    pub(crate) fn small(variant: UnetVariant, residual: bool) -> UnetConfig {
         UnetConfig::new()
             .with_variant(variant)
             .with_n_joints(3)
@@ -1072,7 +644,7 @@ mod tests {
             .with_residual(residual)
     }
 
-    fn weights_for(cfg: &UnetConfig, device: &Device) -> Weights {
+    pub(crate) fn weights_for(cfg: &UnetConfig, device: &Device) -> Weights {
         let shapes: Vec<_> = cfg
             .tensor_shapes()
             .into_iter()
@@ -1139,45 +711,10 @@ mod tests {
                 assert_eq!(tr.ups[0].dims(), [2, 16, 26]);
                 assert_eq!(tr.ups[1].dims(), [2, 8, 50]);
                 assert_eq!(tr.output.dims(), [2, 18, 50]);
-                // The trace records the 1×1 head unfolded; the forward pass folds it.
+                // The traced pass computes the forward pass.
                 let out = net.forward(x, &[3.0, 700.0]);
                 let diff = out.sub(tr.output).abs().max().into_scalar::<f32>();
                 assert!(diff < 1e-5, "{diff}");
-            }
-        }
-    }
-
-    #[test]
-    fn mib_kernels_equal_burn_ops_with_and_without_the_step_cache() {
-        for backend in Backend::ALL {
-            let device = backend.device();
-            for (variant, residual) in [(UnetVariant::Angles, true), (UnetVariant::Cond, false)] {
-                let cfg = small(variant, residual);
-                let mut w = weights_for(&cfg, &device);
-                let net = cfg.load(&mut w, "unet.").expect("synthetic weights fit");
-                let x = Tensor::<3>::from_data(
-                    TensorData::new(
-                        crate::rng::Rng::new(4).normals_f32(3 * cfg.in_channels() * 50),
-                        [3, cfg.in_channels(), 50],
-                    ),
-                    &device,
-                );
-                let t = [3.0, 700.0, 3.0];
-                let burn = to_host(net.forward_kernels(x.clone(), &t, Kernels::Burn)).expect("f32");
-                let cond = net.condition(&t);
-                let fused = to_host(net.forward_with(x.clone(), &cond, Kernels::Mib)).expect("f32");
-                // Twice through the step cache: the second call reads the cached terms.
-                for _ in 0..2 {
-                    let cached = to_host(net.forward(x.clone(), &t)).expect("f32");
-                    let d = crate::kernels::max_abs_diff(&cached.data, &fused.data);
-                    assert!(d < 1e-5, "{backend}: cached vs uncached {d}");
-                }
-                let d = crate::kernels::max_abs_diff(&burn.data, &fused.data);
-                assert!(d < 1e-4, "{backend} {variant:?}: mib vs burn kernels {d}");
-                assert!(
-                    burn.data.iter().any(|v| v.abs() > 1e-2),
-                    "a non-trivial output"
-                );
             }
         }
     }

@@ -2,8 +2,15 @@
 //! make a bad bundle fail loudly: every tensor a network asks for must exist with exactly the
 //! expected shape, and every tensor in the file must be asked for by some network.
 //!
-//! This is also the one place where a PyTorch layout becomes a burn layout (see
-//! [`Weights::linear`]); the LSTM's packed gates stay packed and are split in `lstm.rs`.
+//! # Layout surgery
+//! PyTorch stores the matrix of a `y = x Wᵀ` layer (Linear, the LSTM's `weight_ih`/`weight_hh`)
+//! as `[out, in]`; burn's modules hold `[in, out]` and compute `y = x W`. The one function that
+//! moves a matrix between the two layouts is [`transpose`]: [`Weights::transposed`] applies it at
+//! load time, and mib's packed UNet (`unet_packed.rs`) applies it once more when it packs the
+//! per-frame Linear back into the `[out, in]` its kernels read. Every other tensor (Conv1d,
+//! ConvTranspose1d, BatchNorm, biases) has the same layout in both and is copied as stored. The
+//! LSTM's gate blocks are not reordered: they stay packed in PyTorch's order and are read through
+//! [`GateOrder`](crate::lstm::GateOrder).
 
 use std::collections::{BTreeMap, BTreeSet, HashMap};
 
@@ -173,8 +180,8 @@ impl Weights {
     /// [`Linear`].
     ///
     /// **Layout surgery:** PyTorch stores the weight as `[out, in]` and computes `x Wᵀ + b`; burn
-    /// stores `[in, out]` and computes `x W + b`. The weight is transposed here, once, at load
-    /// time; this is the only transpose between the two layouts in the crate.
+    /// stores `[in, out]` and computes `x W + b`. The weight is transposed at load time by
+    /// [`Weights::transposed`] (see the module docs).
     pub fn linear(&mut self, prefix: &str, d_in: usize, d_out: usize) -> Result<Linear> {
         let weight = self.transposed(&format!("{prefix}.weight"), [d_out, d_in])?;
         let bias = self.param(&format!("{prefix}.bias"), [d_out])?;
@@ -188,18 +195,12 @@ impl Weights {
     /// an LSTM's packed `weight_ih`/`weight_hh`) and returns it transposed, `[cols, rows]`,
     /// contiguous, for burn's `y = x W`.
     ///
-    /// **Layout surgery:** this is the only place in the crate where a PyTorch tensor's layout
-    /// changes. (The LSTM's gate blocks are not reordered: they stay packed in PyTorch's order and
-    /// `lstm.rs` reads them by that order.)
+    /// **Layout surgery:** the PyTorch-to-burn step of the module docs, through [`transpose`].
+    /// (The LSTM's gate blocks are not reordered: they stay packed in PyTorch's order.)
     pub fn transposed(&mut self, name: &str, [rows, cols]: [usize; 2]) -> Result<Param<Tensor<2>>> {
         let device = self.device.clone();
         let t = self.take(name, &[rows, cols])?;
-        let mut data = vec![0f32; rows * cols];
-        for r in 0..rows {
-            for c in 0..cols {
-                data[c * rows + r] = t.data[r * cols + c];
-            }
-        }
+        let data = transpose(&t.data, rows, cols);
         Ok(Param::from_tensor(Tensor::from_data(
             TensorData::new(data, [cols, rows]),
             &device,
@@ -266,6 +267,23 @@ impl Weights {
     }
 }
 
+/// The row-major `[cols, rows]` transpose of the row-major `[rows, cols]` matrix `m`: the one
+/// conversion between PyTorch's `[out, in]` and burn's `[in, out]` matrices (both directions; see
+/// the module docs). An exact copy, no arithmetic.
+///
+/// # Panics
+/// If `m.len() != rows * cols`.
+pub(crate) fn transpose(m: &[f32], rows: usize, cols: usize) -> Vec<f32> {
+    assert_eq!(m.len(), rows * cols, "transpose: matrix size");
+    let mut out = vec![0f32; rows * cols];
+    for r in 0..rows {
+        for c in 0..cols {
+            out[c * rows + r] = m[r * cols + c];
+        }
+    }
+    out
+}
+
 /// Deterministic pseudo-random tensors for every `(name, shape)` (values in ±`scale`), used to
 /// build synthetic models in tests and benchmarks; BatchNorm variances (names ending in
 /// `running_var`) are made positive.
@@ -309,4 +327,27 @@ pub fn to_host<const D: usize>(t: Tensor<D>) -> Result<HostTensor> {
         .try_into_vec::<f32>()
         .map_err(|e| Error::Backend(format!("{e:?}")))?;
     Ok(HostTensor { shape, data })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::backend::Backend;
+
+    #[test]
+    fn transposed_turns_pytorch_out_in_into_burn_in_out() {
+        // PyTorch `[out = 2, in = 3]`: row o holds the weights of output o.
+        let torch = vec![1.0, 2.0, 3.0, 4.0, 5.0, 6.0];
+        let device = Backend::Flex.device();
+        let tensor = HostTensor {
+            shape: vec![2, 3],
+            data: torch.clone(),
+        };
+        let mut w = Weights::from_tensors([("w".to_string(), tensor)], HashMap::new(), &device);
+        let burn = to_host(w.transposed("w", [2, 3]).expect("present").val()).expect("f32");
+        assert_eq!(burn.shape, vec![3, 2]);
+        assert_eq!(burn.data, vec![1.0, 4.0, 2.0, 5.0, 3.0, 6.0]);
+        // And back: the packed UNet's direction.
+        assert_eq!(transpose(&burn.data, 3, 2), torch);
+    }
 }
