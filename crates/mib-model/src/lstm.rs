@@ -155,7 +155,7 @@ impl LstmConfig {
                 bias_hh: weights.param(&format!("{p}.bias_hh_l{k}"), [4 * h])?,
             });
         }
-        let model = PositionLstm {
+        Ok(PositionLstm {
             temporal_processing: Lstm {
                 layers,
                 hidden: h,
@@ -163,8 +163,7 @@ impl LstmConfig {
             },
             output_layer: weights.linear(&format!("{prefix}output_layer"), h, self.window)?,
             config: self.clone(),
-        };
-        Ok(model)
+        })
     }
 }
 
