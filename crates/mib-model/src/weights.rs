@@ -5,9 +5,10 @@
 //! # Layout surgery
 //! PyTorch stores the matrix of a `y = x Wᵀ` layer (Linear, the LSTM's `weight_ih`/`weight_hh`)
 //! as `[out, in]`; burn's modules hold `[in, out]` and compute `y = x W`. The one function that
-//! moves a matrix between the two layouts is [`transpose`]: [`Weights::transposed`] applies it at
-//! load time, and mib's packed UNet (`unet_packed.rs`) applies it once more when it packs the
-//! per-frame Linear back into the `[out, in]` its kernels read. Every other tensor (Conv1d,
+//! moves a matrix between the two layouts is the crate-internal `transpose`:
+//! [`Weights::transposed`] applies it at load time, and mib's packed UNet (`unet_packed.rs`)
+//! applies it once more when it packs the per-frame Linear back into the `[out, in]` its kernels
+//! read. Every other tensor (Conv1d,
 //! ConvTranspose1d, BatchNorm, biases) has the same layout in both and is copied as stored. The
 //! LSTM's gate blocks are not reordered: they stay packed in PyTorch's order and are read through
 //! [`GateOrder`](crate::lstm::GateOrder).
@@ -195,7 +196,7 @@ impl Weights {
     /// an LSTM's packed `weight_ih`/`weight_hh`) and returns it transposed, `[cols, rows]`,
     /// contiguous, for burn's `y = x W`.
     ///
-    /// **Layout surgery:** the PyTorch-to-burn step of the module docs, through [`transpose`].
+    /// **Layout surgery:** the PyTorch-to-burn step of the module docs, through `transpose`.
     /// (The LSTM's gate blocks are not reordered: they stay packed in PyTorch's order.)
     pub fn transposed(&mut self, name: &str, [rows, cols]: [usize; 2]) -> Result<Param<Tensor<2>>> {
         let device = self.device.clone();
