@@ -189,7 +189,9 @@ fn fill_refusals_write_nothing() {
             "both ends included",
         ),
         (
-            vec!["fill", "in.bvh", "-o", "o.bvh", "--gap", "10..20", "--steps", "2000"],
+            vec![
+                "fill", "in.bvh", "-o", "o.bvh", "--gap", "10..20", "--steps", "2000",
+            ],
             "1 to 1000 steps",
         ),
         (
@@ -257,7 +259,9 @@ fn fill_refusals_write_nothing() {
 fn any_gap_fills_what_the_model_rules_refuse() {
     let dir = tempfile::tempdir().expect("tempdir");
     std::fs::copy(sample(), dir.path().join("in.bvh")).expect("copy");
-    let args = ["fill", "in.bvh", "-o", "long.bvh", "--gap", "20..59", "--steps", "2"];
+    let args = [
+        "fill", "in.bvh", "-o", "long.bvh", "--gap", "20..59", "--steps", "2",
+    ];
     assert_refused(&run_in(dir.path(), &args), "40 frames long");
     let mut any = args.to_vec();
     any.push("--any-gap");
@@ -268,7 +272,11 @@ fn any_gap_fills_what_the_model_rules_refuse() {
         String::from_utf8_lossy(&out.stderr)
     );
     let input = BvhClip::load(&dir.path().join("in.bvh")).expect("input");
-    check_output(&input, &dir.path().join("long.bvh"), &(20..60).collect::<Vec<_>>());
+    check_output(
+        &input,
+        &dir.path().join("long.bvh"),
+        &(20..60).collect::<Vec<_>>(),
+    );
 }
 
 #[test]

@@ -57,7 +57,10 @@ impl<'a> Tokens<'a> {
                 None => return Err(self.err(line, "OFFSET needs three numbers".into())),
             };
             *x = offset_value(t.text).ok_or_else(|| {
-                self.err(t.line, format!("OFFSET value '{}' is not a finite number", t.text))
+                self.err(
+                    t.line,
+                    format!("OFFSET value '{}' is not a finite number", t.text),
+                )
             })?;
         }
         Ok(DVec3::from_array(v))
@@ -136,7 +139,12 @@ pub(crate) fn parse(lines: &[&str], path: &Path) -> Result<Vec<RawJoint>> {
     };
     match it.toks.next() {
         Some(t) if t.text == "HIERARCHY" => {}
-        Some(t) => return Err(err(t.line, format!("expected HIERARCHY, found '{}'", t.text))),
+        Some(t) => {
+            return Err(err(
+                t.line,
+                format!("expected HIERARCHY, found '{}'", t.text),
+            ));
+        }
         None => return Err(err(last_line, "the section is empty".into())),
     }
     let mut joints: Vec<RawJoint> = Vec::new();
@@ -145,7 +153,10 @@ pub(crate) fn parse(lines: &[&str], path: &Path) -> Result<Vec<RawJoint>> {
         match (t.text, stack.last()) {
             ("ROOT", None) | ("JOINT", Some(Frame::Joint(_))) => {
                 if t.text == "ROOT" && !joints.is_empty() {
-                    return Err(err(t.line, "a second ROOT: mib reads one skeleton per file".into()));
+                    return Err(err(
+                        t.line,
+                        "a second ROOT: mib reads one skeleton per file".into(),
+                    ));
                 }
                 let name = it.next("a joint name")?;
                 if name.text.is_empty() || name.text == "{" {
@@ -153,7 +164,13 @@ pub(crate) fn parse(lines: &[&str], path: &Path) -> Result<Vec<RawJoint>> {
                 }
                 let open = it.next("'{'")?;
                 if open.text != "{" {
-                    return Err(err(open.line, format!("expected '{{' after {} {}, found '{}'", t.text, name.text, open.text)));
+                    return Err(err(
+                        open.line,
+                        format!(
+                            "expected '{{' after {} {}, found '{}'",
+                            t.text, name.text, open.text
+                        ),
+                    ));
                 }
                 let parent = match stack.last() {
                     Some(Frame::Joint(p)) => Some(*p),
@@ -162,9 +179,17 @@ pub(crate) fn parse(lines: &[&str], path: &Path) -> Result<Vec<RawJoint>> {
                 let off = match it.toks.next() {
                     Some(o) if o.text == "OFFSET" => it.offset(o.line)?,
                     Some(o) => {
-                        return Err(err(o.line, format!("joint '{}': expected OFFSET, found '{}'", name.text, o.text)));
+                        return Err(err(
+                            o.line,
+                            format!("joint '{}': expected OFFSET, found '{}'", name.text, o.text),
+                        ));
                     }
-                    None => return Err(err(last_line, format!("joint '{}' has no OFFSET", name.text))),
+                    None => {
+                        return Err(err(
+                            last_line,
+                            format!("joint '{}' has no OFFSET", name.text),
+                        ));
+                    }
                 };
                 let mut channels = Vec::new();
                 if it.toks.peek().is_some_and(|c| c.text == "CHANNELS") {
@@ -173,13 +198,25 @@ pub(crate) fn parse(lines: &[&str], path: &Path) -> Result<Vec<RawJoint>> {
                     let count = match count_tok.text.parse::<usize>() {
                         Ok(n) if n <= 6 => n,
                         _ => {
-                            return Err(err(c.line, format!("CHANNELS needs a count (at most 6), found '{}'", count_tok.text)));
+                            return Err(err(
+                                c.line,
+                                format!(
+                                    "CHANNELS needs a count (at most 6), found '{}'",
+                                    count_tok.text
+                                ),
+                            ));
                         }
                     };
                     for _ in 0..count {
                         let ch = it.next("a channel name")?;
                         channels.push(channel(ch.text).ok_or_else(|| {
-                            err(ch.line, format!("joint '{}': unknown channel '{}' (CHANNELS announces {count})", name.text, ch.text))
+                            err(
+                                ch.line,
+                                format!(
+                                    "joint '{}': unknown channel '{}' (CHANNELS announces {count})",
+                                    name.text, ch.text
+                                ),
+                            )
                         })?);
                     }
                 }
@@ -201,11 +238,17 @@ pub(crate) fn parse(lines: &[&str], path: &Path) -> Result<Vec<RawJoint>> {
                 }
                 let o = it.next("OFFSET")?;
                 if o.text != "OFFSET" {
-                    return Err(err(o.line, format!("End Site: expected OFFSET, found '{}'", o.text)));
+                    return Err(err(
+                        o.line,
+                        format!("End Site: expected OFFSET, found '{}'", o.text),
+                    ));
                 }
                 let v = it.offset(o.line)?;
                 if joints[j].end_site.is_some() {
-                    return Err(err(t.line, format!("joint '{}' has two End Sites", joints[j].name)));
+                    return Err(err(
+                        t.line,
+                        format!("joint '{}' has two End Sites", joints[j].name),
+                    ));
                 }
                 joints[j].end_site = Some(v);
                 stack.push(Frame::EndSite);
@@ -216,9 +259,15 @@ pub(crate) fn parse(lines: &[&str], path: &Path) -> Result<Vec<RawJoint>> {
                     // The root closed: only whitespace may follow before MOTION.
                     if let Some(extra) = it.toks.next() {
                         if extra.text == "ROOT" {
-                            return Err(err(extra.line, "a second ROOT: mib reads one skeleton per file".into()));
+                            return Err(err(
+                                extra.line,
+                                "a second ROOT: mib reads one skeleton per file".into(),
+                            ));
                         }
-                        return Err(err(extra.line, format!("'{}' after the root joint closed", extra.text)));
+                        return Err(err(
+                            extra.line,
+                            format!("'{}' after the root joint closed", extra.text),
+                        ));
                     }
                 }
             }
@@ -253,8 +302,14 @@ mod tests {
         assert_eq!(j[0].name, "mixamorig7:Hips");
         assert_eq!(j[0].offset, DVec3::new(0.0, 100.0, 0.0));
         assert_eq!(j[1].name, "L_Wrist_End");
-        assert_eq!((j[1].parent, j[1].end_site, j[1].channels.len()), (Some(0), None, 3));
-        assert_eq!((j[2].parent, j[2].end_site), (Some(0), Some(DVec3::new(0.0, 3.0, 0.0))));
+        assert_eq!(
+            (j[1].parent, j[1].end_site, j[1].channels.len()),
+            (Some(0), None, 3)
+        );
+        assert_eq!(
+            (j[2].parent, j[2].end_site),
+            (Some(0), Some(DVec3::new(0.0, 3.0, 0.0)))
+        );
     }
 
     #[test]
@@ -262,16 +317,30 @@ mod tests {
         for (text, want) in [
             ("ROOT a\n{\nOFFSET 0 0 0\n}", "expected HIERARCHY"),
             ("HIERARCHY\nROOT a\n{\nOFFSET 0 0\n}", "not a finite number"),
-            ("HIERARCHY\nROOT a\n{\nOFFSET 0 0 0\nCHANNELS 7 X\n}", "at most 6"),
-            ("HIERARCHY\nROOT a\n{\nOFFSET 0 0 0\nCHANNELS 1 Wrotation\n}", "unknown channel"),
+            (
+                "HIERARCHY\nROOT a\n{\nOFFSET 0 0 0\nCHANNELS 7 X\n}",
+                "at most 6",
+            ),
+            (
+                "HIERARCHY\nROOT a\n{\nOFFSET 0 0 0\nCHANNELS 1 Wrotation\n}",
+                "unknown channel",
+            ),
             ("HIERARCHY\nROOT a\n{\nOFFSET 0 0 0\n", "unclosed"),
-            ("HIERARCHY\nROOT a\n{\nOFFSET 0 0 0\n}\nROOT b\n{\nOFFSET 0 0 0\n}", "second ROOT"),
-            ("HIERARCHY\nJOINT a\n{\nOFFSET 0 0 0\n}", "unexpected 'JOINT'"),
+            (
+                "HIERARCHY\nROOT a\n{\nOFFSET 0 0 0\n}\nROOT b\n{\nOFFSET 0 0 0\n}",
+                "second ROOT",
+            ),
+            (
+                "HIERARCHY\nJOINT a\n{\nOFFSET 0 0 0\n}",
+                "unexpected 'JOINT'",
+            ),
             ("HIERARCHY\nROOT a\n{\nOFFSET 0 0 0\n}\n}", "after the root"),
             ("HIERARCHY\nROOT\n{\nOFFSET 0 0 0\n}", "without a name"),
             ("HIERARCHY\n", "no ROOT"),
         ] {
-            let e = joints(text).err().unwrap_or_else(|| panic!("accepted: {want}"));
+            let e = joints(text)
+                .err()
+                .unwrap_or_else(|| panic!("accepted: {want}"));
             let msg = e.to_string();
             assert!(msg.starts_with("h.bvh:"), "{msg}");
             assert!(msg.contains(want), "{msg} should mention {want}");

@@ -79,8 +79,9 @@ impl FromStr for FrameRange {
         match s.split_once("..") {
             Some((a, b)) => {
                 let b = b.strip_prefix('=').unwrap_or(b);
-                Self::new(num(a)?, num(b)?)
-                    .map_err(|_| Error::InvalidArgument(format!("'{s}': the end comes before the start")))
+                Self::new(num(a)?, num(b)?).map_err(|_| {
+                    Error::InvalidArgument(format!("'{s}': the end comes before the start"))
+                })
             }
             None if s.contains(':') => Err(Error::InvalidArgument(format!(
                 "'{s}' is not a frame range; write FIRST..LAST with both ends included, for example 40..54"
@@ -189,9 +190,7 @@ impl KnownFrames {
             keys.extend(item.parse::<FrameRange>()?.frames());
         }
         if keys.is_empty() {
-            return Err(Error::InvalidArgument(
-                "the keyframe list is empty".into(),
-            ));
+            return Err(Error::InvalidArgument("the keyframe list is empty".into()));
         }
         Self::from_keyframes(frames, &keys)
     }
@@ -335,7 +334,11 @@ mod tests {
         let e = KnownFrames::parse_gaps(100, &["10..20", "15..25"]).expect_err("overlap");
         assert!(e.to_string().contains("10..20 and 15..25 overlap"), "{e}");
         let e = KnownFrames::parse_gaps(100, &["90..100"]).expect_err("outside");
-        assert!(e.to_string().contains("outside the clip's 100 frames (0..99)"), "{e}");
+        assert!(
+            e.to_string()
+                .contains("outside the clip's 100 frames (0..99)"),
+            "{e}"
+        );
         let k = KnownFrames::parse_keyframes(10, "0, 4..5,9").expect("valid");
         assert_eq!(k.gaps(), vec![1..4, 6..9]);
         assert!(KnownFrames::parse_keyframes(10, "0,10").is_err());
@@ -343,9 +346,6 @@ mod tests {
         let mut k = KnownFrames::from_gaps(10, &[2..8]).expect("valid");
         k.set_known(2..4);
         assert_eq!(k.gaps(), vec![4..8]);
-        assert_eq!(
-            KnownFrames::concat([&k.slice(0..5), &k.slice(5..10)]),
-            k
-        );
+        assert_eq!(KnownFrames::concat([&k.slice(0..5), &k.slice(5..10)]), k);
     }
 }

@@ -234,7 +234,6 @@ impl MetricsAccumulator {
         Ok(())
     }
 
-
     /// The metrics over everything added.
     pub fn finish(&self) -> Metrics {
         let n = self.frames.max(1) as f64;

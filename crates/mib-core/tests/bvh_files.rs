@@ -136,7 +136,9 @@ fn interpolation_beats_zero_velocity_on_a_real_clip() {
         canonical_windows(&clip.skeleton, &clip.motion, &starts, 50, &c).expect("windows");
     let mut stats = PosStatsBuilder::new(clip.skeleton.len());
     for w in &windows {
-        stats.add_window(&clip.skeleton, w).expect("matching joints");
+        stats
+            .add_window(&clip.skeleton, w)
+            .expect("matching joints");
     }
     let stats = stats.finish();
     let known = KnownFrames::from_gaps(50, &[20..30]).expect("gap");

@@ -16,6 +16,7 @@ use mib_core::{PosStats, ResolvedCanonical, Skeleton};
 use safetensors::SafeTensors;
 
 use crate::lstm::{LstmConfig, PositionLstm};
+use crate::networks::Packed;
 use crate::schedule::{Schedule, ScheduleConfig};
 use crate::unet::{SimpleUnet, UnetConfig};
 use crate::weights::Weights;
@@ -282,6 +283,9 @@ pub struct Bundle {
     pub lstm: Option<PositionLstm>,
     /// The diffusion schedule.
     pub schedule: Schedule,
+    /// `unet` and `lstm` packed for mib's kernels when the bundle loads (`networks.rs`);
+    /// replacing those fields afterwards leaves these as they were.
+    pub(crate) packed: Packed,
 }
 
 impl Bundle {
@@ -319,11 +323,13 @@ impl Bundle {
         };
         weights.finish(ignore)?;
         let schedule = Schedule::new(&meta.schedule)?;
+        let packed = Packed::new(&unet, lstm.as_ref())?;
         Ok(Self {
             meta,
             unet,
             lstm,
             schedule,
+            packed,
         })
     }
 }

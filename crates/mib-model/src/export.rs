@@ -74,10 +74,12 @@ pub struct ExportSummary {
 impl TrainingExport {
     /// An empty export; fails on a zero window or offset or a facing frame outside the window.
     pub fn new(settings: ExportSettings) -> Result<Self> {
-        let bad = |message: String| Err(Error::Config {
-            what: "export",
-            message,
-        });
+        let bad = |message: String| {
+            Err(Error::Config {
+                what: "export",
+                message,
+            })
+        };
         if settings.window == 0 || settings.offset == 0 {
             return bad("window and offset must be positive".into());
         }

@@ -194,9 +194,7 @@ impl Inbetweener {
     /// The longest gap a fill accepts under [`GapPolicy::Trained`]: the bundle's `max_gap`, or
     /// the window less one known frame on each side when the bundle does not say.
     pub fn max_gap(&self) -> usize {
-        self.meta
-            .max_gap
-            .unwrap_or(self.window().saturating_sub(2))
+        self.meta.max_gap.unwrap_or(self.window().saturating_sub(2))
     }
 
     /// Whether the bundle has a position LSTM.
@@ -761,18 +759,28 @@ mod tests {
         refused(&[0..3], "gap 0..2 touches the clip's first frame");
         refused(&[55..60], "gap 55..59 touches the clip's last frame");
         let known = KnownFrames::from_gaps(60, &[10..25]).expect("valid mask");
-        check_fill(&m, &known, &inb.fill(&m, &known, &opts).expect("15 frames fit"));
+        check_fill(
+            &m,
+            &known,
+            &inb.fill(&m, &known, &opts).expect("15 frames fit"),
+        );
         let too_many = FillOptions {
             sampler: SamplerKind::Ddim { steps: 21 },
             ..opts.clone()
         };
-        let e = inb.fill(&m, &known, &too_many).expect_err("schedule has 20 steps");
+        let e = inb
+            .fill(&m, &known, &too_many)
+            .expect_err("schedule has 20 steps");
         assert!(e.to_string().contains("1 to 20 steps"), "{e}");
     }
 
     #[test]
     fn root_source_names_round_trip() {
-        for r in [RootSource::Auto, RootSource::Lstm, RootSource::Interpolation] {
+        for r in [
+            RootSource::Auto,
+            RootSource::Lstm,
+            RootSource::Interpolation,
+        ] {
             assert_eq!(r.to_string().parse::<RootSource>().expect("parses"), r);
         }
         assert!("sideways".parse::<RootSource>().is_err());

@@ -219,7 +219,9 @@ impl FromStr for SamplerKind {
         let lower = s.trim().to_ascii_lowercase();
         let bad = || Error::Config {
             what: "sampler",
-            message: format!("unknown sampler {s:?} (expected ddim, ddimN such as ddim50, or ddpm)"),
+            message: format!(
+                "unknown sampler {s:?} (expected ddim, ddimN such as ddim50, or ddpm)"
+            ),
         };
         match lower.as_str() {
             "ddpm" => Ok(SamplerKind::Ddpm),
@@ -389,7 +391,10 @@ mod tests {
         ] {
             assert_eq!(k.to_string().parse::<SamplerKind>().expect("parses"), k);
         }
-        assert_eq!("ddim".parse::<SamplerKind>().expect("ddim"), SamplerKind::default());
+        assert_eq!(
+            "ddim".parse::<SamplerKind>().expect("ddim"),
+            SamplerKind::default()
+        );
         assert_eq!(
             "DDIM:20".parse::<SamplerKind>().expect("ddim:20"),
             SamplerKind::Ddim { steps: 20 }

@@ -4,12 +4,12 @@
 //! and the learned model with its sampler settings).
 
 use crate::fill::{FillJob, FillMethod, FillProvenance, FillRequest, ModelFill, fill_masks};
-use mib_core::{FrameRange, MaskSidecar};
 use crate::render::{Renderer, Target};
 use crate::scene::{Camera, CompareMode, SceneOptions, build_scene, layout, scene_bounds};
 use crate::track::{Track, position_error};
 use eframe::egui::{self, Color32, Pos2, Rect, Sense, Stroke, Vec2};
 use eframe::{egui_wgpu, wgpu};
+use mib_core::{FrameRange, MaskSidecar};
 use mib_model::SamplerKind;
 use std::path::{Path, PathBuf};
 use std::time::Instant;

@@ -56,10 +56,9 @@ impl Error {
             // A bad bundle or a motion the model cannot fill is the user's; a failing tensor
             // backend is the machine's.
             Error::Model(e) => e.is_bad_input(),
-            Error::Core(_)
-            | Error::Io { .. }
-            | Error::InvalidArgument(_)
-            | Error::Mismatch(_) => true,
+            Error::Core(_) | Error::Io { .. } | Error::InvalidArgument(_) | Error::Mismatch(_) => {
+                true
+            }
             Error::NoAdapter(_) | Error::Gpu(_) | Error::Image { .. } => false,
         }
     }

@@ -321,9 +321,15 @@ mod tests {
 
     #[test]
     fn select_names_first_and_last_frame_like_mib_fill() {
-        let args = Args::try_parse_from(["mib-view", "a.bvh", "--select", "40..54"])
-            .expect("parses");
-        assert_eq!(args.select, Some(FrameRange { first: 40, last: 54 }));
+        let args =
+            Args::try_parse_from(["mib-view", "a.bvh", "--select", "40..54"]).expect("parses");
+        assert_eq!(
+            args.select,
+            Some(FrameRange {
+                first: 40,
+                last: 54
+            })
+        );
         assert_eq!(args.select.map(|r| r.len()), Some(15));
         let e = Args::try_parse_from(["mib-view", "a.bvh", "--select", "40:55"])
             .expect_err("the old half-open syntax is refused");

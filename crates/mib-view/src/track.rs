@@ -5,8 +5,9 @@
 use crate::error::{Error, Result};
 use glam::{DVec3, Vec3};
 use mib_core::sidecar::sidecar_path;
-use mib_core::{MaskSidecar, 
-    BvhClip, ChannelData, GlobalPoses, KnownFrames, Motion, Skeleton, forward_kinematics,
+use mib_core::{
+    BvhClip, ChannelData, GlobalPoses, KnownFrames, MaskSidecar, Motion, Skeleton,
+    forward_kinematics,
 };
 use std::path::{Path, PathBuf};
 

@@ -89,7 +89,9 @@ pub fn run(args: EvalArgs) -> Result<()> {
         protocol.facing_frame,
     )?
     .resolve(&skeleton, &clips[0].motion)?;
-    let model = if methods.contains(&Method::Model) || (args.stats.is_none() && args.stats_from.is_none()) {
+    let model = if methods.contains(&Method::Model)
+        || (args.stats.is_none() && args.stats_from.is_none())
+    {
         Some(crate::model::load(args.model.model.as_deref())?)
     } else {
         None
@@ -107,7 +109,9 @@ pub fn run(args: EvalArgs) -> Result<()> {
             })?;
             (st, format!("model {name} (its training split)"))
         }
-        (None, None, None) => bail!("no L2P statistics: pass --stats FILE or --stats-from TRAIN_DIR"),
+        (None, None, None) => {
+            bail!("no L2P statistics: pass --stats FILE or --stats-from TRAIN_DIR")
+        }
     };
     if stats.std.len() != skeleton.len() * 3 || stats.mean.len() != skeleton.len() * 3 {
         bail!(

@@ -5,7 +5,9 @@ use crate::cli::FillArgs;
 use crate::model;
 use anyhow::{Context, Result, bail};
 use indicatif::{ProgressBar, ProgressStyle};
-use mib_core::{BvhClip, KnownFrames, MaskSidecar, ModelProvenance, write_atomic, write_bvh_string};
+use mib_core::{
+    BvhClip, KnownFrames, MaskSidecar, ModelProvenance, write_atomic, write_bvh_string,
+};
 use mib_model::RootSource;
 use serde_json::json;
 use std::path::{Path, PathBuf};
