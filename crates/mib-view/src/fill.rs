@@ -346,6 +346,27 @@ mod tests {
     }
 
     #[test]
+    fn the_viewer_refuses_what_mib_fill_refuses() {
+        let path = concat!(env!("CARGO_MANIFEST_DIR"), "/../mib-cli/assets/sample.bvh");
+        let clip = mib_core::BvhClip::load(path.as_ref()).expect("the sample clip loads");
+        let frames = clip.motion.frames();
+        let request = FillRequest {
+            method: FillMethod::Model,
+            model: Some(default_model(SamplerKind::Ddim { steps: 2 })),
+        };
+        // A 40-frame gap is longer than the default model's 30; the library says so.
+        let (input, _) = fill_masks(&KnownFrames::all(frames), 20..60).expect("valid range");
+        let e = request
+            .check(&clip.skeleton, &clip.motion, &input)
+            .expect_err("too long for the model");
+        assert!(e.to_string().contains("at most 30 frames"), "{e}");
+        let (input, _) = fill_masks(&KnownFrames::all(frames), 20..50).expect("valid range");
+        request
+            .check(&clip.skeleton, &clip.motion, &input)
+            .expect("30 frames fit");
+    }
+
+    #[test]
     fn model_fills_the_sample_clip_and_keeps_known_frames() {
         let path = concat!(env!("CARGO_MANIFEST_DIR"), "/../mib-cli/assets/sample.bvh");
         let clip = mib_core::BvhClip::load(path.as_ref()).expect("the sample clip loads");
