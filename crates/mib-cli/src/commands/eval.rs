@@ -148,7 +148,7 @@ pub fn run(args: EvalArgs) -> Result<()> {
     let model = model.filter(|_| methods.contains(&Method::Model));
     if let Some((m, name)) = &model {
         m.check_skeleton(&skeleton)
-            .map_err(|e| anyhow::anyhow!("the clips' skeleton does not match the model ({e})"))?;
+            .map_err(|e| anyhow::anyhow!("the clips: {e}"))?;
         eprintln!(
             "model {name}: {} {} steps, seed {}, backend {} ({} kernels)",
             opts.sampler.name(),

@@ -77,7 +77,7 @@ pub fn run(args: FillArgs) -> Result<()> {
     }
     let (model, model_name) = model::load(args.model.model.as_deref())?;
     if let Err(e) = model.check_skeleton(&clip.skeleton) {
-        bail!("{input_name}: the skeleton does not match the model ({e})");
+        bail!("{input_name}: {e}");
     }
     let frames = clip.motion.frames();
     if demo && frames < DEMO_GAP + 2 {
