@@ -249,7 +249,11 @@ impl ViewerApp {
             return;
         }
         let ctx = ctx.clone();
-        let label = format!("{} {}–{}", self.method.name(), a, b);
+        let label = format!(
+            "{} {}",
+            self.method.name(),
+            FrameRange { first: a, last: b }
+        );
         match FillJob::spawn(
             request.clone(),
             track.skeleton.clone(),
@@ -276,12 +280,12 @@ impl ViewerApp {
         };
         let outcome = result.map_err(|e| e.to_string()).and_then(|motion| {
             let (_, known) = fill_masks(&src.known, range.clone()).map_err(|e| e.to_string())?;
+            let shown = FrameRange::from_range(range.clone()).map(|r| r.to_string());
             let name = format!(
-                "{} [{} {}–{}]",
+                "{} [{} {}]",
                 src.name,
                 method.name(),
-                range.start,
-                range.end - 1
+                shown.unwrap_or_default()
             );
             src.with_motion(name, motion, known)
                 .map_err(|e| e.to_string())

@@ -6,7 +6,7 @@
 //! sampler steps as they finish.
 
 use crate::error::{Error, Result};
-use mib_core::{KnownFrames, ModelProvenance, Motion, Skeleton, baseline};
+use mib_core::{FrameRange, KnownFrames, ModelProvenance, Motion, Skeleton, baseline};
 use mib_model::{FillOptions, Inbetweener, Progress, SamplerKind};
 use std::sync::mpsc::{Receiver, TryRecvError};
 use std::sync::{Arc, Mutex};
@@ -192,10 +192,13 @@ pub fn fill_masks(
     range: std::ops::Range<usize>,
 ) -> Result<(KnownFrames, KnownFrames)> {
     let frames = known.len();
-    if range.start == 0 || range.end >= frames || range.start >= range.end {
+    let Some(shown) = FrameRange::from_range(range.clone()) else {
+        return Err(Error::InvalidArgument("the fill range is empty".into()));
+    };
+    if range.start == 0 || range.end >= frames {
         return Err(Error::InvalidArgument(format!(
-            "fill range {}..{} must leave a kept frame before and after it (clip has {frames} frames)",
-            range.start, range.end
+            "fill range {shown} must leave a kept frame before and after it (the clip has \
+             {frames} frames)"
         )));
     }
     let input = KnownFrames::from_gaps(frames, std::slice::from_ref(&range))?;
