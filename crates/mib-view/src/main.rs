@@ -199,7 +199,8 @@ fn load(args: &Args) -> anyhow::Result<(Vec<Track>, Option<Track>)> {
     let mut tracks = Vec::new();
     for (i, f) in args.files.iter().enumerate() {
         let mask = if i == 0 { args.mask.as_deref() } else { None };
-        tracks.push(Track::load(f, mask).with_context(|| format!("loading {}", f.display()))?);
+        // mib-core's errors name the file (and line) already.
+        tracks.push(Track::load(f, mask)?);
     }
     if args.mask.is_some() && args.files.is_empty() {
         anyhow::bail!(Error::InvalidArgument("--mask needs a BVH file".into()));
