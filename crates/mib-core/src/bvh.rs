@@ -72,7 +72,7 @@ impl BvhClip {
     }
 
     /// Writes the clip's skeleton with `motion`, using this clip's channel values as reference
-    /// (see [`write_bvh`]).
+    /// (see [`write_bvh_string`]).
     pub fn to_bvh_string(&self, motion: &Motion) -> Result<String> {
         write_bvh_string(&self.skeleton, motion, Some(&self.source))
     }
