@@ -17,12 +17,28 @@ use std::str::FromStr;
 
 /// A run of frames as a person writes it: `first..last`, both included (see the module docs).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
+#[serde(deny_unknown_fields, try_from = "RawFrameRange")]
 pub struct FrameRange {
     /// The first frame of the run.
     pub first: usize,
     /// The last frame of the run (included).
     pub last: usize,
+}
+
+/// A [`FrameRange`] as JSON has it, checked on the way in.
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawFrameRange {
+    first: usize,
+    last: usize,
+}
+
+impl TryFrom<RawFrameRange> for FrameRange {
+    type Error = Error;
+
+    fn try_from(r: RawFrameRange) -> Result<Self> {
+        Self::new(r.first, r.last)
+    }
 }
 
 impl FrameRange {
@@ -136,6 +152,8 @@ impl KnownFrames {
         let mut sorted = gaps.to_vec();
         sorted.sort();
         for g in &sorted {
+            // The fields are public: a range built by hand may run backwards.
+            FrameRange::new(g.first, g.last)?;
             if g.last >= frames {
                 return Err(Error::InvalidArgument(format!(
                     "gap {g} is outside the clip's {frames} frames ({})",
@@ -309,6 +327,8 @@ mod tests {
         assert_eq!("7".parse::<FrameRange>().expect("one frame").frames(), 7..8);
         assert_eq!(FrameRange::from_range(40..55), Some(r));
         assert_eq!(FrameRange::from_range(4..4), None);
+        assert!(serde_json::from_str::<FrameRange>(r#"{"first": 5, "last": 4}"#).is_err());
+        assert!(KnownFrames::from_ranges(10, &[FrameRange { first: 5, last: 4 }]).is_err());
         for bad in ["54..40", "a..3", "40:55", "", "1..2..3"] {
             assert!(bad.parse::<FrameRange>().is_err(), "{bad:?}");
         }

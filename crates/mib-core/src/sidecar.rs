@@ -118,17 +118,7 @@ impl MaskSidecar {
             }
             None => return Err(bad("not a mask sidecar: no format_version".into())),
         }
-        let doc: MaskSidecar =
-            serde_json::from_str(text).map_err(|e| bad(format!("not a mask sidecar: {e}")))?;
-        for g in &doc.gaps {
-            if g.last < g.first {
-                return Err(bad(format!(
-                    "gap {{\"first\": {}, \"last\": {}}} ends before it starts",
-                    g.first, g.last
-                )));
-            }
-        }
-        Ok(doc)
+        serde_json::from_str(text).map_err(|e| bad(format!("not a mask sidecar: {e}")))
     }
 
     /// The document as pretty-printed JSON, ending in a newline.

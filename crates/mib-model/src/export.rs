@@ -197,12 +197,19 @@ impl TrainingExport {
             "skipped": self.skipped,
             "ortho6d": "columns01",
         });
-        let le = |v: &[f32]| -> Vec<u8> { v.iter().flat_map(|x| x.to_le_bytes()).collect() };
-        let le64 = |v: &[i64]| -> Vec<u8> { v.iter().flat_map(|x| x.to_le_bytes()).collect() };
-        let lef64 = |v: &[f64]| -> Vec<u8> { v.iter().flat_map(|x| x.to_le_bytes()).collect() };
-        let (qb, xb) = (le(&self.q), le(&self.x));
-        let (cb, sb) = (le64(&self.window_clip), le64(&self.window_start));
-        let (mb, db) = (lef64(&stats.mean), lef64(&stats.std));
+        /// Little-endian bytes of `v`, as safetensors stores them.
+        fn le<T: Copy, const N: usize>(v: &[T], bytes: fn(T) -> [u8; N]) -> Vec<u8> {
+            v.iter().flat_map(|&x| bytes(x)).collect()
+        }
+        let (qb, xb) = (le(&self.q, f32::to_le_bytes), le(&self.x, f32::to_le_bytes));
+        let (cb, sb) = (
+            le(&self.window_clip, i64::to_le_bytes),
+            le(&self.window_start, i64::to_le_bytes),
+        );
+        let (mb, db) = (
+            le(&stats.mean, f64::to_le_bytes),
+            le(&stats.std, f64::to_le_bytes),
+        );
         fn view(dtype: Dtype, shape: Vec<usize>, data: &[u8]) -> Result<TensorView<'_>> {
             TensorView::new(dtype, shape, data).map_err(|e| Error::Safetensors(e.to_string()))
         }
