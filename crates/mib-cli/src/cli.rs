@@ -25,6 +25,35 @@ pub enum Command {
     Export(ExportArgs),
     /// Evaluate methods with L2Q, L2P and NPSS on a set of clips (seed or LaFAN1 protocol).
     Eval(EvalArgs),
+    /// Measure a model bundle's humanoid calibration on clips of its own skeleton (its training
+    /// split) and write the bundle with it; a bundle needs one to fill other skeletons.
+    Calibrate(CalibrateArgs),
+}
+
+/// `mib calibrate`.
+#[derive(Debug, Args)]
+pub struct CalibrateArgs {
+    /// BVH files, or directories searched recursively for *.bvh, on the model's skeleton.
+    #[arg(required = true, value_name = "PATH")]
+    pub inputs: Vec<PathBuf>,
+    /// Model bundle to calibrate [default: the embedded default model].
+    #[arg(long, value_name = "BUNDLE")]
+    pub model: Option<PathBuf>,
+    /// Output bundle (.mib.safetensors): the same tensors, metadata with `humanoid`.
+    #[arg(short, long, value_name = "OUT")]
+    pub output: PathBuf,
+    /// Overwrite the output file if it exists.
+    #[arg(long)]
+    pub force: bool,
+}
+
+/// How a clip's skeleton is mapped onto the model's (shared by fill, eval and info).
+#[derive(Debug, Args, Clone, Default)]
+pub struct HumanoidArgs {
+    /// JSON file overriding the detected humanoid map: role names to joint names, e.g.
+    /// {"left_upper_leg": "thigh_l", "spine": null}. `mib info --humanoid` prints the roles.
+    #[arg(long, value_name = "FILE")]
+    pub joint_map: Option<PathBuf>,
 }
 
 /// `mib fill`.
@@ -51,6 +80,9 @@ pub struct FillArgs {
     /// How the model runs.
     #[command(flatten)]
     pub model: ModelArgs,
+    /// How the clip's skeleton maps onto the model's.
+    #[command(flatten)]
+    pub map: HumanoidArgs,
     /// Print a machine-readable JSON summary on stdout instead of text.
     #[arg(long)]
     pub json: bool,
@@ -68,6 +100,13 @@ pub struct InfoArgs {
     /// Print JSON (an array, one object per file) instead of text.
     #[arg(long)]
     pub json: bool,
+    /// Also print the humanoid map: which joint plays which role (hips, spine, arms, legs...),
+    /// and the longest gap the default model fills at the clip's frame rate.
+    #[arg(long)]
+    pub humanoid: bool,
+    /// Joint map for --humanoid.
+    #[command(flatten)]
+    pub map: HumanoidArgs,
 }
 
 /// `mib export`.

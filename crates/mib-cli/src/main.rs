@@ -18,6 +18,7 @@ fn main() -> ExitCode {
         cli::Command::Info(a) => commands::info::run(a),
         cli::Command::Export(a) => commands::export::run(a),
         cli::Command::Eval(a) => commands::eval::run(a),
+        cli::Command::Calibrate(a) => commands::calibrate::run(a),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

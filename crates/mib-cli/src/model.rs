@@ -1,9 +1,10 @@
 //! The model named on the command line (or the embedded default) and the fill options of the
 //! shared model arguments.
 
-use crate::cli::ModelArgs;
+use crate::cli::{HumanoidArgs, ModelArgs};
 use anyhow::{Context, Result};
-use mib_model::{FillOptions, GapPolicy, Inbetweener};
+use mib_core::{BvhClip, HumanoidMap, KnownFrames};
+use mib_model::{Character, FillOptions, GapPolicy, Inbetweener};
 use std::path::Path;
 
 /// The model named on the command line, or the embedded default, with its display name.
@@ -41,4 +42,52 @@ pub fn options(args: &ModelArgs) -> FillOptions {
         },
         ..FillOptions::default()
     }
+}
+
+/// The humanoid map of a clip: detected (judged on the first kept frame), then overridden by
+/// the `--joint-map` file if one is given, and checked.
+pub fn humanoid_map(
+    clip: &BvhClip,
+    known: &KnownFrames,
+    args: &HumanoidArgs,
+) -> Result<HumanoidMap> {
+    let first = (0..known.len()).find(|&f| known.is_known(f)).unwrap_or(0);
+    let mut map = HumanoidMap::detect_partial(&clip.skeleton, Some((&clip.motion, first)))?;
+    if let Some(path) = &args.joint_map {
+        let text = std::fs::read_to_string(path)
+            .with_context(|| format!("joint map {}", path.display()))?;
+        let overrides = HumanoidMap::parse_overrides(&text)
+            .with_context(|| format!("joint map {}", path.display()))?;
+        map.apply_overrides(&clip.skeleton, &overrides)
+            .with_context(|| format!("joint map {}", path.display()))?;
+    }
+    map.validate().map_err(|e| {
+        anyhow::anyhow!(
+            "{e} (`mib info --humanoid` shows what was found; --joint-map FILE names the joints)"
+        )
+    })?;
+    Ok(map)
+}
+
+/// `None` when the clip is on the model's own skeleton at the model's rate (filled directly);
+/// otherwise the clip as a [`Character`] to retarget.
+pub fn character(
+    model: &Inbetweener,
+    clip: &BvhClip,
+    known: &KnownFrames,
+    args: &HumanoidArgs,
+) -> Result<Option<Character>> {
+    let same_rate = model
+        .frame_time()
+        .is_none_or(|t| (t - clip.motion.frame_time()).abs() <= 1e-6 * t);
+    if model.is_model_skeleton(&clip.skeleton) && same_rate && args.joint_map.is_none() {
+        return Ok(None);
+    }
+    let map = humanoid_map(clip, known, args)?;
+    Ok(Some(Character::with_map(
+        &clip.skeleton,
+        map,
+        &clip.motion,
+        known,
+    )?))
 }

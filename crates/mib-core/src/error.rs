@@ -43,6 +43,9 @@ pub enum Error {
         /// What is unsupported.
         message: String,
     },
+    /// The skeleton's humanoid roles could not be found, or a joint map is invalid.
+    #[error("{0}")]
+    Humanoid(String),
     /// Two pieces of data that must agree do not (frame counts, joint counts, masks).
     #[error("mismatch: {0}")]
     Mismatch(String),

@@ -12,6 +12,7 @@ use burn::tensor::Device;
 use serde::{Deserialize, Serialize};
 
 use crate::error::{Error, Result};
+use mib_core::retarget::{Calibration, CalibrationJson};
 use mib_core::{PosStats, ResolvedCanonical, Skeleton};
 use safetensors::SafeTensors;
 
@@ -58,6 +59,10 @@ pub struct BundleMeta {
     /// Longest gap the model was trained for.
     #[serde(default)]
     pub max_gap: Option<usize>,
+    /// Humanoid calibration of the model's skeleton, measured on its training motion (needed
+    /// to fill other skeletons; `mib_core::retarget`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub humanoid: Option<CalibrationJson>,
     /// Where the weights come from (free-form JSON).
     #[serde(default)]
     pub provenance: serde_json::Value,
@@ -143,7 +148,53 @@ impl BundleMeta {
                 3 * j
             ));
         }
+        if let Some(h) = &self.humanoid
+            && let Err(e) = Calibration::try_from(h)
+        {
+            return bad(format!("humanoid: {e}"));
+        }
         Ok(())
+    }
+
+    /// The bytes of a bundle with this metadata document and the tensors of `bundle` (a
+    /// bundle's bytes), unchanged: only the safetensors header is rewritten, padded so that the
+    /// tensor data starts at a multiple of 256 bytes.
+    pub fn rewrite_bundle(&self, bundle: &[u8]) -> Result<Vec<u8>> {
+        let corrupt = |m: &str| Error::Safetensors(format!("bundle header: {m}"));
+        let len_bytes: [u8; 8] = bundle
+            .get(..8)
+            .and_then(|b| b.try_into().ok())
+            .ok_or_else(|| corrupt("shorter than 8 bytes"))?;
+        let n = usize::try_from(u64::from_le_bytes(len_bytes))
+            .ok()
+            .filter(|n| n.checked_add(8).is_some_and(|e| e <= bundle.len()))
+            .ok_or_else(|| corrupt("header length beyond the file"))?;
+        let mut header: serde_json::Map<String, serde_json::Value> =
+            serde_json::from_slice(&bundle[8..8 + n]).map_err(|e| corrupt(&e.to_string()))?;
+        let json = serde_json::to_string(self).map_err(|e| corrupt(&e.to_string()))?;
+        let md = header
+            .entry("__metadata__")
+            .or_insert_with(|| serde_json::Value::Object(Default::default()));
+        let Some(md) = md.as_object_mut() else {
+            return Err(corrupt("__metadata__ is not an object"));
+        };
+        md.insert(
+            BUNDLE_KEY.to_string(),
+            serde_json::Value::String(json.clone()),
+        );
+        let mut text = serde_json::to_vec(&header).map_err(|e| corrupt(&e.to_string()))?;
+        while (8 + text.len()) % 256 != 0 {
+            text.push(b' ');
+        }
+        let mut out = Vec::with_capacity(8 + text.len() + bundle.len() - 8 - n);
+        out.extend_from_slice(&(text.len() as u64).to_le_bytes());
+        out.extend_from_slice(&text);
+        out.extend_from_slice(&bundle[8 + n..]);
+        // The result must load as the same bundle with the new metadata.
+        if BundleMeta::from_bundle_bytes(&out)? != BundleMeta::from_json(&json)? {
+            return Err(corrupt("rewritten metadata does not read back"));
+        }
+        Ok(out)
     }
 }
 

@@ -79,6 +79,7 @@
 
 pub mod backend;
 pub mod bundle;
+pub mod character;
 pub mod default_model;
 pub mod error;
 pub mod evaluation;
@@ -100,6 +101,7 @@ mod window_batch;
 
 pub use backend::Backend;
 pub use bundle::{Bundle, BundleMeta};
+pub use character::{Character, GapLimit};
 pub use error::{Error, Result};
 pub use evaluation::{EvalResult, Evaluation, Method};
 pub use export::{ExportSettings, ExportSummary, TrainingExport};

@@ -76,24 +76,25 @@ pub fn run(args: FillArgs) -> Result<()> {
         );
     }
     let (model, model_name) = model::load(args.model.model.as_deref())?;
-    if let Err(e) = model.check_skeleton(&clip.skeleton) {
-        bail!("{input_name}: {e}");
-    }
     let frames = clip.motion.frames();
     if demo && frames < DEMO_GAP + 2 {
         bail!("the sample clip is too short");
     }
     let known = mask(&args, frames, demo)?;
     let opts = model::options(&args.model);
+    let character =
+        model::character(&model, &clip, &known, &args.map).with_context(|| input_name.clone())?;
     // Every rule of the model, before anything runs or is written.
-    model.check(&clip.motion, &known, &opts)?;
+    if character.is_none() {
+        model.check(&clip.motion, &known, &opts)?;
+    }
     let sampler = opts.sampler.name();
     let steps = model.sampler_steps(opts.sampler);
 
     // A progress bar, shown only when the fill takes more than a moment.
     let mut bar: Option<ProgressBar> = None;
     let fill_start = Instant::now();
-    let filled = model.fill_with_progress(&clip.motion, &known, &opts, &mut |p| {
+    let mut on_progress = |p: mib_model::Progress| {
         if bar.is_none() && fill_start.elapsed() > Duration::from_millis(400) {
             let pb = ProgressBar::new(p.steps as u64);
             if let Ok(style) =
@@ -108,7 +109,11 @@ pub fn run(args: FillArgs) -> Result<()> {
             pb.set_position(p.step as u64);
             pb.set_message(format!("sampling (window batch {})", p.batches_done + 1));
         }
-    })?;
+    };
+    let filled = match &character {
+        None => model.fill_with_progress(&clip.motion, &known, &opts, &mut on_progress)?,
+        Some(ch) => model.fill_character(ch, &clip.motion, &known, &opts, &mut on_progress)?,
+    };
     if let Some(pb) = bar {
         pb.finish_and_clear();
     }
@@ -145,6 +150,7 @@ pub fn run(args: FillArgs) -> Result<()> {
             "sampler": sampler, "steps": steps, "seed": opts.seed, "root": root,
             "backend": opts.backend.name(),
             "kernels": opts.kernels.name(),
+            "retargeted": character.is_some(),
             "fill_seconds": fill_seconds,
             "seconds": seconds,
         });
@@ -167,6 +173,25 @@ pub fn run(args: FillArgs) -> Result<()> {
         opts.backend.name(),
         opts.kernels.name()
     );
+    if let Some(ch) = &character {
+        let roles = mib_core::Role::ALL
+            .iter()
+            .filter(|r| ch.map().joint(**r).is_some())
+            .count();
+        let rate = match model.frame_time() {
+            Some(t) if (t - clip.motion.frame_time()).abs() > 1e-6 * t => format!(
+                "; {:.4} fps resampled to the model's {:.0} fps and back",
+                1.0 / clip.motion.frame_time(),
+                1.0 / t
+            ),
+            _ => String::new(),
+        };
+        println!(
+            "  skeleton:  retargeted to the model's ({roles} roles mapped, {} other joints \
+             interpolated; `mib info --humanoid` shows the map){rate}",
+            ch.map().unmapped().len()
+        );
+    }
     println!("  time:      {fill_seconds:.2} s sampling, {seconds:.2} s in all");
     println!(
         "  output:    {} (mask: {})",
