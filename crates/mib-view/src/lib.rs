@@ -9,12 +9,15 @@
 //!
 //! The window ([`app`], eframe + egui) and headless output ([`headless`]) draw through the same
 //! [`render::Renderer`] into an offscreen [`render::Target`]; [`scene`] turns [`track::Track`]s
-//! into instance lists and has no GPU code, so its logic is tested without an adapter.
+//! into instance lists and has no GPU code, so its logic is tested without an adapter. Only the
+//! body is drawn and framed: [`body`] decides from the clip which joints at the top of the
+//! hierarchy are bookkeeping (Bandai's static `joint_Root` metres from the hips, …).
 //!
 //! Software rendering works on Mesa's lavapipe (`apt-get install mesa-vulkan-drivers`); without
 //! any adapter, headless calls return [`Error::NoAdapter`].
 
 pub mod app;
+pub mod body;
 mod error;
 pub mod fill;
 pub mod fixture;
