@@ -1,6 +1,7 @@
 //! Small generated clips for tests and demos: a stick-figure walker (hips, spine, head, arms,
-//! legs) that moves along +X swinging its limbs, optionally under a static placeholder root like
-//! Bandai's `joint_Root`. Generated in code, so no dataset file is ever needed or committed.
+//! legs) that moves along +X swinging its limbs, optionally under a bookkeeping root like
+//! Bandai's `joint_Root` (static at the origin, near or metres away from the hips). Generated in
+//! code, so no dataset file is ever needed or committed.
 
 use crate::error::Result;
 use crate::track::Track;
@@ -13,11 +14,43 @@ const ALL: [Channel; 6] = Channel::POSITION_ZXY;
 /// A joint of the walker: name, parent (index into the list), offset, End Site offset.
 type JointSpec = (&'static str, Option<usize>, [f64; 3], Option<[f64; 3]>);
 
+/// What sits above the walker's hips.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum TopJoint {
+    /// Nothing: the hips are the root.
+    None,
+    /// A static `joint_Root` at the origin, the hips starting 95 cm above it.
+    Origin,
+    /// Bandai as `mib fill` writes it: a `joint_Root` at the origin whose channels jitter by
+    /// model noise (1e-4 cm, 1e-5 rad), the hips starting 4.3 m away (the offset of the Bandai
+    /// sample clip).
+    FarNoisy,
+}
+
 /// The walker's skeleton (units: cm, about 170 tall, Y up) and `frames` frames of motion at
-/// 30 fps. With `placeholder_root`, joint 0 is a static `joint_Root` at the origin.
+/// 30 fps. With `placeholder_root`, joint 0 is a static `joint_Root` at the origin
+/// ([`TopJoint::Origin`]).
 pub fn walker(frames: usize, placeholder_root: bool) -> Result<(Skeleton, Motion)> {
+    walker_under(
+        frames,
+        if placeholder_root {
+            TopJoint::Origin
+        } else {
+            TopJoint::None
+        },
+    )
+}
+
+/// The walker under `top`: see [`walker`].
+pub fn walker_under(frames: usize, top: TopJoint) -> Result<(Skeleton, Motion)> {
+    let placeholder_root = top != TopJoint::None;
+    let hips_offset = if top == TopJoint::FarNoisy {
+        [4.6, 95.0, -427.2]
+    } else {
+        [0.0, 95.0, 0.0]
+    };
     let body: [JointSpec; 11] = [
-        ("Hips", None, [0.0, 95.0, 0.0], None),
+        ("Hips", None, hips_offset, None),
         ("Spine", Some(0), [0.0, 25.0, 0.0], None),
         ("Head", Some(1), [0.0, 35.0, 0.0], Some([0.0, 18.0, 0.0])),
         ("LeftUpLeg", Some(0), [0.0, -5.0, 10.0], None),
@@ -83,8 +116,13 @@ pub fn walker(frames: usize, placeholder_root: bool) -> Result<(Skeleton, Motion
         let swing = 0.5 * phase.sin();
         for (j, offset) in offsets.iter().enumerate() {
             let b = j.wrapping_sub(shift);
+            let noise = if top == TopJoint::FarNoisy {
+                (f as f64 * 1.7).sin()
+            } else {
+                0.0
+            };
             let rot = match (placeholder_root && j == 0, b) {
-                (true, _) => DQuat::IDENTITY,
+                (true, _) => DQuat::from_rotation_y(1e-5 * noise),
                 (false, 3) | (false, 9) => DQuat::from_rotation_z(swing),
                 (false, 5) | (false, 7) => DQuat::from_rotation_z(-swing),
                 (false, 4) | (false, 6) => DQuat::from_rotation_z(-0.4 * (1.0 + phase.cos())),
@@ -92,6 +130,8 @@ pub fn walker(frames: usize, placeholder_root: bool) -> Result<(Skeleton, Motion
             };
             let pos = if b == 0 {
                 *offset + DVec3::new(150.0 * t, 3.0 * (2.0 * phase).cos(), 0.0)
+            } else if placeholder_root && j == 0 {
+                DVec3::splat(1e-4 * noise)
             } else {
                 *offset
             };
@@ -106,5 +146,11 @@ pub fn walker(frames: usize, placeholder_root: bool) -> Result<(Skeleton, Motion
 /// The walker as a viewer track with every frame kept.
 pub fn walker_track(frames: usize, placeholder_root: bool) -> Result<Track> {
     let (s, m) = walker(frames, placeholder_root)?;
+    Track::new("walker".into(), s, m, KnownFrames::all(frames))
+}
+
+/// The walker under `top` as a viewer track with every frame kept.
+pub fn walker_track_under(frames: usize, top: TopJoint) -> Result<Track> {
+    let (s, m) = walker_under(frames, top)?;
     Track::new("walker".into(), s, m, KnownFrames::all(frames))
 }

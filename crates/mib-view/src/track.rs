@@ -97,11 +97,15 @@ pub struct Track {
     pub poses: GlobalPoses,
     /// The bones to draw.
     pub bones: Vec<Bone>,
-    /// Joints drawn as spheres (all but a static placeholder root).
+    /// Joints drawn as spheres: the body, i.e. every joint but the bookkeeping ones.
     pub drawn_joints: Vec<usize>,
+    /// Bookkeeping joints above the body (a static root far from the hips, …), top-down, as
+    /// decided by [`crate::body::bookkeeping_joints`]: no bone is drawn from them, they are at
+    /// most marked on the floor, and they are left out of [`Track::bounds`] and [`Track::size`].
+    pub bookkeeping: Vec<usize>,
     /// The joint whose path is the root trajectory.
     pub trajectory_joint: usize,
-    /// Box around every drawn joint over all frames.
+    /// Box around every drawn (body) joint and End Site over all frames.
     pub bounds: Bounds,
     /// Lowest point reached (the floor height).
     pub floor: f32,
@@ -169,14 +173,20 @@ impl Track {
             )));
         }
         let poses = forward_kinematics(&skeleton, &motion)?;
-        let (bones, drawn_joints) = bones_to_draw(&skeleton, &poses);
-        // The root trajectory: the first joint whose position moves (Bandai: Hips under the
-        // static joint_Root), else mib-core's choice (first joint whose rotation changes).
+        let frames: Vec<&[DVec3]> = (0..poses.frames())
+            .map(|f| poses.frame_positions(f))
+            .collect();
+        let bookkeeping = crate::body::bookkeeping_joints(skeleton.parents(), &frames);
+        let (bones, drawn_joints) = bones_to_draw(&skeleton, &bookkeeping);
+        // The root trajectory: the first body joint whose position moves (Bandai: Hips under
+        // joint_Root), else mib-core's choice (first joint whose rotation changes).
         let moves = |j: usize| {
             let p0 = poses.frame_positions(0)[j];
             (1..poses.frames()).any(|f| !poses.frame_positions(f)[j].abs_diff_eq(p0, 1e-9))
         };
-        let trajectory_joint = (0..skeleton.len())
+        let trajectory_joint = drawn_joints
+            .iter()
+            .copied()
             .find(|&j| moves(j))
             .unwrap_or_else(|| mib_core::window::detect_trajectory_joint(&motion));
         let mut bounds = Bounds::EMPTY;
@@ -211,6 +221,7 @@ impl Track {
             poses,
             bones,
             drawn_joints,
+            bookkeeping,
             trajectory_joint,
             bounds,
             floor,
@@ -244,21 +255,16 @@ impl Track {
     }
 }
 
-/// Bones and joints to draw. A static placeholder root (Bandai's `joint_Root`: one child, never
-/// moves) is left out, with its bone to the child; zero-length bones are left out.
-fn bones_to_draw(skeleton: &Skeleton, poses: &GlobalPoses) -> (Vec<Bone>, Vec<usize>) {
+/// Bones and joints to draw: every joint but the `bookkeeping` ones, and every bone but those
+/// that start or end at a bookkeeping joint; zero-length bones are left out.
+fn bones_to_draw(skeleton: &Skeleton, bookkeeping: &[usize]) -> (Vec<Bone>, Vec<usize>) {
     let n = skeleton.len();
-    let children = skeleton.parents().iter().filter(|p| **p == Some(0)).count();
-    let root_static = (1..poses.frames()).all(|f| {
-        poses.frame_positions(f)[0].abs_diff_eq(poses.frame_positions(0)[0], 1e-9)
-            && poses.frame_rotations(f)[0].abs_diff_eq(poses.frame_rotations(0)[0], 1e-9)
-    });
-    let placeholder = n > 1 && children == 1 && root_static && skeleton.end_sites()[0].is_none();
+    let body = |j: usize| !bookkeeping.contains(&j);
     let eps = 1e-6;
     let mut bones = Vec::new();
-    for j in 0..n {
+    for j in (0..n).filter(|&j| body(j)) {
         if let Some(p) = skeleton.parents()[j]
-            && !(placeholder && p == 0)
+            && body(p)
             && skeleton.offsets()[j].length() > eps
         {
             bones.push(Bone {
@@ -275,7 +281,7 @@ fn bones_to_draw(skeleton: &Skeleton, poses: &GlobalPoses) -> (Vec<Bone>, Vec<us
             });
         }
     }
-    let joints = (usize::from(placeholder)..n).collect();
+    let joints = (0..n).filter(|&j| body(j)).collect();
     (bones, joints)
 }
 
@@ -310,6 +316,7 @@ mod tests {
     #[test]
     fn placeholder_root_is_not_drawn_and_error_is_zero_against_itself() {
         let t = fixture::walker_track(12, true).expect("fixture");
+        assert_eq!(t.bookkeeping, [0]);
         assert_eq!(t.drawn_joints[0], 1, "placeholder root left out");
         assert!(t.bones.iter().all(|b| b.from != 0));
         assert_eq!(t.trajectory_joint, 1);
@@ -318,6 +325,31 @@ mod tests {
         assert!(e.iter().all(|x| *x == 0.0));
         let plain = fixture::walker_track(12, false).expect("fixture");
         assert_eq!(plain.drawn_joints[0], 0);
+        assert!(plain.bookkeeping.is_empty());
         assert!(position_error(&t, &plain).is_err());
+    }
+
+    #[test]
+    fn far_jittering_root_is_left_out_of_bones_bounds_size_and_trajectory() {
+        let t = fixture::walker_track_under(24, fixture::TopJoint::FarNoisy).expect("fixture");
+        assert_eq!(t.bookkeeping, [0]);
+        assert!(!t.drawn_joints.contains(&0));
+        assert!(
+            t.bones
+                .iter()
+                .all(|b| b.from != 0 && b.to != BoneEnd::Joint(0))
+        );
+        assert_eq!(t.trajectory_joint, 1, "the hips, not the jittering root");
+        let root = t.poses.frame_positions(0)[0].as_vec3();
+        let grown = Bounds {
+            min: t.bounds.min - 1.0,
+            max: t.bounds.max + 1.0,
+        };
+        assert!(
+            root.cmplt(grown.min).any() || root.cmpgt(grown.max).any(),
+            "root {root} inside the body's bounds {:?}",
+            t.bounds
+        );
+        assert!(t.size < 200.0, "size {} counts the root", t.size);
     }
 }
