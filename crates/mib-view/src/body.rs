@@ -8,8 +8,9 @@ use glam::DVec3;
 /// A top joint further than this many body sizes from the body root does not follow the body.
 pub const FAR: f64 = 1.0;
 /// The body root must travel more than this many body sizes before "travels much less than the
-/// body root" is judged at all (a clip that stands still says nothing about who follows whom).
-pub const MOVES: f64 = 0.01;
+/// body root" is judged at all (a clip that stands perfectly still says nothing about who follows
+/// whom). Small: a Bandai actor raising a hand moves the hips by 0.4 % of the body size.
+pub const MOVES: f64 = 1e-4;
 /// A top joint that travels less than this fraction of the body root's travel lags behind it.
 pub const LAG: f64 = 0.25;
 
@@ -183,10 +184,13 @@ mod tests {
         // Far even when nothing moves (a single rest frame).
         let (parents, poses) = clip(&[&|_, _| DVec3::ZERO], &walking, 1);
         assert_eq!(run(&parents, &poses), vec![0]);
-        // Static at the origin right under standing-but-swaying hips: it lags.
-        let sway = |f: usize| DVec3::new(0.05 * (f as f64 * 0.3).sin(), 0.9, 0.0);
-        let (parents, poses) = clip(&[&|_, _| DVec3::ZERO], &sway, 30);
-        assert_eq!(run(&parents, &poses), vec![0]);
+        // Static at the origin right under standing hips that sway by 10 cm, or drift by 6 mm
+        // (Bandai's raise-up-left-hand clips): it lags.
+        for amplitude in [0.05, 0.003] {
+            let sway = move |f: usize| DVec3::new(amplitude * (f as f64 * 0.3).sin(), 0.9, 0.0);
+            let (parents, poses) = clip(&[&|_, _| DVec3::ZERO], &sway, 30);
+            assert_eq!(run(&parents, &poses), vec![0], "sway {amplitude}");
+        }
     }
 
     #[test]
