@@ -342,15 +342,17 @@ impl Renderer {
         let lists = [
             &scene.solid.bones,
             &scene.solid.joints,
+            &scene.solid.markers,
             &scene.ghost.bones,
             &scene.ghost.joints,
+            &scene.ghost.markers,
         ];
         let total: usize = lists.iter().map(|l| l.len()).sum();
         if total > self.instance_capacity {
             self.instance_capacity = total.next_power_of_two();
             self.instances = instance_buffer(device, self.instance_capacity);
         }
-        let mut ranges = Vec::with_capacity(4);
+        let mut ranges = Vec::with_capacity(lists.len());
         let mut at = 0u32;
         for l in lists {
             if !l.is_empty() {
@@ -405,14 +407,16 @@ impl Renderer {
         pass.set_pipeline(&self.solid);
         pass.draw(self.bone_mesh.clone(), ranges[0].clone());
         pass.draw(self.sphere_mesh.clone(), ranges[1].clone());
+        pass.draw(self.bone_mesh.clone(), ranges[2].clone());
         if scene.ground.is_some() {
             pass.set_pipeline(&self.grid);
             pass.draw(0..6, 0..1);
         }
         if !scene.ghost.is_empty() {
             pass.set_pipeline(&self.ghost);
-            pass.draw(self.bone_mesh.clone(), ranges[2].clone());
-            pass.draw(self.sphere_mesh.clone(), ranges[3].clone());
+            pass.draw(self.bone_mesh.clone(), ranges[3].clone());
+            pass.draw(self.sphere_mesh.clone(), ranges[4].clone());
+            pass.draw(self.bone_mesh.clone(), ranges[5].clone());
         }
     }
 

@@ -20,19 +20,22 @@ pub struct Instance {
     pub color: [f32; 4],
 }
 
-/// Bones and joint spheres of one layer.
+/// Bones, joint spheres and floor markers of one layer.
 #[derive(Debug, Clone, Default, PartialEq)]
 pub struct DrawList {
-    /// Bone instances (unit bone mesh along +Y).
+    /// Bone instances (unit bone mesh along +Y), body bones only.
     pub bones: Vec<Instance>,
-    /// Joint instances (unit sphere).
+    /// Joint instances (unit sphere), body joints only.
     pub joints: Vec<Instance>,
+    /// Floor markers of bookkeeping joints (unit bone mesh, flattened): a small cross on the
+    /// floor below each, two instances per joint.
+    pub markers: Vec<Instance>,
 }
 
 impl DrawList {
     /// Whether the list draws nothing.
     pub fn is_empty(&self) -> bool {
-        self.bones.is_empty() && self.joints.is_empty()
+        self.bones.is_empty() && self.joints.is_empty() && self.markers.is_empty()
     }
 }
 
@@ -180,7 +183,9 @@ pub fn layout(
     (offsets, reference_offset)
 }
 
-/// Box around all drawn joints of all tracks over all frames, as laid out.
+/// Box around all drawn (body) joints of all tracks over all frames, as laid out; bookkeeping
+/// joints and their floor markers are left out, so the body fills the view however far away
+/// they are.
 pub fn scene_bounds(tracks: &[&Track], reference: Option<&Track>, opts: &SceneOptions) -> Bounds {
     let (offsets, ref_off) = layout(tracks, reference, opts);
     let mut b = Bounds::EMPTY;
@@ -193,7 +198,8 @@ pub fn scene_bounds(tracks: &[&Track], reference: Option<&Track>, opts: &SceneOp
     b
 }
 
-/// Appends the pose of `track` at `frame` (clamped to the clip) to `list`.
+/// Appends the pose of `track` at `frame` (clamped to the clip) to `list`: its body bones and
+/// joints, and a floor marker below each bookkeeping joint.
 pub fn push_pose(list: &mut DrawList, track: &Track, frame: usize, offset: Vec3, color: [f32; 4]) {
     let f = frame.min(track.frames() - 1);
     let pos = track.poses.frame_positions(f);
@@ -229,6 +235,25 @@ pub fn push_pose(list: &mut DrawList, track: &Track, frame: usize, offset: Vec3,
             rotation: Quat::IDENTITY.to_array(),
             color,
         });
+    }
+    // A cross of two flattened bones, lying just above the floor.
+    let half = track.size * 0.05;
+    let (width, thick) = (track.size * 0.012, track.size * 0.002);
+    for &j in &track.bookkeeping {
+        let p = pos[j].as_vec3() + offset;
+        let at = Vec3::new(p.x, track.floor + offset.y + thick, p.z);
+        // Y → X turns the bone's local X upright (flatten it); Y → Z turns its local Z upright.
+        for (axis, scale) in [
+            (Vec3::X, [thick, 2.0 * half, width, 0.0]),
+            (Vec3::Z, [width, 2.0 * half, thick, 0.0]),
+        ] {
+            list.markers.push(Instance {
+                translation: (at - axis * half).extend(0.0).to_array(),
+                scale,
+                rotation: Quat::from_rotation_arc(Vec3::Y, axis).to_array(),
+                color,
+            });
+        }
     }
 }
 
@@ -418,6 +443,73 @@ mod tests {
         );
         let with_ref = build_scene(&[&t], Some(&t), 4, &opts);
         assert_eq!(with_ref.ghost.bones.len(), t.bones.len());
+    }
+
+    /// The two ends of a drawn bone.
+    fn bone_ends(b: &Instance) -> (Vec3, Vec3) {
+        let a = Vec3::from_slice(&b.translation[..3]);
+        let q = Quat::from_array(b.rotation);
+        (a, a + q * Vec3::Y * b.scale[1])
+    }
+
+    #[test]
+    fn far_bookkeeping_root_gets_a_floor_marker_no_bone_and_no_framing() {
+        let t = fixture::walker_track_under(24, fixture::TopJoint::FarNoisy).expect("fixture");
+        let opts = SceneOptions::default();
+        for frame in [0, 12, 23] {
+            let scene = build_scene(&[&t], None, frame, &opts);
+            let pos = t.poses.frame_positions(frame);
+            let (root, hips) = (pos[0].as_vec3(), pos[1].as_vec3());
+            assert_eq!(scene.solid.bones.len(), t.bones.len());
+            for b in &scene.solid.bones {
+                let (a, e) = bone_ends(b);
+                assert!(
+                    a.distance(root) > 1.0 && e.distance(root) > 1.0,
+                    "frame {frame}: bone {a}..{e} touches the root at {root}"
+                );
+            }
+            assert!(
+                scene
+                    .solid
+                    .bones
+                    .iter()
+                    .any(|b| bone_ends(b).0.distance(hips) < 1e-3),
+                "frame {frame}: no bone starts at the hips"
+            );
+            assert!(
+                scene
+                    .solid
+                    .joints
+                    .iter()
+                    .all(|j| { Vec3::from_slice(&j.translation[..3]).distance(root) > 1.0 })
+            );
+            // The marker: a small cross on the floor right below the root.
+            assert_eq!(scene.solid.markers.len(), 2);
+            for m in &scene.solid.markers {
+                let (a, e) = bone_ends(m);
+                let mid = (a + e) * 0.5;
+                assert!(
+                    (mid.x - root.x).abs() < 1e-3 && (mid.z - root.z).abs() < 1e-3,
+                    "{mid}"
+                );
+                assert!((mid.y - t.floor).abs() < 0.01 * t.size, "{mid}");
+                assert!(a.distance(e) < 0.1 * t.size);
+            }
+        }
+        let b = scene_bounds(&[&t], None, &opts);
+        let root = t.poses.frame_positions(0)[0].as_vec3();
+        assert!(
+            (b.max - b.min).max_element() < 250.0,
+            "bounds {b:?} are stretched towards the root"
+        );
+        assert!(root.cmplt(b.min - 100.0).any() || root.cmpgt(b.max + 100.0).any());
+        let mut cam = Camera::default();
+        cam.fit(&b, 4.0 / 3.0);
+        assert!(
+            cam.target
+                .distance(t.poses.frame_positions(12)[1].as_vec3())
+                < 100.0
+        );
     }
 
     #[test]
