@@ -7,7 +7,7 @@
 
 use image::RgbaImage;
 use mib_core::{KnownFrames, MaskSidecar, save_bvh};
-use mib_view::fixture;
+use mib_view::fixture::{self, TopJoint};
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 
@@ -16,11 +16,23 @@ const GAP: std::ops::Range<usize> = 10..16;
 
 /// Writes the walker clip and its mask sidecar into `dir`; returns the BVH path.
 fn fixture_clip(dir: &Path, placeholder_root: bool) -> PathBuf {
-    let (skeleton, motion) = fixture::walker(FRAMES, placeholder_root).expect("fixture builds");
-    let path = dir.join(if placeholder_root {
-        "walk.bvh"
-    } else {
-        "walk_plain.bvh"
+    fixture_clip_under(
+        dir,
+        if placeholder_root {
+            TopJoint::Origin
+        } else {
+            TopJoint::None
+        },
+    )
+}
+
+/// [`fixture_clip`] under any top joint.
+fn fixture_clip_under(dir: &Path, top: TopJoint) -> PathBuf {
+    let (skeleton, motion) = fixture::walker_under(FRAMES, top).expect("fixture builds");
+    let path = dir.join(match top {
+        TopJoint::None => "walk_plain.bvh",
+        TopJoint::Origin => "walk.bvh",
+        TopJoint::FarNoisy => "walk_far.bvh",
     });
     save_bvh(&path, &skeleton, &motion, None).expect("fixture saves");
     let known = KnownFrames::from_gaps(FRAMES, std::slice::from_ref(&GAP)).expect("valid gap");
@@ -152,6 +164,65 @@ fn kept_and_generated_frames_are_drawn_in_their_colours_where_expected() {
     assert!(
         bg[0].abs_diff(30) < 12 && bg[2].abs_diff(34) < 12,
         "corner is not background: {bg:?}"
+    );
+}
+
+/// Bandai as `mib fill` writes it: `joint_Root` static (up to model noise) at the origin, the
+/// hips 4.3 m away. The body alone is framed, as big as the hips-rooted walker, and no bone
+/// runs to the root: the pictures of both clips show the same figure.
+#[test]
+fn a_far_bookkeeping_root_is_neither_drawn_nor_framed() {
+    let dir = tempfile::tempdir().expect("temp dir");
+    let far = fixture_clip_under(dir.path(), TopJoint::FarNoisy);
+    let plain = fixture_clip(dir.path(), false);
+
+    // The scene's geometry, exactly: no bone from the root, framing without it.
+    let track = mib_view::Track::load(&far, None).expect("loads");
+    assert_eq!(track.bookkeeping, [0], "joint_Root is bookkeeping");
+    let opts = mib_view::scene::SceneOptions::default();
+    let bounds = mib_view::scene::scene_bounds(&[&track], None, &opts);
+    let root = track.poses.frame_positions(0)[0].as_vec3();
+    assert!(
+        root.cmplt(bounds.min).any() || root.cmpgt(bounds.max).any(),
+        "root {root} inside the framing {bounds:?}"
+    );
+    for f in 0..FRAMES {
+        let scene = mib_view::scene::build_scene(&[&track], None, f, &opts);
+        let pos = track.poses.frame_positions(f);
+        for b in &scene.solid.bones {
+            let a = glam::Vec3::from_slice(&b.translation[..3]);
+            let q = glam::Quat::from_array(b.rotation);
+            let e = a + q * glam::Vec3::Y * b.scale[1];
+            let root = pos[0].as_vec3();
+            assert!(
+                a.distance(root) > 1.0 && e.distance(root) > 1.0,
+                "frame {f}: bone {a}..{e} runs to the root {root}"
+            );
+        }
+    }
+
+    // The pictures: the same figure, as large, in the same place.
+    let Some(far_img) = render_png(&far, &dir.path().join("far.png"), 12, &[]) else {
+        return;
+    };
+    let Some(plain_img) = render_png(&plain, &dir.path().join("plain.png"), 12, &[]) else {
+        return;
+    };
+    let (a, b) = (census(&far_img), census(&plain_img));
+    let (w, h) = far_img.dimensions();
+    assert!(
+        a.min.0 > 2 && a.min.1 > 2 && a.max.0 < w - 3 && a.max.1 < h - 3,
+        "figure touches the border: {a:?}"
+    );
+    let (ha, hb) = (a.max.1 - a.min.1, b.max.1 - b.min.1);
+    assert!(
+        ha > h / 3 && ha.abs_diff(hb) <= hb / 10,
+        "figure height {ha} px, hips-rooted walker {hb} px: {a:?} {b:?}"
+    );
+    let (na, nb) = (a.orange + a.blue_grey, b.orange + b.blue_grey);
+    assert!(
+        na.abs_diff(nb) <= nb / 10,
+        "different amounts of skeleton: {a:?} {b:?}"
     );
 }
 
