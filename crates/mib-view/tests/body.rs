@@ -124,7 +124,7 @@ fn the_bandai_sample_filled_by_the_model_draws_only_the_body() {
     eprintln!(
         "joint_Root turns by up to {:.2e} rad",
         (0..track.frames())
-            .map(|f| f64::from(track.poses.frame_rotations(f)[0].angle_between(r0) as f32))
+            .map(|f| track.poses.frame_rotations(f)[0].angle_between(r0))
             .fold(0.0, f64::max)
     );
     assert_body_only(&track, &["joint_Root"]);
