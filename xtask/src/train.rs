@@ -1,7 +1,8 @@
 //! `cargo xtask train`: the default model from the BVH archive to the embedded bundle, in one
 //! command. Steps: unpack the archive (`xtask data`), `mib export` the train and val splits,
 //! train the position LSTM then the rotation UNet with `weights_convert/train.py` (the recipe of
-//! the shipped model, MODEL_CARD.md), and with `--install` copy the bundle to
+//! the shipped model, MODEL_CARD.md), measure the humanoid calibration (`mib calibrate`) and with
+//! `--install` copy the bundle to
 //! `crates/mib-model/assets/default.mib.safetensors`. Re-running resumes from the checkpoints in
 //! the run directory.
 
@@ -118,7 +119,15 @@ pub fn train(args: &TrainArgs) -> Result<()> {
         ])
         .args(["--lr", "5e-4", "--ema", "0.999"])
         .args(["--time-budget-min", &args.unet_minutes.to_string()]))?;
-    let bundle = args.run_dir.join("model.mib.safetensors");
+    let trained = args.run_dir.join("model.mib.safetensors");
+    // The humanoid calibration of the model's skeleton, measured on the train split, lets the
+    // bundle fill other skeletons.
+    let bundle = args.run_dir.join("model.calibrated.mib.safetensors");
+    run(Command::new("target/release/mib")
+        .args(["calibrate", "data/bandai2/train", "--force", "--model"])
+        .arg(&trained)
+        .arg("-o")
+        .arg(&bundle))?;
     println!("bundle: {}", bundle.display());
     if args.install {
         let dst = Path::new("crates/mib-model/assets/default.mib.safetensors");

@@ -163,6 +163,15 @@ pub struct EvalArgs {
     /// How the "model" method runs.
     #[command(flatten)]
     pub model: ModelArgs,
+    /// How clips on other skeletons map onto the model's.
+    #[command(flatten)]
+    pub map: HumanoidArgs,
+    /// Evaluate at each clip's own skeleton and frame rate with gaps in seconds (comma-separated;
+    /// the default for clips on another skeleton than the model's, with 0.5,1.0): windows of
+    /// 5/3 s (50 frames at 30 fps) with the gap centred, one every 2/3 s, L2Q and L2P over the mapped joints (L2P
+    /// normalised by the evaluated windows) and the mean joint position error per body height.
+    #[arg(long, value_name = "SECONDS", value_delimiter = ',')]
+    pub seconds: Option<Vec<f64>>,
     /// Evaluate only every K-th window (a spread-out subset for slow methods such as DDPM).
     #[arg(long, value_name = "K", default_value_t = 1)]
     pub every: usize,

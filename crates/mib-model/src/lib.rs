@@ -103,7 +103,7 @@ pub use backend::Backend;
 pub use bundle::{Bundle, BundleMeta};
 pub use character::{Character, GapLimit};
 pub use error::{Error, Result};
-pub use evaluation::{EvalResult, Evaluation, Method};
+pub use evaluation::{EvalResult, Evaluation, HumanoidEvaluation, HumanoidResult, Method};
 pub use export::{ExportSettings, ExportSummary, TrainingExport};
 pub use inbetweener::{FillOptions, GapPolicy, Inbetweener, Progress, RootSource};
 pub use kernels::Kernels;

@@ -7,7 +7,7 @@ use crate::files::{canonical, check_topology, collect_bvh, load_all, progress};
 use anyhow::{Context, Result, bail};
 use mib_core::window::{canonical_windows, window_starts};
 use mib_core::{BvhClip, PosStats, PosStatsBuilder, Protocol, ResolvedCanonical, Skeleton};
-use mib_model::{BundleMeta, Evaluation, Method};
+use mib_model::{BundleMeta, Evaluation, HumanoidEvaluation, Method};
 use std::path::Path;
 
 /// Reads L2P statistics from an export file (`pos_mean`/`pos_std` tensors), a model bundle (its
@@ -82,6 +82,9 @@ pub fn run(args: EvalArgs) -> Result<()> {
     let paths = collect_bvh(&args.inputs)?;
     let clips = load_all(&paths, "load")?;
     let skeleton = clips[0].skeleton.clone();
+    if args.seconds.is_some() || clips.iter().any(|c| !own_skeleton(&c.skeleton)) {
+        return run_humanoid(&args, &clips, &paths);
+    }
     let resolved = canonical(
         &skeleton,
         args.trajectory_joint.as_deref(),
@@ -190,6 +193,83 @@ pub fn run(args: EvalArgs) -> Result<()> {
             "windows": windows.len(),
             "results": results,
         });
+        mib_core::write_atomic(out, serde_json::to_string_pretty(&doc)?.as_bytes())?;
+    }
+    Ok(())
+}
+
+/// Whether a skeleton is the default model's own (the Bandai-Namco one).
+fn own_skeleton(s: &Skeleton) -> bool {
+    mib_model::Inbetweener::default_model().is_ok_and(|m| m.is_model_skeleton(s))
+}
+
+/// `mib eval` on clips of any humanoid skeleton, each at its own frame rate
+/// ([`HumanoidEvaluation`]); one table per clip.
+fn run_humanoid(args: &EvalArgs, clips: &[BvhClip], paths: &[std::path::PathBuf]) -> Result<()> {
+    let gaps = args.seconds.clone().unwrap_or_else(|| vec![0.5, 1.0]);
+    if gaps.iter().any(|g| !(g.is_finite() && *g > 0.0)) {
+        bail!("--seconds: gaps must be positive numbers of seconds");
+    }
+    let methods = &args.methods;
+    let opts = crate::model::options(&args.model);
+    let model = if methods.contains(&Method::Model) {
+        Some(crate::model::load(args.model.model.as_deref())?)
+    } else {
+        None
+    };
+    let eval = HumanoidEvaluation::default();
+    let mut docs = Vec::new();
+    for (clip, path) in clips.iter().zip(paths) {
+        let known = mib_core::KnownFrames::all(clip.motion.frames());
+        let map = crate::model::humanoid_map(clip, &known, &args.map)
+            .with_context(|| path.display().to_string())?;
+        let pb = progress(1, "eval");
+        let results = match eval.run(
+            &clip.skeleton,
+            &clip.motion,
+            &map,
+            &gaps,
+            methods,
+            model.as_ref().map(|(m, _)| (m, &opts)),
+            &mut |done, total| {
+                pb.set_length(total as u64);
+                pb.set_position(done as u64);
+            },
+        ) {
+            Ok(r) => r,
+            Err(e @ mib_model::Error::Fill(_)) => {
+                pb.finish_and_clear();
+                println!("{}: skipped: {e}", path.display());
+                continue;
+            }
+            Err(e) => return Err(e).with_context(|| path.display().to_string()),
+        };
+        pb.finish_and_clear();
+        println!(
+            "{} · {} joints at {:.4} fps · windows of {} frames",
+            path.display(),
+            clip.skeleton.len(),
+            1.0 / clip.motion.frame_time(),
+            (eval.window / clip.motion.frame_time()).round()
+        );
+        println!(
+            "{:<14} {:>6} {:>7} {:>9} {:>9} {:>9}",
+            "method", "gap s", "windows", "L2Q", "L2P", "MPJPE/h"
+        );
+        for r in &results {
+            println!(
+                "{:<14} {:>6.2} {:>7} {:>9.5} {:>9.5} {:>9.5}",
+                r.method, r.gap_seconds, r.windows, r.l2q, r.l2p, r.mpjpe
+            );
+        }
+        docs.push(serde_json::json!({
+            "clip": path.display().to_string(),
+            "fps": 1.0 / clip.motion.frame_time(),
+            "results": results,
+        }));
+    }
+    if let Some(out) = &args.json {
+        let doc = serde_json::json!({ "protocol": "humanoid", "clips": docs });
         mib_core::write_atomic(out, serde_json::to_string_pretty(&doc)?.as_bytes())?;
     }
     Ok(())

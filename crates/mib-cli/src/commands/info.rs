@@ -1,10 +1,36 @@
 //! `mib info`: what a BVH file contains.
 
-use crate::cli::InfoArgs;
-use anyhow::Result;
+use crate::cli::{HumanoidArgs, InfoArgs};
+use anyhow::{Context, Result};
+use mib_core::HumanoidMap;
 use mib_core::window::detect_trajectory_joint;
 use mib_core::{BvhClip, forward_kinematics};
+use mib_model::{GapLimit, Inbetweener};
 use serde_json::json;
+
+/// The humanoid map of a clip (with the `--joint-map` overrides, not yet validated) and the
+/// default model's gap limit at its rate.
+struct Humanoid {
+    map: HumanoidMap,
+    limit: GapLimit,
+}
+
+fn humanoid(clip: &BvhClip, args: &HumanoidArgs) -> Result<Humanoid> {
+    let mut map = HumanoidMap::detect_partial(&clip.skeleton, Some((&clip.motion, 0)))?;
+    if let Some(path) = &args.joint_map {
+        let text = std::fs::read_to_string(path)
+            .with_context(|| format!("joint map {}", path.display()))?;
+        let overrides = HumanoidMap::parse_overrides(&text)
+            .with_context(|| format!("joint map {}", path.display()))?;
+        map.apply_overrides(&clip.skeleton, &overrides)
+            .with_context(|| format!("joint map {}", path.display()))?;
+    }
+    let model = Inbetweener::default_model()?;
+    Ok(Humanoid {
+        map,
+        limit: model.gap_limit(clip.motion.frame_time()),
+    })
+}
 
 /// Runs `mib info`.
 pub fn run(args: InfoArgs) -> Result<()> {
@@ -36,7 +62,18 @@ pub fn run(args: InfoArgs) -> Result<()> {
                     })
                 })
                 .collect();
+            let humanoid = if args.humanoid {
+                let h = humanoid(&clip, &args.map)?;
+                json!({
+                    "map": h.map.to_overrides(),
+                    "missing": h.map.missing().iter().map(|r| r.name()).collect::<Vec<_>>(),
+                    "gap_limit": {"seconds": h.limit.seconds, "frames": h.limit.frames},
+                })
+            } else {
+                serde_json::Value::Null
+            };
             docs.push(json!({
+                "humanoid": humanoid,
                 "path": path.display().to_string(),
                 "joints": joints,
                 "frames": m.frames(),
@@ -94,6 +131,19 @@ pub fn run(args: InfoArgs) -> Result<()> {
             size.y,
             size.z
         );
+        if args.humanoid {
+            let h = humanoid(&clip, &args.map)?;
+            println!("  humanoid map (role, joint, how it was found):");
+            print!("{}", h.map);
+            match h.map.validate() {
+                Ok(()) => println!(
+                    "  gaps:     the default model fills gaps of up to {:.3} s between known \
+                     frames, {} frames at this rate",
+                    h.limit.seconds, h.limit.frames
+                ),
+                Err(e) => println!("  not fillable: {e} (--joint-map FILE names the joints)"),
+            }
+        }
     }
     if args.json {
         println!("{}", serde_json::to_string_pretty(&docs)?);
