@@ -806,8 +806,16 @@ impl Detector<'_> {
         if needs(self, true) {
             let chest = self.get(Chest).or_else(|| {
                 let h = self.get(Hips)?;
-                let spine_child = self.s.parents().iter().position(|p| *p == Some(h));
-                self.branching_joint(spine_child?)
+                // The child of the hips that holds neither leg.
+                let legs: Vec<usize> = [LeftUpperLeg, RightUpperLeg]
+                    .into_iter()
+                    .filter_map(|r| self.get(r))
+                    .collect();
+                let spine_child = (0..self.s.len()).find(|&c| {
+                    self.s.parents()[c] == Some(h)
+                        && !legs.iter().any(|&l| self.s.is_ancestor_or_self(c, l))
+                })?;
+                self.branching_joint(spine_child)
             });
             if let Some(c) = chest {
                 let chains = self.limb_chains(c, up, true);
@@ -956,5 +964,376 @@ impl Detector<'_> {
                 self.set(roles[3], pick.4, t);
             }
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::skeleton::Channel;
+
+    /// Names of one rig family for a T-pose humanoid template (Y up, facing +Z, left +X).
+    struct Family {
+        root: Option<&'static str>,
+        hips: &'static str,
+        /// Between the hips and the legs (Character Creator's pelvis), if any.
+        pelvis: Option<&'static str>,
+        spine: &'static [&'static str],
+        neck: &'static str,
+        head: &'static str,
+        /// collar, upper arm, forearm, hand; `{}` is replaced by the side's marker.
+        arm: [&'static str; 4],
+        /// upper leg, lower leg, foot, toe.
+        leg: [&'static str; 4],
+        /// The side markers (left, right).
+        sides: [&'static str; 2],
+        /// Extra children of the upper arm (twist bones) and of the hand (fingers).
+        twist: Option<&'static str>,
+    }
+
+    fn build(f: &Family) -> Skeleton {
+        let mut names: Vec<String> = Vec::new();
+        let mut parents: Vec<Option<usize>> = Vec::new();
+        let mut offsets: Vec<DVec3> = Vec::new();
+        let mut add = |name: String, parent: Option<usize>, o: [f64; 3]| -> usize {
+            names.push(name);
+            parents.push(parent);
+            offsets.push(DVec3::from_array(o));
+            names.len() - 1
+        };
+        let root = f.root.map(|r| add(r.into(), None, [0.0, 0.0, 0.0]));
+        let hips = add(f.hips.into(), root, [0.0, 90.0, 0.0]);
+        let leg_base = match f.pelvis {
+            Some(p) => add(p.into(), Some(hips), [0.0, 0.0, 0.0]),
+            None => hips,
+        };
+        let mut top = hips;
+        for s in f.spine {
+            top = add((*s).into(), Some(top), [0.0, 10.0, 0.0]);
+        }
+        let chest = top;
+        let neck = add(f.neck.into(), Some(chest), [0.0, 12.0, 0.0]);
+        add(f.head.into(), Some(neck), [0.0, 10.0, 0.0]);
+        for (i, side) in f.sides.iter().enumerate() {
+            let x = if i == 0 { 1.0 } else { -1.0 };
+            let name = |t: &str| t.replace("{}", side);
+            let collar = add(name(f.arm[0]), Some(chest), [5.0 * x, 8.0, 0.0]);
+            let upper = add(name(f.arm[1]), Some(collar), [12.0 * x, 0.0, 0.0]);
+            if let Some(t) = f.twist {
+                add(name(t), Some(upper), [14.0 * x, 0.0, 0.0]);
+            }
+            let fore = add(name(f.arm[2]), Some(upper), [28.0 * x, 0.0, 0.0]);
+            let hand = add(name(f.arm[3]), Some(fore), [25.0 * x, 0.0, 0.0]);
+            add(name("{}Index1_finger"), Some(hand), [8.0 * x, 0.0, 0.0]);
+            let up = add(name(f.leg[0]), Some(leg_base), [9.0 * x, -5.0, 0.0]);
+            let low = add(name(f.leg[1]), Some(up), [0.0, -42.0, 0.0]);
+            let foot = add(name(f.leg[2]), Some(low), [0.0, -40.0, 0.0]);
+            add(name(f.leg[3]), Some(foot), [0.0, -7.0, 12.0]);
+        }
+        let n = names.len();
+        let mut channels =
+            vec![vec![Channel::Zrotation, Channel::Xrotation, Channel::Yrotation]; n];
+        channels[0].splice(
+            0..0,
+            [Channel::Xposition, Channel::Yposition, Channel::Zposition],
+        );
+        // Parents must come before children: the template adds them in that order.
+        Skeleton::new(names, parents, offsets, channels, vec![None; n]).expect("valid template")
+    }
+
+    fn check(f: &Family, expect: &[(Role, &str)]) -> HumanoidMap {
+        let s = build(f);
+        let map = HumanoidMap::detect(&s, None).unwrap_or_else(|e| panic!("{}: {e}", f.hips));
+        for (role, name) in expect {
+            assert_eq!(
+                map.joint_name(*role),
+                Some(*name),
+                "{role} in the {} family",
+                f.hips
+            );
+        }
+        map
+    }
+
+    #[test]
+    fn names_split_into_side_and_core() {
+        let cases = [
+            ("mixamorig7:LeftUpLeg", Some(Side::Left), "upleg"),
+            ("CC_Base_L_Thigh", Some(Side::Left), "thigh"),
+            ("thigh.L.001", Some(Side::Left), "thigh"),
+            ("DEF-upper_arm.R", Some(Side::Right), "upperarm"),
+            ("LHipJoint", Some(Side::Left), "hipjoint"),
+            ("LowerBack", None, "lowerback"),
+            ("spine_01", None, "spine"),
+            ("calf_r", Some(Side::Right), "calf"),
+            ("Bip01 L Thigh", Some(Side::Left), "thigh"),
+            ("Hand_L", Some(Side::Left), "hand"),
+            ("L_Wrist_End", Some(Side::Left), "wristend"),
+            ("RightToe_End", Some(Side::Right), "toeend"),
+            ("Neck1", None, "neck"),
+        ];
+        for (name, side, core) in cases {
+            assert_eq!(parse_joint_name(name), (side, core.to_string()), "{name}");
+        }
+    }
+
+    #[test]
+    fn finds_the_naming_families() {
+        let mixamo = Family {
+            root: None,
+            hips: "mixamorig:Hips",
+            pelvis: None,
+            spine: &["mixamorig:Spine", "mixamorig:Spine1", "mixamorig:Spine2"],
+            neck: "mixamorig:Neck",
+            head: "mixamorig:Head",
+            arm: [
+                "mixamorig:{}Shoulder",
+                "mixamorig:{}Arm",
+                "mixamorig:{}ForeArm",
+                "mixamorig:{}Hand",
+            ],
+            leg: [
+                "mixamorig:{}UpLeg",
+                "mixamorig:{}Leg",
+                "mixamorig:{}Foot",
+                "mixamorig:{}ToeBase",
+            ],
+            sides: ["Left", "Right"],
+            twist: None,
+        };
+        check(
+            &mixamo,
+            &[
+                (Role::Hips, "mixamorig:Hips"),
+                (Role::Chest, "mixamorig:Spine2"),
+                (Role::LeftCollar, "mixamorig:LeftShoulder"),
+                (Role::LeftUpperArm, "mixamorig:LeftArm"),
+                (Role::RightLowerLeg, "mixamorig:RightLeg"),
+            ],
+        );
+        let unreal = Family {
+            root: Some("root"),
+            hips: "pelvis",
+            pelvis: None,
+            spine: &["spine_01", "spine_02", "spine_03"],
+            neck: "neck_01",
+            head: "head",
+            arm: ["clavicle_{}", "upperarm_{}", "lowerarm_{}", "hand_{}"],
+            leg: ["thigh_{}", "calf_{}", "foot_{}", "ball_{}"],
+            sides: ["l", "r"],
+            twist: Some("upperarm_twist_01_{}"),
+        };
+        check(
+            &unreal,
+            &[
+                (Role::Hips, "pelvis"),
+                (Role::Chest, "spine_03"),
+                (Role::Neck, "neck_01"),
+                (Role::LeftForearm, "lowerarm_l"),
+                (Role::RightToe, "ball_r"),
+            ],
+        );
+        let cc = Family {
+            root: Some("CC_Base_BoneRoot"),
+            hips: "CC_Base_Hip",
+            pelvis: Some("CC_Base_Pelvis"),
+            spine: &["CC_Base_Waist", "CC_Base_Spine01", "CC_Base_Spine02"],
+            neck: "CC_Base_NeckTwist01",
+            head: "CC_Base_Head",
+            arm: [
+                "CC_Base_{}_Clavicle",
+                "CC_Base_{}_Upperarm",
+                "CC_Base_{}_Forearm",
+                "CC_Base_{}_Hand",
+            ],
+            leg: [
+                "CC_Base_{}_Thigh",
+                "CC_Base_{}_Calf",
+                "CC_Base_{}_Foot",
+                "CC_Base_{}_ToeBase",
+            ],
+            sides: ["L", "R"],
+            twist: Some("CC_Base_{}_UpperarmTwist01"),
+        };
+        check(
+            &cc,
+            &[
+                (Role::Hips, "CC_Base_Hip"),
+                (Role::Chest, "CC_Base_Spine02"),
+                (Role::Neck, "CC_Base_NeckTwist01"),
+                (Role::LeftUpperLeg, "CC_Base_L_Thigh"),
+                (Role::RightUpperArm, "CC_Base_R_Upperarm"),
+            ],
+        );
+        let rigify = Family {
+            root: None,
+            hips: "DEF-spine",
+            pelvis: None,
+            spine: &["DEF-spine.001", "DEF-spine.002", "DEF-spine.003"],
+            neck: "DEF-spine.004",
+            head: "DEF-spine.006",
+            arm: [
+                "DEF-shoulder.{}",
+                "DEF-upper_arm.{}",
+                "DEF-forearm.{}",
+                "DEF-hand.{}",
+            ],
+            leg: ["DEF-thigh.{}", "DEF-shin.{}", "DEF-foot.{}", "DEF-toe.{}"],
+            sides: ["L", "R"],
+            twist: Some("DEF-upper_arm.{}.001"),
+        };
+        // Rigify's spine joints are all "spine": the structure finds hips, chest and head.
+        check(
+            &rigify,
+            &[
+                (Role::Hips, "DEF-spine"),
+                (Role::Chest, "DEF-spine.003"),
+                (Role::Head, "DEF-spine.006"),
+                (Role::LeftUpperArm, "DEF-upper_arm.L"),
+                (Role::LeftLowerLeg, "DEF-shin.L"),
+            ],
+        );
+        let biped = Family {
+            root: Some("Bip01"),
+            hips: "Bip01 Pelvis",
+            pelvis: None,
+            spine: &["Bip01 Spine", "Bip01 Spine1"],
+            neck: "Bip01 Neck",
+            head: "Bip01 Head",
+            arm: [
+                "Bip01 {} Clavicle",
+                "Bip01 {} UpperArm",
+                "Bip01 {} Forearm",
+                "Bip01 {} Hand",
+            ],
+            leg: [
+                "Bip01 {} Thigh",
+                "Bip01 {} Calf",
+                "Bip01 {} Foot",
+                "Bip01 {} Toe0",
+            ],
+            sides: ["L", "R"],
+            twist: None,
+        };
+        check(
+            &biped,
+            &[
+                (Role::Hips, "Bip01 Pelvis"),
+                (Role::LeftHand, "Bip01 L Hand"),
+                (Role::RightFoot, "Bip01 R Foot"),
+                (Role::LeftToe, "Bip01 L Toe0"),
+            ],
+        );
+        let perfume = Family {
+            root: None,
+            hips: "Hips",
+            pelvis: None,
+            spine: &["Chest", "Chest2", "Chest3", "Chest4"],
+            neck: "Neck",
+            head: "Head",
+            arm: ["{}Collar", "{}Shoulder", "{}Elbow", "{}Wrist"],
+            leg: ["{}Hip", "{}Knee", "{}Ankle", "{}Toe"],
+            sides: ["Left", "Right"],
+            twist: None,
+        };
+        check(
+            &perfume,
+            &[
+                (Role::LeftCollar, "LeftCollar"),
+                (Role::LeftUpperArm, "LeftShoulder"),
+                (Role::LeftUpperLeg, "LeftHip"),
+                (Role::Chest, "Chest4"),
+            ],
+        );
+    }
+
+    #[test]
+    fn finds_unnamed_limbs_by_topology() {
+        let plain = Family {
+            root: None,
+            hips: "b0",
+            pelvis: None,
+            spine: &["b1", "b2"],
+            neck: "b3",
+            head: "b4",
+            arm: ["arm{}0", "arm{}1", "arm{}2", "arm{}3"],
+            leg: ["leg{}0", "leg{}1", "leg{}2", "leg{}3"],
+            // Markers that say nothing about the side.
+            sides: ["A", "B"],
+            twist: None,
+        };
+        let map = check(
+            &plain,
+            &[
+                (Role::Hips, "b0"),
+                (Role::Chest, "b2"),
+                // Side A is at +X, the character's left (it faces +Z, where its toes point).
+                (Role::LeftUpperLeg, "legA0"),
+                (Role::LeftLowerLeg, "legA1"),
+                (Role::LeftFoot, "legA2"),
+                (Role::LeftToe, "legA3"),
+                (Role::RightUpperLeg, "legB0"),
+                (Role::LeftUpperArm, "armA1"),
+                (Role::LeftForearm, "armA2"),
+                (Role::LeftHand, "armA3"),
+                (Role::RightCollar, "armB0"),
+            ],
+        );
+        assert_eq!(map.found(Role::LeftFoot), Found::Topology);
+    }
+
+    #[test]
+    fn a_chain_is_not_a_humanoid() {
+        let s = Skeleton::new(
+            (0..4).map(|i| format!("bone{i}")).collect(),
+            vec![None, Some(0), Some(1), Some(2)],
+            vec![DVec3::Y; 4],
+            vec![vec![Channel::Zrotation, Channel::Xrotation, Channel::Yrotation]; 4],
+            vec![None; 4],
+        )
+        .expect("valid");
+        let e = HumanoidMap::detect(&s, None)
+            .expect_err("not a humanoid")
+            .to_string();
+        assert!(e.contains("no joint found for hips"), "{e}");
+        assert!(e.contains("left_foot"), "{e}");
+    }
+
+    #[test]
+    fn overrides_replace_and_remove_roles() {
+        let unreal = Family {
+            root: Some("root"),
+            hips: "pelvis",
+            pelvis: None,
+            spine: &["spine_01", "spine_02", "spine_03"],
+            neck: "neck_01",
+            head: "head",
+            arm: ["clavicle_{}", "upperarm_{}", "lowerarm_{}", "hand_{}"],
+            leg: ["thigh_{}", "calf_{}", "foot_{}", "ball_{}"],
+            sides: ["l", "r"],
+            twist: None,
+        };
+        let s = build(&unreal);
+        let mut map = HumanoidMap::detect(&s, None).expect("humanoid");
+        let o = HumanoidMap::parse_overrides(r#"{"spine": "spine_01", "left_toe": null}"#)
+            .expect("parses");
+        map.apply_overrides(&s, &o).expect("applies");
+        assert_eq!(map.joint_name(Role::Spine), Some("spine_01"));
+        assert_eq!(map.joint_name(Role::LeftToe), None);
+        assert_eq!(map.found(Role::Spine), Found::Given);
+        map.validate().expect("still a humanoid: toes are optional");
+        let bad = HumanoidMap::parse_overrides(r#"{"left_elbow": "x"}"#).expect("parses");
+        assert!(map.apply_overrides(&s, &bad).is_err());
+        let missing = HumanoidMap::parse_overrides(r#"{"hips": "nope"}"#).expect("parses");
+        assert!(map.apply_overrides(&s, &missing).is_err());
+        let swapped = HumanoidMap::parse_overrides(
+            r#"{"left_hand": "lowerarm_l", "left_forearm": "hand_l"}"#,
+        )
+        .expect("parses");
+        map.apply_overrides(&s, &swapped).expect("applies");
+        assert!(
+            map.validate().is_err(),
+            "a hand above its forearm is refused"
+        );
     }
 }

@@ -1,0 +1,225 @@
+//! Exact invariance of foreign-skeleton fills: the same world motion described on another
+//! skeleton — every joint's rest frame rotated and its channels compensated, Mixamo names,
+//! other Euler orders, inches instead of centimetres, 60 fps instead of 30 — must fill to the
+//! same world positions once the description is undone. A retarget that reads local axes, rest
+//! poses, names, units or the frame rate fails this; one that works from what the bones do in
+//! the world passes, whatever the rest pose.
+//!
+//! The clip is the Bandai-Namco sample bundled with the CLI (the model's own skeleton), filled
+//! through the foreign-skeleton path ([`Inbetweener::fill_character`]) in both descriptions.
+
+use std::path::Path;
+
+use glam::{DQuat, DVec3};
+use mib_core::{
+    BvhClip, Channel, KnownFrames, Motion, Skeleton, forward_kinematics, write_bvh_string,
+};
+use mib_model::{Character, FillOptions, Inbetweener};
+
+const SAMPLE: &str = include_str!("../../mib-cli/assets/sample.bvh");
+const INCH: f64 = 2.54;
+
+/// Mixamo's name for each Bandai joint.
+fn mixamo(name: &str) -> String {
+    let m = match name {
+        "joint_Root" => "Reference",
+        "Hips" => "Hips",
+        "Spine" => "Spine1",
+        "Chest" => "Spine2",
+        "Neck" => "Neck",
+        "Head" => "Head",
+        "Shoulder_L" => "LeftShoulder",
+        "UpperArm_L" => "LeftArm",
+        "LowerArm_L" => "LeftForeArm",
+        "Hand_L" => "LeftHand",
+        "Shoulder_R" => "RightShoulder",
+        "UpperArm_R" => "RightArm",
+        "LowerArm_R" => "RightForeArm",
+        "Hand_R" => "RightHand",
+        "UpperLeg_L" => "LeftUpLeg",
+        "LowerLeg_L" => "LeftLeg",
+        "Foot_L" => "LeftFoot",
+        "Toes_L" => "LeftToeBase",
+        "UpperLeg_R" => "RightUpLeg",
+        "LowerLeg_R" => "RightLeg",
+        "Foot_R" => "RightFoot",
+        "Toes_R" => "RightToeBase",
+        other => other,
+    };
+    format!("mixamorig5:{m}")
+}
+
+/// A fixed, well-spread rotation per joint (deterministic; no two alike).
+fn rest_turn(j: usize) -> DQuat {
+    let a = j as f64 + 1.0;
+    let axis = DVec3::new((a * 1.3).sin(), (a * 2.1).cos(), (a * 0.7).sin() + 0.3).normalize();
+    DQuat::from_axis_angle(axis, 0.4 + (a * 0.9).sin().abs() * 2.5)
+}
+
+/// The six Euler orders, one per joint in turn, positions first where the joint has them.
+fn channels(j: usize, had_position: bool) -> Vec<Channel> {
+    use Channel::*;
+    let orders = [
+        [Xrotation, Yrotation, Zrotation],
+        [Yrotation, Zrotation, Xrotation],
+        [Zrotation, Yrotation, Xrotation],
+        [Xrotation, Zrotation, Yrotation],
+        [Yrotation, Xrotation, Zrotation],
+        [Zrotation, Xrotation, Yrotation],
+    ];
+    let mut c = if had_position {
+        vec![Xposition, Yposition, Zposition]
+    } else {
+        Vec::new()
+    };
+    c.extend(orders[j % 6]);
+    c
+}
+
+/// The clip described on a disguised skeleton: rest frames turned by `rest_turn`, channels
+/// compensated (`L' = C_parent⁻¹ · L · C`, offsets `C_parent⁻¹ · o`), Mixamo names, other Euler
+/// orders, inches. Written to BVH text and read back, as a user's file would be.
+fn disguise(skeleton: &Skeleton, motion: &Motion) -> BvhClip {
+    let n = skeleton.len();
+    let c: Vec<DQuat> = (0..n).map(rest_turn).collect();
+    let parent_c = |j: usize| skeleton.parents()[j].map_or(DQuat::IDENTITY, |p| c[p]);
+    let names = skeleton.names().iter().map(|s| mixamo(s)).collect();
+    let offsets = (0..n)
+        .map(|j| parent_c(j).inverse() * skeleton.offsets()[j] / INCH)
+        .collect();
+    let chans = (0..n)
+        .map(|j| channels(j, skeleton.channels()[j].iter().any(|ch| !ch.is_rotation())))
+        .collect();
+    let ends = (0..n)
+        .map(|j| skeleton.end_sites()[j].map(|e| c[j].inverse() * e / INCH))
+        .collect();
+    let disguised =
+        Skeleton::new(names, skeleton.parents().to_vec(), offsets, chans, ends).expect("valid");
+    let mut rot = Vec::with_capacity(motion.rotations().len());
+    let mut pos = Vec::with_capacity(motion.rotations().len());
+    for f in 0..motion.frames() {
+        for j in 0..n {
+            rot.push(parent_c(j).inverse() * motion.rotation(f, j) * c[j]);
+            pos.push(parent_c(j).inverse() * motion.translation(f, j) / INCH);
+        }
+    }
+    let m = Motion::new(n, motion.frame_time(), rot, pos).expect("valid");
+    let text = write_bvh_string(&disguised, &m, None).expect("writes");
+    BvhClip::parse(text.as_bytes(), Path::new("disguised.bvh")).expect("reads back")
+}
+
+/// The motion at twice the frame rate: the original frames at even indices, slerp/lerp
+/// midpoints between them.
+fn double_rate(motion: &Motion) -> Motion {
+    let (n, frames) = (motion.joints(), motion.frames());
+    let mut rot = Vec::with_capacity((2 * frames - 1) * n);
+    let mut pos = Vec::with_capacity((2 * frames - 1) * n);
+    for f in 0..frames {
+        rot.extend_from_slice(motion.frame_rotations(f));
+        pos.extend_from_slice(motion.frame_translations(f));
+        if f + 1 < frames {
+            for j in 0..n {
+                rot.push(motion.rotation(f, j).slerp(motion.rotation(f + 1, j), 0.5));
+                pos.push(
+                    motion
+                        .translation(f, j)
+                        .lerp(motion.translation(f + 1, j), 0.5),
+                );
+            }
+        }
+    }
+    Motion::new(n, motion.frame_time() / 2.0, rot, pos).expect("valid")
+}
+
+fn fill(model: &Inbetweener, skeleton: &Skeleton, motion: &Motion, known: &KnownFrames) -> Motion {
+    let ch = Character::detect(skeleton, motion, known).expect("a humanoid");
+    model
+        .fill_character(&ch, motion, known, &FillOptions::default(), &mut |_| {})
+        .expect("fills")
+}
+
+/// Largest distance (cm) between the original's and the disguise's world joint positions over
+/// the generated frames, the disguise's frame `rate · f` compared with the original's `f`.
+fn worst_difference(
+    original: (&Skeleton, &Motion),
+    disguised: (&Skeleton, &Motion),
+    frames: impl Iterator<Item = usize>,
+    rate: usize,
+) -> f64 {
+    let a = forward_kinematics(original.0, original.1).expect("fk");
+    let b = forward_kinematics(disguised.0, disguised.1).expect("fk");
+    let mut worst: f64 = 0.0;
+    for f in frames {
+        for (p, q) in a.frame_positions(f).iter().zip(b.frame_positions(rate * f)) {
+            worst = worst.max(p.distance(*q * INCH));
+        }
+    }
+    worst
+}
+
+fn sample() -> BvhClip {
+    BvhClip::parse(SAMPLE.as_bytes(), Path::new("sample.bvh")).expect("the sample loads")
+}
+
+/// Rest frames, names, Euler orders and units changed; 30 fps. The fills agree to rounding:
+/// the BVH text of the disguise holds 6 decimals of degrees, and the calibration's averages are
+/// exactly covariant, so the worst difference is far below a millimetre (measured: ~1e-5 cm).
+#[test]
+fn a_disguised_rig_fills_to_the_same_world_motion() {
+    let model = Inbetweener::default_model().expect("default model");
+    let clip = sample();
+    let frames = clip.motion.frames();
+    let gap = frames / 2 - 7..frames / 2 + 8;
+    let known = KnownFrames::from_gaps(frames, &[gap.clone()]).expect("mask");
+    let original = fill(&model, &clip.skeleton, &clip.motion, &known);
+
+    let d = disguise(&clip.skeleton, &clip.motion);
+    assert_ne!(d.skeleton.names(), clip.skeleton.names());
+    let filled = fill(&model, &d.skeleton, &d.motion, &known);
+    let worst = worst_difference(
+        (&clip.skeleton, &original),
+        (&d.skeleton, &filled),
+        gap.clone(),
+        1,
+    );
+    eprintln!("disguised rig: worst world-position difference {worst:.3e} cm");
+    assert!(worst < 1e-3, "worst difference {worst} cm");
+    // The fill did something: the generated frames differ from interpolation.
+    let interp = mib_core::baseline::interpolate(&clip.motion, &known).expect("interp");
+    let moved = worst_difference(
+        (&clip.skeleton, &original),
+        (&clip.skeleton, &interp),
+        gap,
+        1,
+    );
+    assert!(
+        moved > 0.5 * INCH,
+        "the model's fill equals interpolation ({moved} cm)"
+    );
+}
+
+/// The same, at 60 fps: the model sees the clip resampled to its 30 fps, anchored on the last
+/// known frame before the gap, so its input frames are the original's frames. What differs is
+/// the calibration, measured on twice as many frames (the midpoints are interpolated poses,
+/// whose anatomical frames are not the originals'): its rotations move by hundredths of a
+/// degree, which moves the joints by well under a millimetre (measured: 0.03 cm). Bound: 0.1 cm,
+/// 0.06 % of the body's height and fifty times below the fill's own error mid-gap (≈ 5 cm).
+#[test]
+fn a_disguised_rig_at_60_fps_fills_to_the_same_world_motion() {
+    let model = Inbetweener::default_model().expect("default model");
+    let clip = sample();
+    let frames = clip.motion.frames();
+    let gap = frames / 2 - 7..frames / 2 + 8;
+    let known = KnownFrames::from_gaps(frames, &[gap.clone()]).expect("mask");
+    let original = fill(&model, &clip.skeleton, &clip.motion, &known);
+
+    let d = disguise(&clip.skeleton, &clip.motion);
+    let fast = double_rate(&d.motion);
+    // The gap: every 60 fps frame strictly between the known frames around the 30 fps gap.
+    let fast_gap = 2 * gap.start - 1..2 * (gap.end - 1) + 2;
+    let fast_known = KnownFrames::from_gaps(fast.frames(), &[fast_gap]).expect("mask");
+    let filled = fill(&model, &d.skeleton, &fast, &fast_known);
+    let worst = worst_difference((&clip.skeleton, &original), (&d.skeleton, &filled), gap, 2);
+    eprintln!("disguised rig at 60 fps: worst world-position difference {worst:.3e} cm");
+    assert!(worst < 0.1, "worst difference {worst} cm");
+}
