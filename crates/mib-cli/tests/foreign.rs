@@ -1,0 +1,169 @@
+//! `mib info --humanoid` and `mib fill` on skeletons other than the model's: the foreign
+//! development clips of `../shared/data/foreign` (CMU, Perfume, Mixamo, SFU; read in place,
+//! never copied) and the committed MocapBank fixture (arms-down rest pose, no toes).
+
+mod common;
+
+use common::{mib, mocapbank, run_in};
+use mib_core::BvhClip;
+use std::path::{Path, PathBuf};
+
+/// The foreign clips (`MIB_FOREIGN_DIR`, default `<workspace>/../shared/data/foreign`), or
+/// `None` with a printed reason; `MIB_REQUIRE_DATA=1` turns a missing folder into a failure.
+fn foreign_dir() -> Option<PathBuf> {
+    let dir = std::env::var_os("MIB_FOREIGN_DIR")
+        .map(PathBuf::from)
+        .unwrap_or_else(|| {
+            Path::new(env!("CARGO_MANIFEST_DIR")).join("../../../shared/data/foreign")
+        });
+    if dir.join("cmu_02_01_walk.bvh").is_file() {
+        return Some(dir);
+    }
+    let reason = format!("foreign clips not found at {}", dir.display());
+    if std::env::var("MIB_REQUIRE_DATA").is_ok_and(|v| v == "1") {
+        panic!("MIB_REQUIRE_DATA=1 but {reason}");
+    }
+    eprintln!("skipping: {reason}");
+    None
+}
+
+/// `mib info --humanoid --json` of one clip: role → joint name.
+fn humanoid_map(clip: &Path) -> serde_json::Value {
+    let out = mib()
+        .args(["info", "--humanoid", "--json"])
+        .arg(clip)
+        .output()
+        .expect("runs");
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let doc: serde_json::Value = serde_json::from_slice(&out.stdout).expect("JSON");
+    let h = &doc[0]["humanoid"];
+    assert_eq!(
+        h["missing"],
+        serde_json::json!([]),
+        "{}: {h}",
+        clip.display()
+    );
+    h["map"].clone()
+}
+
+/// Fills a centred gap of about half a second and checks the output: the clip's joints and
+/// channels, its frame count, known frames' values unchanged, generated values finite.
+fn fills(clip: &Path) {
+    let input = BvhClip::load(clip).expect("loads");
+    let frames = input.motion.frames();
+    let gap = (0.5 / input.motion.frame_time()).round() as usize;
+    let first = frames / 2 - gap / 2;
+    let last = first + gap - 1;
+    let dir = tempfile::tempdir().expect("tempdir");
+    let out_path = dir.path().join("filled.bvh");
+    let out = run_in(
+        dir.path(),
+        &[
+            "fill",
+            clip.to_str().expect("utf-8 path"),
+            "-o",
+            "filled.bvh",
+            "--gap",
+            &format!("{first}..{last}"),
+        ],
+    );
+    assert!(
+        out.status.success(),
+        "{}: {}",
+        clip.display(),
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(stdout.contains("retargeted"), "{stdout}");
+    let filled = BvhClip::load(&out_path).expect("the output loads");
+    assert_eq!(filled.skeleton.names(), input.skeleton.names());
+    assert_eq!(filled.skeleton.parents(), input.skeleton.parents());
+    assert_eq!(filled.skeleton.channels(), input.skeleton.channels());
+    assert_eq!(filled.motion.frames(), frames);
+    for f in 0..frames {
+        let (a, b) = (input.source.frame(f), filled.source.frame(f));
+        if f < first || f > last {
+            assert_eq!(a, b, "{}: known frame {f} changed", clip.display());
+        } else {
+            assert!(b.iter().all(|v| v.is_finite()));
+        }
+    }
+    // The generated frames are not a copy of the input (the gap was really filled).
+    let changed = (first..=last).any(|f| input.source.frame(f) != filled.source.frame(f));
+    assert!(changed, "{}: nothing was generated", clip.display());
+}
+
+#[test]
+fn the_development_clips_map_onto_the_model() {
+    let Some(dir) = foreign_dir() else { return };
+    let expect = [
+        ("cmu_02_01_walk.bvh", "left_upper_leg", "LeftUpLeg"),
+        ("cmu_02_01_walk.bvh", "left_collar", "LeftShoulder"),
+        ("cmu_02_01_walk.bvh", "chest", "Spine1"),
+        ("aachan.bvh", "left_upper_arm", "LeftShoulder"),
+        ("aachan.bvh", "left_upper_leg", "LeftHip"),
+        ("aachan.bvh", "chest", "Chest4"),
+        (
+            "joe_walk_in_circle.bvh",
+            "right_forearm",
+            "mixamorig7:RightForeArm",
+        ),
+        ("joe_walk_in_circle.bvh", "chest", "mixamorig7:Spine2"),
+        (
+            "joe_walk_in_circle.bvh",
+            "left_toe",
+            "mixamorig7:LeftToeBase",
+        ),
+        ("sfu_0005_Walking001.bvh", "right_hand", "RightHand"),
+        ("sfu_0005_Walking001.bvh", "head", "Head"),
+    ];
+    for (file, role, joint) in expect {
+        let map = humanoid_map(&dir.join(file));
+        assert_eq!(map[role], joint, "{file}: {role}");
+    }
+}
+
+#[test]
+fn the_development_clips_fill() {
+    let Some(dir) = foreign_dir() else { return };
+    for file in [
+        "cmu_02_01_walk.bvh",
+        "aachan.bvh",
+        "joe_walk_in_circle.bvh",
+        "sfu_0005_Walking001.bvh",
+    ] {
+        fills(&dir.join(file));
+    }
+}
+
+#[test]
+fn an_arms_down_rig_without_toes_fills() {
+    let map = humanoid_map(&mocapbank());
+    assert_eq!(map["left_upper_arm"], "LeftShoulder");
+    assert_eq!(map["left_toe"], serde_json::Value::Null);
+    fills(&mocapbank());
+}
+
+#[test]
+fn a_gap_over_the_limit_is_refused_in_seconds() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let out = run_in(
+        dir.path(),
+        &[
+            "fill",
+            mocapbank().to_str().expect("utf-8"),
+            "-o",
+            "x.bvh",
+            "--gap",
+            "100..140",
+        ],
+    );
+    assert_eq!(out.status.code(), Some(2));
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("1.033 s, 30 frames"), "{err}");
+    assert!(!dir.path().join("x.bvh").exists());
+}
