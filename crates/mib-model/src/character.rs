@@ -251,20 +251,30 @@ impl Inbetweener {
         }
     }
 
-    /// Fills the generated frames of `motion` (on `character`'s skeleton, at its own frame
-    /// rate) through the model's skeleton; see the module documentation. Known frames come back
-    /// bit for bit.
-    pub fn fill_character(
+    /// Checks everything [`Inbetweener::fill_character`] requires before it starts, in the
+    /// clip's terms: the motion fits the character's skeleton and is finite, the mask covers it
+    /// with a known frame, the model can fill other skeletons (it has a humanoid calibration),
+    /// the options fit the model, and under [`GapPolicy::Trained`] every gap keeps the clip's
+    /// first and last frames and is within [`Inbetweener::gap_limit`] at the clip's rate.
+    pub fn check_character(
         &self,
         character: &Character,
         motion: &Motion,
         known: &KnownFrames,
         opts: &FillOptions,
-        progress: &mut dyn FnMut(Progress),
-    ) -> Result<Motion> {
+    ) -> Result<()> {
         check_motion(&character.skeleton, motion, known)?;
         known_frames(known)?;
-        let model = self.model_side()?;
+        self.model_side()?;
+        // The options' own rules, on a trivial model-skeleton motion.
+        let j = self.skeleton().len();
+        let probe = Motion::new(
+            j,
+            motion.frame_time(),
+            vec![DQuat::IDENTITY; 2 * j],
+            [self.skeleton().offsets(), self.skeleton().offsets()].concat(),
+        )?;
+        self.check(&probe, &KnownFrames::all(2), opts)?;
         let frames = motion.frames();
         let dt = motion.frame_time();
         let gaps = known.ranges();
@@ -295,6 +305,25 @@ impl Inbetweener {
                 }
             }
         }
+        Ok(())
+    }
+
+    /// Fills the generated frames of `motion` (on `character`'s skeleton, at its own frame
+    /// rate) through the model's skeleton; see the module documentation. Known frames come back
+    /// bit for bit.
+    pub fn fill_character(
+        &self,
+        character: &Character,
+        motion: &Motion,
+        known: &KnownFrames,
+        opts: &FillOptions,
+        progress: &mut dyn FnMut(Progress),
+    ) -> Result<Motion> {
+        self.check_character(character, motion, known, opts)?;
+        let model = self.model_side()?;
+        let frames = motion.frames();
+        let dt = motion.frame_time();
+        let gaps = known.ranges();
         let poses = forward_kinematics(&character.skeleton, motion)?;
         let base = baseline::interpolate(motion, known)?;
         let clip = character.body();

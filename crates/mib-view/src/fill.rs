@@ -7,7 +7,7 @@
 
 use crate::error::{Error, Result};
 use mib_core::{FrameRange, KnownFrames, ModelProvenance, Motion, Skeleton, baseline};
-use mib_model::{FillOptions, Inbetweener, Progress, SamplerKind};
+use mib_model::{Character, FillOptions, Inbetweener, Progress, SamplerKind};
 use std::sync::mpsc::{Receiver, TryRecvError};
 use std::sync::{Arc, Mutex};
 
@@ -105,20 +105,37 @@ impl FillRequest {
     }
 
     /// Checks that the request can fill `motion` (a clip with `skeleton`) with the mask
-    /// `known` before any work starts: for the model, that it is loaded, was trained for these
-    /// joints, and accepts the gaps (`mib_model::Inbetweener::check`).
-    pub fn check(&self, skeleton: &Skeleton, motion: &Motion, known: &KnownFrames) -> Result<()> {
+    /// `known` before any work starts: for the model, that it is loaded and accepts the gaps
+    /// (`mib_model::Inbetweener::check`), and for a clip on another skeleton than the model's
+    /// (or at another frame rate) that it is a humanoid the model can fill
+    /// (`mib_model::Inbetweener::check_character`). Returns the clip as a
+    /// [`Character`] when it needs retargeting.
+    pub fn check(
+        &self,
+        skeleton: &Skeleton,
+        motion: &Motion,
+        known: &KnownFrames,
+    ) -> Result<Option<Character>> {
         if self.method != FillMethod::Model {
-            return Ok(());
+            return Ok(None);
         }
         let m = self.model.as_ref().ok_or_else(|| {
             Error::InvalidArgument(
                 "no model is loaded (the embedded default failed to load; try --model PATH)".into(),
             )
         })?;
-        m.model.check_skeleton(skeleton)?;
-        m.model.check(motion, known, &m.options())?;
-        Ok(())
+        let same_rate = m
+            .model
+            .frame_time()
+            .is_none_or(|t| (t - motion.frame_time()).abs() <= 1e-6 * t);
+        if m.model.is_model_skeleton(skeleton) && same_rate {
+            m.model.check(motion, known, &m.options())?;
+            return Ok(None);
+        }
+        let character = Character::detect(skeleton, motion, known)?;
+        m.model
+            .check_character(&character, motion, known, &m.options())?;
+        Ok(Some(character))
     }
 
     /// Fills the unknown frames of `motion` (a clip with `skeleton`), reporting progress.
@@ -130,23 +147,30 @@ impl FillRequest {
         progress: &mut dyn FnMut(JobProgress),
     ) -> Result<Motion> {
         progress(JobProgress::default());
-        self.check(skeleton, motion, known)?;
+        let character = self.check(skeleton, motion, known)?;
         let out = match (self.method, &self.model) {
             (FillMethod::Interpolation, _) => baseline::interpolate(motion, known)?,
             (FillMethod::ZeroVelocity, _) => baseline::zero_velocity(motion, known)?,
             (FillMethod::Model, Some(m)) => {
                 let opts = m.options();
-                m.model
-                    .fill_with_progress(motion, known, &opts, &mut |p: Progress| {
-                        progress(JobProgress {
-                            fraction: if p.steps == 0 {
-                                0.0
-                            } else {
-                                p.step as f32 / p.steps as f32
-                            },
-                            model: Some(p),
-                        })
-                    })?
+                let mut report = |p: Progress| {
+                    progress(JobProgress {
+                        fraction: if p.steps == 0 {
+                            0.0
+                        } else {
+                            p.step as f32 / p.steps as f32
+                        },
+                        model: Some(p),
+                    })
+                };
+                match &character {
+                    None => m
+                        .model
+                        .fill_with_progress(motion, known, &opts, &mut report)?,
+                    Some(c) => m
+                        .model
+                        .fill_character(c, motion, known, &opts, &mut report)?,
+                }
             }
             // `check` returned an error above.
             (FillMethod::Model, None) => {
@@ -340,12 +364,36 @@ mod tests {
             FillJob::spawn(request, skeleton, motion, input, "t".into(), || {}).expect("thread");
         let err = job
             .wait()
-            .expect_err("the walker is not the model's skeleton");
-        assert!(
-            matches!(err, Error::Model(mib_model::Error::SkeletonMismatch { .. })),
-            "{err}"
-        );
+            .expect_err("the walker is not a humanoid the model can fill");
+        assert!(err.to_string().contains("not a humanoid"), "{err}");
         assert!(err.is_bad_input());
+    }
+
+    #[test]
+    fn the_model_fills_a_clip_on_another_skeleton() {
+        // MocapBank: arms-down rest pose, Perfume-style names, no toes.
+        let path = concat!(
+            env!("CARGO_MANIFEST_DIR"),
+            "/../mib-core/tests/data/test_mocapbank.bvh"
+        );
+        let clip = mib_core::BvhClip::load(path.as_ref()).expect("the fixture loads");
+        let frames = clip.motion.frames();
+        let request = FillRequest {
+            method: FillMethod::Model,
+            model: Some(default_model(SamplerKind::Ddim { steps: 2 })),
+        };
+        let (input, _) = fill_masks(&KnownFrames::all(frames), 100..120).expect("valid range");
+        let character = request
+            .check(&clip.skeleton, &clip.motion, &input)
+            .expect("a humanoid the model fills");
+        assert!(character.is_some(), "another skeleton is retargeted");
+        let out = request
+            .run(&clip.skeleton, &clip.motion, &input, &mut |_| {})
+            .expect("fills");
+        for f in 0..frames {
+            let same = out.frame_rotations(f) == clip.motion.frame_rotations(f);
+            assert_eq!(same, input.is_known(f), "frame {f}");
+        }
     }
 
     #[test]
