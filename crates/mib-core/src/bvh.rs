@@ -1,11 +1,16 @@
 //! BVH reading and writing.
 //!
-//! The HIERARCHY section is parsed by `bvh_hierarchy.rs` (mib's own reader: no panic, no
-//! recursion, names kept verbatim); the MOTION section is parsed here in f64, line by line, so that errors name
-//! the line and saved files reproduce the loaded channel values. Writing produces the hierarchy
-//! and channel layout of the skeleton, any number of frames, and — given the channel values the
-//! clip was loaded with — writes unchanged values verbatim and chooses Euler branches nearest to
-//! them (or to the previous frame) for changed rotations.
+//! The file is split into lines once (`\n`, `\r\n` or a lone `\r`; a UTF-8 byte-order mark
+//! at the start is skipped), as slices of the text. The HIERARCHY section is parsed by
+//! `bvh_hierarchy.rs` (mib's own reader: no panic, no recursion, names and offsets kept
+//! verbatim); the MOTION section is parsed here in f64, line by line, so that errors name the
+//! line and saved files reproduce the loaded channel values. Memory is proportional to the file:
+//! the values, one line slice per line, and no reservation larger than the text can fill.
+//!
+//! Writing produces the hierarchy and channel layout of the skeleton (offsets in Rust's shortest
+//! round-trip form, so they read back as the same f64), any number of frames, and — given the
+//! channel values the clip was loaded with — writes unchanged values verbatim and chooses Euler
+//! branches nearest to them (or to the previous frame) for changed rotations.
 
 use crate::error::{Error, Result};
 use crate::motion::Motion;
@@ -84,14 +89,46 @@ fn first_token(line: &str) -> &str {
         .unwrap_or("")
 }
 
-/// Splits `Keyword: value` / `Keyword:value` / `Keyword value` after the given keyword words.
+/// The lines of `text` without their ends: a line ends at `\n`, `\r\n` or a lone `\r`.
+fn split_lines(text: &str) -> Vec<&str> {
+    let bytes = text.as_bytes();
+    let mut lines = Vec::new();
+    let (mut start, mut i) = (0, 0);
+    while i < bytes.len() {
+        match bytes[i] {
+            b'\n' => {
+                lines.push(&text[start..i]);
+                start = i + 1;
+            }
+            b'\r' => {
+                lines.push(&text[start..i]);
+                if bytes.get(i + 1) == Some(&b'\n') {
+                    i += 1;
+                }
+                start = i + 1;
+            }
+            _ => {}
+        }
+        i += 1;
+    }
+    if start < bytes.len() {
+        lines.push(&text[start..]);
+    }
+    lines
+}
+
+/// `s` after the word `w` (ASCII case ignored), if `s` starts with it.
+fn strip_word<'a>(s: &'a str, w: &str) -> Option<&'a str> {
+    let head = s.get(..w.len())?;
+    head.eq_ignore_ascii_case(w).then(|| &s[w.len()..])
+}
+
+/// The value of a `Frames: N` / `Frame Time: T` line: after the keyword words (any whitespace
+/// between them, ASCII case ignored), an optional `:` and any whitespace.
 fn header_value<'a>(line: &'a str, words: &[&str]) -> Option<&'a str> {
     let mut rest = line.trim();
-    for (i, w) in words.iter().enumerate() {
-        rest = rest.strip_prefix(w)?;
-        if i + 1 < words.len() {
-            rest = rest.trim_start();
-        }
+    for w in words {
+        rest = strip_word(rest.trim_start(), w)?;
     }
     let rest = rest.trim_start();
     let rest = rest.strip_prefix(':').unwrap_or(rest).trim();
@@ -99,15 +136,22 @@ fn header_value<'a>(line: &'a str, words: &[&str]) -> Option<&'a str> {
 }
 
 fn parse_bvh(bytes: &[u8], path: &Path) -> Result<BvhClip> {
-    let text = std::str::from_utf8(bytes)
-        .map_err(|e| Error::parse(path, None, format!("not UTF-8 text ({e})")))?;
-    let lines: Vec<&str> = text.lines().collect();
+    let text = std::str::from_utf8(bytes).map_err(|e| {
+        let line = 1 + bytes[..e.valid_up_to()]
+            .iter()
+            .filter(|&&b| b == b'\n')
+            .count();
+        Error::parse(path, Some(line), format!("not UTF-8 text ({e})"))
+    })?;
+    let text = text.strip_prefix('\u{feff}').unwrap_or(text);
+    let lines = split_lines(text);
     let motion_line = lines
         .iter()
-        .position(|l| first_token(l) == "MOTION")
+        .position(|l| first_token(l).eq_ignore_ascii_case("MOTION"))
         .ok_or_else(|| Error::parse(path, Some(lines.len().max(1)), "missing MOTION section"))?;
 
     let joints = crate::bvh_hierarchy::parse(&lines[..motion_line], path)?;
+    let first_line = joints.first().map(|j| j.line);
     let (mut names, mut parents, mut offsets, mut channels, mut end_sites) =
         (Vec::new(), Vec::new(), Vec::new(), Vec::new(), Vec::new());
     for j in joints {
@@ -122,12 +166,20 @@ fn parse_bvh(bytes: &[u8], path: &Path) -> Result<BvhClip> {
     }
     let skeleton =
         Skeleton::new(names, parents, offsets, channels, end_sites).map_err(|e| match e {
+            // bvh_hierarchy checks, with their lines, every rule of `Skeleton::new` that a file
+            // can break; should one be missed, the error names the root's line.
             Error::InvalidArgument(m) | Error::Mismatch(m) => {
-                Error::parse(path, None, format!("HIERARCHY: {m}"))
+                Error::parse(path, first_line, format!("HIERARCHY: {m}"))
             }
             other => other,
         })?;
-    let (source, frame_time) = parse_motion(&lines, motion_line, skeleton.channel_count(), path)?;
+    let (source, frame_time) = parse_motion(
+        &lines,
+        motion_line,
+        skeleton.channel_count(),
+        text.len(),
+        path,
+    )?;
     let motion = motion_from_channels(&skeleton, &source, frame_time)?;
     Ok(BvhClip {
         skeleton,
@@ -141,10 +193,13 @@ struct MotionHeader {
     frame_time: f64,
 }
 
+/// Parses the MOTION section (`lines[motion_line]` is its keyword); `text_len` bounds what the
+/// values can need, whatever the header announces.
 fn parse_motion(
     lines: &[&str],
     motion_line: usize,
     channels: usize,
+    text_len: usize,
     path: &Path,
 ) -> Result<(ChannelData, f64)> {
     let mut it = lines
@@ -183,8 +238,9 @@ fn parse_motion(
             "the clip has zero frames",
         ));
     }
-    // Reserve for the frames the file can actually hold, not for what a hostile header claims.
-    let capacity = header.frames.min(lines.len()).saturating_mul(channels);
+    // Reserve for the values the file can actually hold (each takes at least a digit and a
+    // separator), not for what a hostile header claims.
+    let capacity = header.frames.saturating_mul(channels).min(text_len / 2 + 1);
     let mut values = Vec::with_capacity(capacity);
     let mut read = 0usize;
     for (i, line) in it {
@@ -228,7 +284,7 @@ fn parse_motion(
     if read != header.frames {
         return Err(Error::parse(
             path,
-            Some(lines.len()),
+            Some(n_line + 1),
             format!(
                 "truncated: 'Frames:' announces {} frames, the file has {read}",
                 header.frames
@@ -282,43 +338,75 @@ fn motion_from_channels(
     Motion::new(joints, frame_time, rotations, translations)
 }
 
+/// Writes a channel value: verbatim values in Rust's shortest round-trip form (so they read
+/// back as the same f64, `-0` included), computed ones with 6 decimals (`-0.000000` as `0.000000`).
 fn fmt_num(out: &mut String, v: f64, verbatim: bool) {
-    let v = if v == 0.0 { 0.0 } else { v };
     if verbatim {
         let _ = write!(out, "{v}");
     } else {
+        let v = if v == 0.0 { 0.0 } else { v };
         let _ = write!(out, "{v:.6}");
     }
 }
 
-fn write_hierarchy(out: &mut String, skeleton: &Skeleton) {
-    fn joint(out: &mut String, s: &Skeleton, j: usize, depth: usize) {
-        let ind = "\t".repeat(depth);
-        let kw = if j == 0 { "ROOT" } else { "JOINT" };
-        let _ = writeln!(out, "{ind}{kw} {}", s.names()[j]);
-        let _ = writeln!(out, "{ind}{{");
-        let o = s.offsets()[j];
-        let _ = writeln!(out, "{ind}\tOFFSET {} {} {}", o.x, o.y, o.z);
-        let ch = &s.channels()[j];
-        if !ch.is_empty() {
-            let names: Vec<&str> = ch.iter().map(|c| c.as_str()).collect();
-            let _ = writeln!(out, "{ind}\tCHANNELS {} {}", ch.len(), names.join(" "));
+/// Indentation stops growing past this depth, so a hostile chain of joints cannot make the
+/// written text quadratic in its length.
+const MAX_INDENT: usize = 32;
+
+/// Writes the HIERARCHY section: joints in depth-first order (parents before children, as
+/// [`Skeleton`] keeps them), with an explicit stack so that no skeleton can overflow the call
+/// stack. Offsets are written in Rust's shortest round-trip form. Returns the joints in the
+/// order written: the order a reader numbers them, and so the order of each frame's values.
+fn write_hierarchy(out: &mut String, s: &Skeleton) -> Vec<usize> {
+    let mut children: Vec<Vec<usize>> = vec![Vec::new(); s.len()];
+    for (c, p) in s.parents().iter().enumerate() {
+        if let Some(p) = p {
+            children[*p].push(c);
         }
-        for c in (j + 1)..s.len() {
-            if s.parents()[c] == Some(j) {
-                joint(out, s, c, depth + 1);
-            }
-        }
-        if let Some(e) = s.end_sites()[j] {
-            let _ = writeln!(out, "{ind}\tEnd Site");
-            let _ = writeln!(out, "{ind}\t{{");
-            let _ = writeln!(out, "{ind}\t\tOFFSET {} {} {}", e.x, e.y, e.z);
-            let _ = writeln!(out, "{ind}\t}}");
-        }
-        let _ = writeln!(out, "{ind}}}");
+    }
+    /// A joint to open, or one whose children are written and which is to close.
+    enum Step {
+        Open(usize, usize),
+        Close(usize, usize),
     }
     out.push_str("HIERARCHY\n");
-    joint(out, skeleton, 0, 0);
+    let mut order = Vec::with_capacity(s.len());
+    let mut stack = vec![Step::Open(0, 0)];
+    while let Some(step) = stack.pop() {
+        match step {
+            Step::Open(j, depth) => {
+                order.push(j);
+                let ind = "\t".repeat(depth.min(MAX_INDENT));
+                let kw = if j == 0 { "ROOT" } else { "JOINT" };
+                let _ = writeln!(out, "{ind}{kw} {}", s.names()[j]);
+                let _ = writeln!(out, "{ind}{{");
+                let o = s.offsets()[j];
+                let _ = writeln!(out, "{ind}\tOFFSET {} {} {}", o.x, o.y, o.z);
+                let ch = &s.channels()[j];
+                if !ch.is_empty() {
+                    let _ = write!(out, "{ind}\tCHANNELS {}", ch.len());
+                    for c in ch {
+                        out.push(' ');
+                        out.push_str(c.as_str());
+                    }
+                    out.push('\n');
+                }
+                stack.push(Step::Close(j, depth));
+                stack.extend(children[j].iter().rev().map(|&c| Step::Open(c, depth + 1)));
+            }
+            Step::Close(j, depth) => {
+                let ind = "\t".repeat(depth.min(MAX_INDENT));
+                if let Some(e) = s.end_sites()[j] {
+                    let _ = writeln!(out, "{ind}\tEnd Site");
+                    let _ = writeln!(out, "{ind}\t{{");
+                    let _ = writeln!(out, "{ind}\t\tOFFSET {} {} {}", e.x, e.y, e.z);
+                    let _ = writeln!(out, "{ind}\t}}");
+                }
+                let _ = writeln!(out, "{ind}}}");
+            }
+        }
+    }
+    order
 }
 
 /// Writes `motion` on `skeleton` as BVH text.
@@ -327,6 +415,9 @@ fn write_hierarchy(out: &mut String, skeleton: &Skeleton) {
 /// reproduce the input: a joint's values at a frame are written verbatim when they decode to the
 /// same pose as `motion` has there; otherwise rotations are written on the Euler branch nearest to
 /// the reference (or, without one, to the previous frame), translations with 6 decimals.
+/// Offsets are written in Rust's shortest round-trip form, so they read back as the same f64.
+/// Joints are written depth-first (children in index order), each frame's values in that order:
+/// for a skeleton read from a file that is its own order.
 pub fn write_bvh_string(
     skeleton: &Skeleton,
     motion: &Motion,
@@ -347,7 +438,17 @@ pub fn write_bvh_string(
     let reference = reference
         .filter(|r| r.frames() == motion.frames() && r.channels() == skeleton.channel_count());
     let mut out = String::with_capacity(1024 + motion.frames() * skeleton.channel_count() * 12);
-    write_hierarchy(&mut out, skeleton);
+    let order = write_hierarchy(&mut out, skeleton);
+    // Where each joint's values start in a frame of `reference` (skeleton order).
+    let starts: Vec<usize> = skeleton
+        .channels()
+        .iter()
+        .scan(0, |k, ch| {
+            let start = *k;
+            *k += ch.len();
+            Some(start)
+        })
+        .collect();
     let _ = writeln!(
         out,
         "MOTION\nFrames: {}\nFrame Time: {}",
@@ -356,11 +457,11 @@ pub fn write_bvh_string(
     );
     let mut prev_angles: Vec<Option<[f64; 3]>> = vec![None; skeleton.len()];
     for f in 0..motion.frames() {
-        let mut k = 0;
         let mut first = true;
-        for j in 0..skeleton.len() {
+        // Values in the order the hierarchy was written, which a reader gives back as joint order.
+        for &j in &order {
             let ch = &skeleton.channels()[j];
-            let n = ch.len();
+            let (k, n) = (starts[j], ch.len());
             let refv = reference.map(|r| &r.frame(f)[k..k + n]);
             let (q, t) = (motion.rotation(f, j), motion.translation(f, j));
             let (ref_q, ref_t) = match refv {
@@ -409,7 +510,6 @@ pub fn write_bvh_string(
                     }
                 }
             }
-            k += n;
         }
         out.push('\n');
     }

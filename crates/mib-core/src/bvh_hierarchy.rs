@@ -4,16 +4,23 @@
 //! their parents, offsets, channels and End Sites; [`crate::Skeleton::new`] then validates them.
 //!
 //! Joint names are the rest of their `ROOT`/`JOINT` line (so `mixamorig:Hips` or names with
-//! spaces keep every character). Offsets are read as f32 and widened through their shortest
-//! decimal form, as the `bvh_anim` parser mib used before did, so loaded skeletons are unchanged.
+//! spaces keep every character). Offsets are read as f64 exactly as written (`1.2e-05` and
+//! `-3E+02` included), so a load → save → load round trip gives the same bits. Keywords are
+//! matched without regard to ASCII case, braces need no surrounding whitespace, and a joint may
+//! end without an End Site, with or without CHANNELS. The rules that need a line to be useful
+//! (a repeated joint name, a repeated channel, a rotation count other than 0 or 3) are checked
+//! here as each joint is read, so their errors name the line.
 
 use crate::error::{Error, Result};
 use crate::skeleton::Channel;
 use glam::DVec3;
+use std::collections::HashSet;
 use std::path::Path;
 
 /// One joint as the file declares it.
 pub(crate) struct RawJoint {
+    /// The 1-based line of its `ROOT`/`JOINT` keyword.
+    pub line: usize,
     pub name: String,
     pub parent: Option<usize>,
     pub offset: DVec3,
@@ -56,12 +63,22 @@ impl<'a> Tokens<'a> {
                 Some(t) => t,
                 None => return Err(self.err(line, "OFFSET needs three numbers".into())),
             };
-            *x = offset_value(t.text).ok_or_else(|| {
-                self.err(
-                    t.line,
-                    format!("OFFSET value '{}' is not a finite number", t.text),
-                )
-            })?;
+            *x = match offset_value(t.text) {
+                Some(v) => v,
+                // A keyword on a later line: the OFFSET line itself is short.
+                None if t.line != line => {
+                    return Err(self.err(
+                        line,
+                        format!("OFFSET needs three numbers, found '{}' next", t.text),
+                    ));
+                }
+                None => {
+                    return Err(self.err(
+                        t.line,
+                        format!("OFFSET value '{}' is not a finite number", t.text),
+                    ));
+                }
+            };
         }
         Ok(DVec3::from_array(v))
     }
@@ -87,10 +104,38 @@ fn channel(name: &str) -> Option<Channel> {
     })
 }
 
-/// The f64 that prints like the f32 the text denotes.
+/// The f64 the text denotes, if it is a finite number.
 fn offset_value(t: &str) -> Option<f64> {
-    let x: f32 = t.parse().ok()?;
-    format!("{x}").parse().ok().filter(|v: &f64| v.is_finite())
+    t.parse().ok().filter(|v: &f64| v.is_finite())
+}
+
+/// Whether token `t` is the keyword `kw`, ignoring ASCII case.
+fn is(t: &str, kw: &str) -> bool {
+    t.eq_ignore_ascii_case(kw)
+}
+
+/// Pushes the whitespace-separated tokens of `text`, with `{` and `}` as tokens of their own
+/// even where no whitespace surrounds them (`OFFSET 0 0 0}`).
+fn push_tokens<'a>(toks: &mut Vec<Tok<'a>>, text: &'a str, line: usize) {
+    for word in text.split_ascii_whitespace() {
+        let mut rest = word;
+        while let Some(i) = rest.find(['{', '}']) {
+            if i > 0 {
+                toks.push(Tok {
+                    text: &rest[..i],
+                    line,
+                });
+            }
+            toks.push(Tok {
+                text: &rest[i..i + 1],
+                line,
+            });
+            rest = &rest[i + 1..];
+        }
+        if !rest.is_empty() {
+            toks.push(Tok { text: rest, line });
+        }
+    }
 }
 
 /// Parses `lines` (the file up to, not including, its `MOTION` line).
@@ -102,9 +147,9 @@ pub(crate) fn parse(lines: &[&str], path: &Path) -> Result<Vec<RawJoint>> {
     let mut toks: Vec<Tok<'_>> = Vec::new();
     for (i, line) in lines.iter().enumerate() {
         let line_no = i + 1;
-        let trimmed = line.trim_start_matches('\u{feff}').trim();
+        let trimmed = line.trim();
         let keyword = trimmed.split_ascii_whitespace().next().unwrap_or("");
-        if keyword == "ROOT" || keyword == "JOINT" {
+        if is(keyword, "ROOT") || is(keyword, "JOINT") {
             let rest = trimmed[keyword.len()..].trim();
             let (name, brace) = match rest.strip_suffix('{') {
                 Some(n) => (n.trim(), true),
@@ -126,10 +171,7 @@ pub(crate) fn parse(lines: &[&str], path: &Path) -> Result<Vec<RawJoint>> {
             }
             continue;
         }
-        toks.extend(trimmed.split_ascii_whitespace().map(|text| Tok {
-            text,
-            line: line_no,
-        }));
+        push_tokens(&mut toks, trimmed, line_no);
     }
     let last_line = lines.len().max(1);
     let mut it = Tokens {
@@ -138,7 +180,7 @@ pub(crate) fn parse(lines: &[&str], path: &Path) -> Result<Vec<RawJoint>> {
         path,
     };
     match it.toks.next() {
-        Some(t) if t.text == "HIERARCHY" => {}
+        Some(t) if is(t.text, "HIERARCHY") => {}
         Some(t) => {
             return Err(err(
                 t.line,
@@ -148,96 +190,125 @@ pub(crate) fn parse(lines: &[&str], path: &Path) -> Result<Vec<RawJoint>> {
         None => return Err(err(last_line, "the section is empty".into())),
     }
     let mut joints: Vec<RawJoint> = Vec::new();
+    let mut names: HashSet<&str> = HashSet::new();
     let mut stack: Vec<Frame> = Vec::new();
     while let Some(t) = it.toks.next() {
-        match (t.text, stack.last()) {
-            ("ROOT", None) | ("JOINT", Some(Frame::Joint(_))) => {
-                if t.text == "ROOT" && !joints.is_empty() {
+        let root = is(t.text, "ROOT");
+        let in_joint = matches!(stack.last(), Some(Frame::Joint(_)));
+        if (root && stack.is_empty()) || (is(t.text, "JOINT") && in_joint) {
+            if root && !joints.is_empty() {
+                return Err(err(
+                    t.line,
+                    "a second ROOT: mib reads one skeleton per file".into(),
+                ));
+            }
+            let name = it.next("a joint name")?;
+            if name.text.is_empty() || name.text == "{" {
+                return Err(err(t.line, format!("{} without a name", t.text)));
+            }
+            if !names.insert(name.text) {
+                return Err(err(t.line, format!("joint name '{}' repeats", name.text)));
+            }
+            let open = it.next("'{'")?;
+            if open.text != "{" {
+                return Err(err(
+                    open.line,
+                    format!(
+                        "expected '{{' after {} {}, found '{}'",
+                        t.text, name.text, open.text
+                    ),
+                ));
+            }
+            let parent = match stack.last() {
+                Some(Frame::Joint(p)) => Some(*p),
+                _ => None,
+            };
+            let off = match it.toks.next() {
+                Some(o) if is(o.text, "OFFSET") => it.offset(o.line)?,
+                Some(o) => {
                     return Err(err(
-                        t.line,
-                        "a second ROOT: mib reads one skeleton per file".into(),
+                        o.line,
+                        format!("joint '{}': expected OFFSET, found '{}'", name.text, o.text),
                     ));
                 }
-                let name = it.next("a joint name")?;
-                if name.text.is_empty() || name.text == "{" {
-                    return Err(err(t.line, format!("{} without a name", t.text)));
-                }
-                let open = it.next("'{'")?;
-                if open.text != "{" {
+                None => {
                     return Err(err(
-                        open.line,
+                        last_line,
+                        format!("joint '{}' has no OFFSET", name.text),
+                    ));
+                }
+            };
+            let mut channels = Vec::new();
+            if it.toks.peek().is_some_and(|c| is(c.text, "CHANNELS")) {
+                let c = it.next("CHANNELS")?;
+                let count_tok = it.next("a channel count")?;
+                let count = match count_tok.text.parse::<usize>() {
+                    Ok(n) if n <= 6 => n,
+                    _ => {
+                        return Err(err(
+                            c.line,
+                            format!(
+                                "CHANNELS needs a count (at most 6), found '{}'",
+                                count_tok.text
+                            ),
+                        ));
+                    }
+                };
+                for _ in 0..count {
+                    let ch = it.next("a channel name")?;
+                    let channel = channel(ch.text).ok_or_else(|| {
+                        err(
+                            ch.line,
+                            format!(
+                                "joint '{}': unknown channel '{}' (CHANNELS announces {count})",
+                                name.text, ch.text
+                            ),
+                        )
+                    })?;
+                    if channels.contains(&channel) {
+                        return Err(err(
+                            ch.line,
+                            format!(
+                                "joint '{}' lists channel {} twice",
+                                name.text,
+                                channel.as_str()
+                            ),
+                        ));
+                    }
+                    channels.push(channel);
+                }
+                let rotations = channels.iter().filter(|c| c.is_rotation()).count();
+                if rotations != 0 && rotations != 3 {
+                    return Err(err(
+                        c.line,
                         format!(
-                            "expected '{{' after {} {}, found '{}'",
-                            t.text, name.text, open.text
+                            "joint '{}' has {rotations} rotation channels; mib supports 0 or 3",
+                            name.text
                         ),
                     ));
                 }
-                let parent = match stack.last() {
-                    Some(Frame::Joint(p)) => Some(*p),
-                    _ => None,
-                };
-                let off = match it.toks.next() {
-                    Some(o) if o.text == "OFFSET" => it.offset(o.line)?,
-                    Some(o) => {
-                        return Err(err(
-                            o.line,
-                            format!("joint '{}': expected OFFSET, found '{}'", name.text, o.text),
-                        ));
-                    }
-                    None => {
-                        return Err(err(
-                            last_line,
-                            format!("joint '{}' has no OFFSET", name.text),
-                        ));
-                    }
-                };
-                let mut channels = Vec::new();
-                if it.toks.peek().is_some_and(|c| c.text == "CHANNELS") {
-                    let c = it.next("CHANNELS")?;
-                    let count_tok = it.next("a channel count")?;
-                    let count = match count_tok.text.parse::<usize>() {
-                        Ok(n) if n <= 6 => n,
-                        _ => {
-                            return Err(err(
-                                c.line,
-                                format!(
-                                    "CHANNELS needs a count (at most 6), found '{}'",
-                                    count_tok.text
-                                ),
-                            ));
-                        }
-                    };
-                    for _ in 0..count {
-                        let ch = it.next("a channel name")?;
-                        channels.push(channel(ch.text).ok_or_else(|| {
-                            err(
-                                ch.line,
-                                format!(
-                                    "joint '{}': unknown channel '{}' (CHANNELS announces {count})",
-                                    name.text, ch.text
-                                ),
-                            )
-                        })?);
-                    }
-                }
-                joints.push(RawJoint {
-                    name: name.text.to_string(),
-                    parent,
-                    offset: off,
-                    channels,
-                    end_site: None,
-                });
-                stack.push(Frame::Joint(joints.len() - 1));
             }
-            ("End", Some(Frame::Joint(j))) => {
+            joints.push(RawJoint {
+                line: t.line,
+                name: name.text.to_string(),
+                parent,
+                offset: off,
+                channels,
+                end_site: None,
+            });
+            stack.push(Frame::Joint(joints.len() - 1));
+            continue;
+        }
+        match (t.text, stack.last()) {
+            (end, Some(Frame::Joint(j))) if is(end, "End") => {
                 let j = *j;
                 let site = it.next("Site")?;
                 let open = it.next("'{'")?;
-                if site.text != "Site" || open.text != "{" {
+                if !is(site.text, "Site") || open.text != "{" {
                     return Err(err(t.line, "expected 'End Site {'".into()));
                 }
                 let o = it.next("OFFSET")?;
-                if o.text != "OFFSET" {
+                if !is(o.text, "OFFSET") {
                     return Err(err(
                         o.line,
                         format!("End Site: expected OFFSET, found '{}'", o.text),
@@ -258,7 +329,7 @@ pub(crate) fn parse(lines: &[&str], path: &Path) -> Result<Vec<RawJoint>> {
                 if stack.is_empty() {
                     // The root closed: only whitespace may follow before MOTION.
                     if let Some(extra) = it.toks.next() {
-                        if extra.text == "ROOT" {
+                        if is(extra.text, "ROOT") {
                             return Err(err(
                                 extra.line,
                                 "a second ROOT: mib reads one skeleton per file".into(),
@@ -316,7 +387,11 @@ mod tests {
     fn malformed_hierarchies_are_errors_with_a_line() {
         for (text, want) in [
             ("ROOT a\n{\nOFFSET 0 0 0\n}", "expected HIERARCHY"),
-            ("HIERARCHY\nROOT a\n{\nOFFSET 0 0\n}", "not a finite number"),
+            ("HIERARCHY\nROOT a\n{\nOFFSET 0 0\n}", "three numbers"),
+            (
+                "HIERARCHY\nROOT a\n{\nOFFSET 0 x 0\n}",
+                "not a finite number",
+            ),
             (
                 "HIERARCHY\nROOT a\n{\nOFFSET 0 0 0\nCHANNELS 7 X\n}",
                 "at most 6",
