@@ -27,6 +27,21 @@ pub const BUNDLE_KEY: &str = "mib_bundle";
 /// The bundle format version this crate reads.
 pub const FORMAT_VERSION: u32 = 1;
 
+/// Upper bounds on the sizes a bundle may declare, far above any network mib runs (the default
+/// model: 22 joints, window 50, channels up to 384, LSTM 3 × 256, 1000 steps). Checked before
+/// anything is computed from them, so that an untrusted bundle cannot make a size overflow
+/// (`3 · n_joints`, tensor shapes) or drive an allocation (a schedule, a list of layers).
+mod limits {
+    /// Joints, window, channels of a level, time-embedding width, LSTM hidden size.
+    pub const SIZE: usize = 1 << 16;
+    /// UNet levels, LSTM layers.
+    pub const LEVELS: usize = 64;
+    /// Convolution kernel width.
+    pub const KERNEL: usize = 1 << 10;
+    /// Diffusion steps.
+    pub const STEPS: usize = 1 << 20;
+}
+
 /// The whole `mib_bundle` metadata document, in the types the rest of mib uses: the networks'
 /// configurations, the schedule, the skeleton, the canonicalisation and the L2P statistics
 /// (FORMATS.md §2). Parse it with [`BundleMeta::from_json`], which also checks it.
@@ -91,6 +106,43 @@ impl BundleMeta {
         Self::from_json(json)
     }
 
+    /// Refuses sizes beyond [`limits`], naming the field.
+    fn check_sizes(&self) -> Result<()> {
+        let u = &self.unet;
+        let mut sizes = vec![
+            ("unet.n_joints", u.n_joints, limits::SIZE),
+            ("unet.window", u.window, limits::SIZE),
+            ("unet.time_emb_dim", u.time_emb_dim, limits::SIZE),
+            ("unet.kernel_size", u.kernel_size, limits::KERNEL),
+            (
+                "unet.down_channels (levels)",
+                u.down_channels.len(),
+                limits::LEVELS,
+            ),
+            ("schedule.steps", self.schedule.steps, limits::STEPS),
+        ];
+        sizes.extend(
+            u.down_channels
+                .iter()
+                .map(|&c| ("unet.down_channels", c, limits::SIZE)),
+        );
+        if let Some(l) = &self.lstm {
+            sizes.extend([
+                ("lstm.n_joints", l.n_joints, limits::SIZE),
+                ("lstm.window", l.window, limits::SIZE),
+                ("lstm.hidden", l.hidden, limits::SIZE),
+                ("lstm.num_layers", l.num_layers, limits::LEVELS),
+            ]);
+        }
+        match sizes.into_iter().find(|&(_, v, max)| v > max) {
+            Some((field, v, max)) => Err(Error::Metadata {
+                key: BUNDLE_KEY.to_string(),
+                message: format!("{field} is {v}; mib reads bundles with at most {max}"),
+            }),
+            None => Ok(()),
+        }
+    }
+
     fn validate(&self) -> Result<()> {
         let bad = |message: String| {
             Err(Error::Metadata {
@@ -104,6 +156,7 @@ impl BundleMeta {
                 self.format_version
             ));
         }
+        self.check_sizes()?;
         self.unet.validate()?;
         Schedule::new(&self.schedule)?;
         if let Some(l) = &self.lstm {
@@ -256,6 +309,16 @@ mod skeleton_json {
                 )));
             }
             parents.push(usize::try_from(p).ok());
+        }
+        if let Some(i) = t
+            .offsets
+            .iter()
+            .position(|o| !o.iter().all(|v| v.is_finite()))
+        {
+            return Err(D::Error::custom(format!(
+                "skeleton.offsets[{i}] = {:?} is not finite",
+                t.offsets[i]
+            )));
         }
         let offsets = if t.offsets.is_empty() {
             vec![DVec3::ZERO; j]
@@ -501,6 +564,55 @@ pub(crate) mod tests {
         .expect("serialisable");
         let e = Bundle::from_bytes(&empty, &device).expect_err("no metadata");
         assert!(matches!(e, Error::MissingMetadata { .. }), "{e}");
+    }
+
+    #[test]
+    fn hostile_sizes_are_errors_not_panics_or_huge_allocations() {
+        // Each would overflow a size computation (a panic) or allocate without bound.
+        type Edit = fn(&mut serde_json::Value);
+        let edits: [(&str, Edit); 9] = [
+            ("schedule.steps", |m| {
+                m["schedule"]["steps"] = 1_000_000_000_000_000u64.into()
+            }),
+            ("schedule.steps", |m| {
+                m["schedule"]["steps"] = u64::MAX.into()
+            }),
+            ("unet.n_joints", |m| {
+                m["unet"]["n_joints"] = (1u64 << 62).into()
+            }),
+            ("unet.window", |m| m["unet"]["window"] = u64::MAX.into()),
+            ("unet.kernel_size", |m| {
+                m["unet"]["kernel_size"] = ((1u64 << 63) + 1).into()
+            }),
+            ("unet.down_channels", |m| {
+                m["unet"]["down_channels"] = serde_json::json!([8, 1u64 << 63]);
+            }),
+            ("lstm.hidden", |m| m["lstm"]["hidden"] = (1u64 << 62).into()),
+            ("lstm.num_layers", |m| {
+                m["lstm"]["num_layers"] = 1_000_000_000_000u64.into()
+            }),
+            ("skeleton.offsets[1]", |m| {
+                m["skeleton"]["offsets"][1] = serde_json::json!([1e39, 0, 0]);
+            }),
+        ];
+        let device = Backend::Flex.device();
+        for (field, edit) in edits {
+            let mut meta = small_meta(true);
+            edit(&mut meta);
+            let e = BundleMeta::from_json(&meta.to_string()).expect_err(field);
+            assert!(e.to_string().contains(field), "{field}: {e}");
+            // Without a skeleton or statistics to disagree with first, the same.
+            if !field.starts_with("skeleton") {
+                for drop in ["skeleton", "stats"] {
+                    if let Some(o) = meta.as_object_mut() {
+                        o.remove(drop);
+                    }
+                }
+            }
+            let bytes = bundle_bytes(&small_meta(true), &meta);
+            assert!(BundleMeta::from_bundle_bytes(&bytes).is_err(), "{field}");
+            assert!(Bundle::from_bytes(&bytes, &device).is_err(), "{field}");
+        }
     }
 
     #[test]
