@@ -19,7 +19,7 @@
 //! motion with other joint axes (rotating a joint's rest frame and compensating its channels)
 //! changes `K` by exactly that rotation and leaves the retargeted motion unchanged.
 //!
-//! Sizes are matched by leg length (hip to ankle along the bones), floors by the feet's lowest
+//! Sizes are matched by leg length (hip to ankle along the bones), floors by the ankles' low
 //! point over the clip, and a world that is not Y-up (its spine along another axis) is turned
 //! Y-up first.
 
@@ -42,7 +42,7 @@ pub struct Calibration {
     /// Per role: the mean local rotation of the role's joint over the measured frames, used for
     /// a role another skeleton lacks.
     pub mean_locals: [Option<DQuat>; ROLES],
-    /// Height of the floor: a low percentile of the feet's lowest point.
+    /// Height of the floor: the 5th percentile over frames of the lower ankle's height.
     pub floor: f64,
     /// Leg length: hip to ankle along the bones, mean of both legs.
     pub leg_length: f64,
@@ -283,15 +283,12 @@ impl<'a> CalibrationBuilder<'a> {
         let map = self.map;
         let world_up = world_up_of(map, poses, frames);
         self.world_up = world_up;
-        let feet: Vec<usize> = [
-            Role::LeftFoot,
-            Role::RightFoot,
-            Role::LeftToe,
-            Role::RightToe,
-        ]
-        .into_iter()
-        .filter_map(|r| map.joint(r))
-        .collect();
+        // Ankles only: every humanoid has them, toes not (a floor from toes on one rig and
+        // ankles on another would put one of them into the ground).
+        let feet: Vec<usize> = [Role::LeftFoot, Role::RightFoot]
+            .into_iter()
+            .filter_map(|r| map.joint(r))
+            .collect();
         let mut pos = vec![DVec3::ZERO; n];
         for &f in frames {
             for (d, s) in pos.iter_mut().zip(poses.frame_positions(f)) {
