@@ -493,7 +493,7 @@ pub fn retarget_pose(
                 let mut g_base = top;
                 let mut bases = Vec::with_capacity(chain.len());
                 for &c in &chain {
-                    g_base = g_base * base[c];
+                    g_base *= base[c];
                     bases.push(g_base);
                 }
                 let g_end = g_base * base[j];

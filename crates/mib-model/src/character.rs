@@ -474,7 +474,7 @@ impl Inbetweener {
             let i0 = floor_snap(x) as usize;
             let w = x - i0 as f64;
             let p0 = clip_pose(i0)?;
-            let pose = if w > SAME_INSTANT && i0 + 1 <= hi_f as usize {
+            let pose = if w > SAME_INSTANT && i0 < hi_f as usize {
                 let p1 = clip_pose(i0 + 1)?;
                 blend(&p0, &p1, w)
             } else {

@@ -170,7 +170,7 @@ fn a_disguised_rig_fills_to_the_same_world_motion() {
     let clip = sample();
     let frames = clip.motion.frames();
     let gap = frames / 2 - 7..frames / 2 + 8;
-    let known = KnownFrames::from_gaps(frames, &[gap.clone()]).expect("mask");
+    let known = KnownFrames::from_gaps(frames, std::slice::from_ref(&gap)).expect("mask");
     let original = fill(&model, &clip.skeleton, &clip.motion, &known);
 
     let d = disguise(&clip.skeleton, &clip.motion);
@@ -210,7 +210,7 @@ fn a_disguised_rig_at_60_fps_fills_to_the_same_world_motion() {
     let clip = sample();
     let frames = clip.motion.frames();
     let gap = frames / 2 - 7..frames / 2 + 8;
-    let known = KnownFrames::from_gaps(frames, &[gap.clone()]).expect("mask");
+    let known = KnownFrames::from_gaps(frames, std::slice::from_ref(&gap)).expect("mask");
     let original = fill(&model, &clip.skeleton, &clip.motion, &known);
 
     let d = disguise(&clip.skeleton, &clip.motion);
