@@ -77,9 +77,7 @@ pub fn character(
     known: &KnownFrames,
     args: &HumanoidArgs,
 ) -> Result<Option<Character>> {
-    let same_rate = model
-        .frame_time()
-        .is_none_or(|t| (t - clip.motion.frame_time()).abs() <= 1e-6 * t);
+    let same_rate = model.runs_at_rate(clip.motion.frame_time());
     if model.is_model_skeleton(&clip.skeleton) && same_rate && args.joint_map.is_none() {
         return Ok(None);
     }

@@ -144,7 +144,6 @@ struct ModelSide<'a> {
     skeleton: &'a Skeleton,
     map: HumanoidMap,
     calibration: Calibration,
-    frame_time: f64,
     /// Local rotations of model joints no clip role drives.
     base: Vec<DQuat>,
 }
@@ -219,7 +218,6 @@ impl Inbetweener {
             skeleton,
             map,
             calibration,
-            frame_time: json.frame_time,
             base,
         })
     }
@@ -235,10 +233,26 @@ impl Inbetweener {
         self.meta().humanoid.as_ref().map(|h| h.frame_time)
     }
 
+    /// Whether a clip with frame time `frame_time` is at the model's rate: within 0.1 %, which
+    /// covers frame times written with six decimals (`0.033333` for 30 fps). Such clips are not
+    /// resampled: the model's grid takes the clip's frames as they are.
+    pub fn runs_at_rate(&self, frame_time: f64) -> bool {
+        self.frame_time()
+            .is_none_or(|t| (t - frame_time).abs() <= 1e-3 * t)
+    }
+
+    /// The frame time of the model's grid for a clip with frame time `frame_time`.
+    fn grid_frame_time(&self, frame_time: f64) -> f64 {
+        match self.frame_time() {
+            Some(t) if !self.runs_at_rate(frame_time) => t,
+            _ => frame_time,
+        }
+    }
+
     /// The longest gap [`GapPolicy::Trained`] accepts in a clip with frame time `frame_time`:
     /// at most [`Inbetweener::max_gap`] model frames strictly between the known frames around it.
     pub fn gap_limit(&self, frame_time: f64) -> GapLimit {
-        let dt_model = self.frame_time().unwrap_or(frame_time);
+        let dt_model = self.grid_frame_time(frame_time);
         let seconds = (self.max_gap() + 1) as f64 * dt_model;
         // The longest gap g with frames_inside((g + 1)·dt) ≤ max_gap.
         let mut frames = floor_snap(seconds / frame_time) as usize;
@@ -335,7 +349,7 @@ impl Inbetweener {
         let mut out = motion.clone();
         let n = character.skeleton.len();
         for (done, gap) in gaps.iter().enumerate() {
-            let grid = self.grid(known, *gap, dt, model.frame_time);
+            let grid = self.grid(known, *gap, dt, self.grid_frame_time(dt));
             // Model-skeleton poses of the clip frames around the gap, retargeted once each.
             let mut cache: Vec<Option<RetargetedPose>> = vec![None; frames];
             let mut clip_pose = |i: usize| -> Result<RetargetedPose> {

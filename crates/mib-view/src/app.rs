@@ -573,6 +573,7 @@ impl ViewerApp {
 
     /// Sampler, steps and seed of the model, and what the model is.
     fn model_settings(&mut self, ui: &mut egui::Ui) {
+        let frame_time = self.tracks.get(self.active).map(|t| t.motion.frame_time());
         let Some(m) = self.model.as_mut() else {
             ui.small("no model loaded");
             return;
@@ -602,11 +603,14 @@ impl ViewerApp {
             ui.label("seed");
             ui.add(egui::DragValue::new(&mut m.seed));
         });
+        // The longest gap in the active clip's frames (its rate may not be the model's).
+        let limit = m.model.gap_limit(frame_time.unwrap_or(1.0 / 30.0));
         ui.small(format!(
-            "model: {} · window {} · gaps up to {} frames",
+            "model: {} · window {} · gaps up to {:.2} s ({} frames here)",
             m.name,
             m.model.window(),
-            m.model.max_gap()
+            limit.seconds,
+            limit.frames
         ));
     }
 

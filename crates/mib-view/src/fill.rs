@@ -124,10 +124,7 @@ impl FillRequest {
                 "no model is loaded (the embedded default failed to load; try --model PATH)".into(),
             )
         })?;
-        let same_rate = m
-            .model
-            .frame_time()
-            .is_none_or(|t| (t - motion.frame_time()).abs() <= 1e-6 * t);
+        let same_rate = m.model.runs_at_rate(motion.frame_time());
         if m.model.is_model_skeleton(skeleton) && same_rate {
             m.model.check(motion, known, &m.options())?;
             return Ok(None);

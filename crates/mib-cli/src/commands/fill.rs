@@ -179,7 +179,7 @@ pub fn run(args: FillArgs) -> Result<()> {
             .filter(|r| ch.map().joint(**r).is_some())
             .count();
         let rate = match model.frame_time() {
-            Some(t) if (t - clip.motion.frame_time()).abs() > 1e-6 * t => format!(
+            Some(t) if !model.runs_at_rate(clip.motion.frame_time()) => format!(
                 "; {:.4} fps resampled to the model's {:.0} fps and back",
                 1.0 / clip.motion.frame_time(),
                 1.0 / t
