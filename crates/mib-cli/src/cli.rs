@@ -167,7 +167,7 @@ pub struct EvalArgs {
     #[command(flatten)]
     pub map: HumanoidArgs,
     /// Evaluate at each clip's own skeleton and frame rate with gaps in seconds (comma-separated;
-    /// the default for clips on another skeleton than the model's, with 0.5,1.0): windows of
+    /// the default, with 0.5,1.0, when the model runs on clips of another skeleton): windows of
     /// 5/3 s (50 frames at 30 fps) with the gap centred, one every 2/3 s, L2Q and L2P over the mapped joints (L2P
     /// normalised by the evaluated windows) and the mean joint position error per body height.
     #[arg(long, value_name = "SECONDS", value_delimiter = ',')]

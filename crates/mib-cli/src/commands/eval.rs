@@ -82,7 +82,11 @@ pub fn run(args: EvalArgs) -> Result<()> {
     let paths = collect_bvh(&args.inputs)?;
     let clips = load_all(&paths, "load")?;
     let skeleton = clips[0].skeleton.clone();
-    if args.seconds.is_some() || clips.iter().any(|c| !own_skeleton(&c.skeleton)) {
+    // The model on clips of another skeleton is evaluated on their own skeleton and rate; the
+    // baselines alone keep the frame-based protocol on any skeleton.
+    let foreign_model =
+        methods.contains(&Method::Model) && clips.iter().any(|c| !own_skeleton(&c.skeleton));
+    if args.seconds.is_some() || foreign_model {
         return run_humanoid(&args, &clips, &paths);
     }
     let resolved = canonical(
