@@ -144,7 +144,17 @@ fn fill_two_gaps_writes_mask_and_keeps_known_frames() {
 fn fill_refusals_write_nothing() {
     let dir = tempfile::tempdir().expect("tempdir");
     std::fs::copy(sample(), dir.path().join("in.bvh")).expect("copy");
-    std::fs::copy(mocapbank(), dir.path().join("other.bvh")).expect("copy");
+    // A skeleton that is no humanoid: one chain of three joints.
+    let mut chain = String::from(
+        "HIERARCHY\nROOT a\n{\nOFFSET 0 0 0\nCHANNELS 6 Xposition Yposition Zposition \
+         Zrotation Xrotation Yrotation\nJOINT b\n{\nOFFSET 0 10 0\nCHANNELS 3 Zrotation \
+         Xrotation Yrotation\nJOINT c\n{\nOFFSET 0 10 0\nCHANNELS 3 Zrotation Xrotation \
+         Yrotation\nEnd Site\n{\nOFFSET 0 5 0\n}\n}\n}\n}\nMOTION\nFrames: 40\nFrame Time: 0.0333333\n",
+    );
+    for f in 0..40 {
+        chain.push_str(&format!("{f} 0 0 0 0 0 {f} 0 0 0 0 0\n"));
+    }
+    std::fs::write(dir.path().join("other.bvh"), chain).expect("write");
     std::fs::write(dir.path().join("exists.bvh"), "keep me").expect("write");
     std::fs::write(dir.path().join("bad.mib.safetensors"), "not a bundle").expect("write");
     let before = listing(dir.path());
@@ -165,7 +175,7 @@ fn fill_refusals_write_nothing() {
         ),
         (
             vec!["fill", "other.bvh", "-o", "o.bvh", "--gap", "10..20"],
-            "skeleton does not match",
+            "not a humanoid mib can fill: no joint found for hips",
         ),
         (
             vec!["fill", "in.bvh", "-o", "o.bvh", "--gap", "0..10"],
