@@ -44,6 +44,21 @@ pub fn options(args: &ModelArgs) -> FillOptions {
     }
 }
 
+/// The humanoid map of a clip, detected on frame `reference` and overridden by the
+/// `--joint-map` file if one is given; not yet validated (for `mib info`, which shows a partial
+/// map).
+pub fn detected_map(clip: &BvhClip, reference: usize, args: &HumanoidArgs) -> Result<HumanoidMap> {
+    let mut map = HumanoidMap::detect_partial(&clip.skeleton, Some((&clip.motion, reference)))?;
+    if let Some(path) = &args.joint_map {
+        let context = || format!("joint map {}", path.display());
+        let text = std::fs::read_to_string(path).with_context(context)?;
+        let overrides = HumanoidMap::parse_overrides(&text).with_context(context)?;
+        map.apply_overrides(&clip.skeleton, &overrides)
+            .with_context(context)?;
+    }
+    Ok(map)
+}
+
 /// The humanoid map of a clip: detected (judged on the first kept frame), then overridden by
 /// the `--joint-map` file if one is given, and checked.
 pub fn humanoid_map(
@@ -52,15 +67,7 @@ pub fn humanoid_map(
     args: &HumanoidArgs,
 ) -> Result<HumanoidMap> {
     let first = (0..known.len()).find(|&f| known.is_known(f)).unwrap_or(0);
-    let mut map = HumanoidMap::detect_partial(&clip.skeleton, Some((&clip.motion, first)))?;
-    if let Some(path) = &args.joint_map {
-        let text = std::fs::read_to_string(path)
-            .with_context(|| format!("joint map {}", path.display()))?;
-        let overrides = HumanoidMap::parse_overrides(&text)
-            .with_context(|| format!("joint map {}", path.display()))?;
-        map.apply_overrides(&clip.skeleton, &overrides)
-            .with_context(|| format!("joint map {}", path.display()))?;
-    }
+    let map = detected_map(clip, first, args)?;
     map.validate().map_err(|e| {
         anyhow::anyhow!(
             "{e} (`mib info --humanoid` shows what was found; --joint-map FILE names the joints)"

@@ -70,6 +70,21 @@ pub struct EvalResult {
     pub metrics: Metrics,
 }
 
+/// A method's label in results: its name, and for the model its sampler and steps
+/// (`model-ddim50`).
+fn method_label(method: Method, model: Option<(&Inbetweener, &FillOptions)>) -> String {
+    match (method, model) {
+        (Method::Model, Some((m, opts))) => {
+            format!(
+                "model-{}{}",
+                opts.sampler.name(),
+                m.sampler_steps(opts.sampler)
+            )
+        }
+        _ => method.name().to_string(),
+    }
+}
+
 /// What an evaluation compares on.
 #[derive(Debug, Clone, Copy)]
 pub struct Evaluation<'a> {
@@ -91,16 +106,7 @@ impl Evaluation<'_> {
 
     /// The label of a method's results (see [`EvalResult::method`]).
     pub fn label(&self, method: Method) -> String {
-        match (method, self.model) {
-            (Method::Model, Some((m, opts))) => {
-                format!(
-                    "model-{}{}",
-                    opts.sampler.name(),
-                    m.sampler_steps(opts.sampler)
-                )
-            }
-            _ => method.name().to_string(),
-        }
+        method_label(method, self.model)
     }
 
     /// Evaluates every method on every case of the protocol over `windows` (canonical windows
@@ -371,18 +377,8 @@ impl HumanoidEvaluation {
                     }
                 }
                 let n = f64::max(n, 1.0);
-                let label = match (method, model) {
-                    (Method::Model, Some((m, opts))) => {
-                        format!(
-                            "model-{}{}",
-                            opts.sampler.name(),
-                            m.sampler_steps(opts.sampler)
-                        )
-                    }
-                    _ => method.name().to_string(),
-                };
                 results.push(HumanoidResult {
-                    method: label,
+                    method: method_label(method, model),
                     gap_seconds: gs,
                     windows: per_method[mi].len(),
                     l2q: l2q / n,

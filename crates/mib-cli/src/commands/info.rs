@@ -1,7 +1,7 @@
 //! `mib info`: what a BVH file contains.
 
 use crate::cli::{HumanoidArgs, InfoArgs};
-use anyhow::{Context, Result};
+use anyhow::Result;
 use mib_core::HumanoidMap;
 use mib_core::window::detect_trajectory_joint;
 use mib_core::{BvhClip, forward_kinematics};
@@ -16,15 +16,7 @@ struct Humanoid {
 }
 
 fn humanoid(clip: &BvhClip, args: &HumanoidArgs) -> Result<Humanoid> {
-    let mut map = HumanoidMap::detect_partial(&clip.skeleton, Some((&clip.motion, 0)))?;
-    if let Some(path) = &args.joint_map {
-        let text = std::fs::read_to_string(path)
-            .with_context(|| format!("joint map {}", path.display()))?;
-        let overrides = HumanoidMap::parse_overrides(&text)
-            .with_context(|| format!("joint map {}", path.display()))?;
-        map.apply_overrides(&clip.skeleton, &overrides)
-            .with_context(|| format!("joint map {}", path.display()))?;
-    }
+    let map = crate::model::detected_map(clip, 0, args)?;
     let model = Inbetweener::default_model()?;
     Ok(Humanoid {
         map,
