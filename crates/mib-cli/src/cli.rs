@@ -150,8 +150,10 @@ pub struct EvalArgs {
     /// Gap (transition) lengths, comma-separated [default: 5,10,15 for seed; 5,15,30,45 for lafan1].
     #[arg(long, value_delimiter = ',')]
     pub gaps: Option<Vec<usize>>,
-    /// Methods, comma-separated: interp, zerovel, model (the model runs with --sampler/--steps).
-    #[arg(long, value_delimiter = ',', default_value = "interp,zerovel")]
+    /// Methods, comma-separated: capture (the captured motion: the reference of the physical
+    /// measures), interp, zerovel, model (the model runs with --sampler/--steps and gives two
+    /// rows, -raw before the clean-up and cleaned, unless --cleanup none).
+    #[arg(long, value_delimiter = ',', default_value = "capture,interp,zerovel")]
     pub methods: Vec<Method>,
     /// L2P statistics: an export .safetensors, a model bundle, or a JSON {"pos_mean", "pos_std"}
     /// [default: the model bundle's, from its training split].
@@ -220,6 +222,19 @@ pub struct ModelArgs {
     /// overlapping pieces) or touching the clip's first or last frame (extrapolated).
     #[arg(long)]
     pub any_gap: bool,
+    /// Clean-up after sampling: feet (pin feet in contact with leg IK, keep them above the
+    /// floor, continue the keyframes' velocities) or none (the model's raw output).
+    #[arg(long, value_enum, default_value_t = Cleanup::Feet)]
+    pub cleanup: Cleanup,
+}
+
+/// `--cleanup` values.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum Cleanup {
+    /// The feet clean-up (mib_core::cleanup).
+    Feet,
+    /// The model's raw output.
+    None,
 }
 
 fn parse_vec3(s: &str) -> Result<[f64; 3], String> {

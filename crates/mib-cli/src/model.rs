@@ -3,7 +3,7 @@
 
 use crate::cli::{HumanoidArgs, ModelArgs};
 use anyhow::{Context, Result};
-use mib_core::{BvhClip, HumanoidMap, KnownFrames};
+use mib_core::{BvhClip, FeetCleanup, HumanoidMap, KnownFrames};
 use mib_model::{Character, FillOptions, GapPolicy, Inbetweener};
 use std::path::Path;
 
@@ -39,6 +39,10 @@ pub fn options(args: &ModelArgs) -> FillOptions {
             GapPolicy::Any
         } else {
             GapPolicy::Trained
+        },
+        cleanup: match args.cleanup {
+            crate::cli::Cleanup::Feet => Some(FeetCleanup::default()),
+            crate::cli::Cleanup::None => None,
         },
         ..FillOptions::default()
     }

@@ -321,7 +321,15 @@ fn eval_runs_the_model_method() {
         serde_json::from_slice(&std::fs::read(dir.path().join("r.json")).expect("json"))
             .expect("parse");
     let results = v["results"].as_array().expect("results");
-    assert_eq!(results.len(), 2);
-    assert_eq!(results[1]["method"], "model-ddim5");
-    assert!(results[1]["l2q"].as_f64().expect("number").is_finite());
+    assert_eq!(results.len(), 3);
+    assert_eq!(results[1]["method"], "model-ddim5-raw");
+    assert_eq!(results[2]["method"], "model-ddim5");
+    for r in &results[1..] {
+        for k in ["l2q", "foot_skate", "penetration", "boundary_pop"] {
+            assert!(r[k].as_f64().expect("number").is_finite(), "{k}: {r}");
+        }
+    }
+    // The clean-up holds the feet: no generated frame below the keyframes' floor.
+    let depth = results[2]["penetration"].as_f64().expect("number");
+    assert!(depth < 1e-9, "{}", results[2]);
 }

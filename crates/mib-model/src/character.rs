@@ -25,7 +25,10 @@ use mib_core::retarget::{
     Body, Calibration, RetargetedPose, place_hips, pose_globals, retarget_pose,
 };
 use mib_core::rotation::align_to_previous_frame;
-use mib_core::{FrameRange, KnownFrames, Motion, Skeleton, baseline, forward_kinematics};
+use mib_core::{
+    Contacts, FeetCleanup, FrameRange, Ground, KnownFrames, Motion, Skeleton, baseline, clean_feet,
+    forward_kinematics,
+};
 
 use crate::error::{Error, Result};
 use crate::inbetweener::{FillOptions, GapPolicy, Inbetweener, Progress};
@@ -348,6 +351,11 @@ impl Inbetweener {
         };
         let mut out = motion.clone();
         let n = character.skeleton.len();
+        // The model's windows stay raw: the clean-up runs once, on the clip's skeleton.
+        let raw = FillOptions {
+            cleanup: None,
+            ..opts.clone()
+        };
         for (done, gap) in gaps.iter().enumerate() {
             let grid = self.grid(known, *gap, dt, self.grid_frame_time(dt));
             // Model-skeleton poses of the clip frames around the gap, retargeted once each.
@@ -368,7 +376,7 @@ impl Inbetweener {
             };
             let (model_motion, model_known) =
                 self.model_window(&model, &grid, known, *gap, dt, &mut clip_pose)?;
-            let filled = self.fill_with_progress(&model_motion, &model_known, opts, &mut |p| {
+            let filled = self.fill_with_progress(&model_motion, &model_known, &raw, &mut |p| {
                 progress(Progress {
                     batches_done: done,
                     ..p
@@ -398,7 +406,48 @@ impl Inbetweener {
                 align_to_previous_frame(out.rotations_mut(), n, f);
             }
         }
+        if let Some(cleanup) = &opts.cleanup {
+            self.clean_up_character(character, &mut out, known, cleanup)?;
+        }
         Ok(out)
+    }
+
+    /// A character's up direction (from its calibration) and units: centimetres scaled by its
+    /// body height against the model skeleton's, so that the clean-up's and the physics
+    /// measures' thresholds stand for the same lengths on a body of any size and unit.
+    pub fn character_ground(&self, character: &Character) -> Ground {
+        let up = character.calibration.world_up.inverse() * DVec3::Y;
+        let scale = self
+            .humanoid
+            .as_ref()
+            .and_then(|m| mib_core::retarget::body_height(self.skeleton(), m))
+            .zip(mib_core::retarget::body_height(
+                &character.skeleton,
+                &character.map,
+            ))
+            .map(|(model, clip)| clip / model)
+            .unwrap_or(1.0);
+        Ground::new(up, self.ground().units_per_cm * scale).unwrap_or_default()
+    }
+
+    /// Runs the clean-up on a fill of `character` (what [`Inbetweener::fill_character`] does
+    /// when [`FillOptions::cleanup`] is set) and returns the feet contacts it held.
+    pub fn clean_up_character(
+        &self,
+        character: &Character,
+        motion: &mut Motion,
+        known: &KnownFrames,
+        cleanup: &FeetCleanup,
+    ) -> Result<Contacts> {
+        let ground = self.character_ground(character);
+        Ok(clean_feet(
+            &character.skeleton,
+            &character.map,
+            &ground,
+            motion,
+            known,
+            cleanup,
+        )?)
     }
 
     /// The model time grid of one gap: anchored at the last known frame before it (the first

@@ -1,12 +1,18 @@
-//! Evaluating in-betweening methods with L2Q, L2P and NPSS (the LaFAN1 metrics of mib-core) on a
-//! set of windows under an evaluation [`Protocol`]: the interpolation and zero-velocity
-//! baselines and the model. `mib eval` is this module plus file discovery and printing.
+//! Evaluating in-betweening methods with L2Q, L2P and NPSS (the LaFAN1 metrics of mib-core) and
+//! the physical measures of `mib_core::physics` (foot skate, floor penetration, boundary pop) on
+//! a set of windows under an evaluation [`Protocol`]: the captured motion itself (the reference
+//! of the physical measures), the interpolation and zero-velocity baselines, and the model —
+//! raw and cleaned up, from the same samples. `mib eval` is this module plus file discovery and
+//! printing.
 
 use std::fmt;
 use std::str::FromStr;
 
 use mib_core::metrics::evaluated_frames;
-use mib_core::{Metrics, MetricsAccumulator, Motion, PosStats, Protocol, Skeleton, baseline};
+use mib_core::{
+    Ground, HumanoidMap, Metrics, MetricsAccumulator, Motion, Physics, PhysicsAccumulator,
+    PosStats, Protocol, Skeleton, baseline,
+};
 use serde::Serialize;
 
 use crate::error::{Error, Result};
@@ -16,18 +22,22 @@ use crate::inbetweener::{FillOptions, Inbetweener};
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
 #[non_exhaustive]
 pub enum Method {
+    /// The captured motion itself: zero error, the reference of the physical measures.
+    Capture,
     /// Linear interpolation of translations, slerp of rotations ([`baseline::interpolate`]).
     Interpolation,
     /// The last known frame held ([`baseline::zero_velocity`]).
     ZeroVelocity,
-    /// The model, with the evaluation's [`FillOptions`].
+    /// The model, with the evaluation's [`FillOptions`]: its raw output, and when
+    /// [`FillOptions::cleanup`] is set also the cleaned output of the same samples.
     Model,
 }
 
 impl Method {
-    /// The name used on command lines and in results: `interp`, `zerovel`, `model`.
+    /// The name used on command lines and in results: `capture`, `interp`, `zerovel`, `model`.
     pub fn name(self) -> &'static str {
         match self {
+            Method::Capture => "capture",
             Method::Interpolation => "interp",
             Method::ZeroVelocity => "zerovel",
             Method::Model => "model",
@@ -44,15 +54,18 @@ impl fmt::Display for Method {
 impl FromStr for Method {
     type Err = Error;
 
-    /// `interp` (or `interpolation`), `zerovel` (or `zero-velocity`), `model`.
+    /// `capture`, `interp` (or `interpolation`), `zerovel` (or `zero-velocity`), `model`.
     fn from_str(s: &str) -> Result<Self> {
         match s.trim() {
+            "capture" => Ok(Method::Capture),
             "interp" | "interpolation" => Ok(Method::Interpolation),
             "zerovel" | "zero-velocity" => Ok(Method::ZeroVelocity),
             "model" => Ok(Method::Model),
             other => Err(Error::Config {
                 what: "evaluation",
-                message: format!("unknown method {other:?} (expected interp, zerovel or model)"),
+                message: format!(
+                    "unknown method {other:?} (expected capture, interp, zerovel or model)"
+                ),
             }),
         }
     }
@@ -68,21 +81,48 @@ pub struct EvalResult {
     /// L2Q, L2P and NPSS.
     #[serde(flatten)]
     pub metrics: Metrics,
+    /// Foot skate, floor penetration and boundary pop (absent for a skeleton that is not a
+    /// humanoid).
+    #[serde(flatten)]
+    pub physics: Option<Physics>,
 }
 
 /// A method's label in results: its name, and for the model its sampler and steps
-/// (`model-ddim50`).
-fn method_label(method: Method, model: Option<(&Inbetweener, &FillOptions)>) -> String {
+/// (`model-ddim50`), with `-raw` for the output before the clean-up (`model-ddim50-raw`).
+fn method_label(method: Method, model: Option<(&Inbetweener, &FillOptions)>, raw: bool) -> String {
     match (method, model) {
         (Method::Model, Some((m, opts))) => {
             format!(
-                "model-{}{}",
+                "model-{}{}{}",
                 opts.sampler.name(),
-                m.sampler_steps(opts.sampler)
+                m.sampler_steps(opts.sampler),
+                if raw { "-raw" } else { "" }
             )
         }
         _ => method.name().to_string(),
     }
+}
+
+/// The outputs a method gives on a set of inputs, labelled: one for most methods, two for the
+/// model with a clean-up (raw, then cleaned from the same samples).
+type Outputs = Vec<(String, Vec<Motion>)>;
+
+/// Splits the model's raw outputs into the rows it reports.
+fn model_rows(
+    m: &Inbetweener,
+    opts: &FillOptions,
+    raw: Vec<Motion>,
+    clean: &mut dyn FnMut(&mut Motion, usize) -> Result<()>,
+) -> Result<Outputs> {
+    let mut rows = vec![(method_label(Method::Model, Some((m, opts)), true), raw)];
+    if opts.cleanup.is_some() {
+        let mut cleaned = rows[0].1.clone();
+        for (i, c) in cleaned.iter_mut().enumerate() {
+            clean(c, i)?;
+        }
+        rows.push((method_label(Method::Model, Some((m, opts)), false), cleaned));
+    }
+    Ok(rows)
 }
 
 /// What an evaluation compares on.
@@ -96,6 +136,8 @@ pub struct Evaluation<'a> {
     pub stats: &'a PosStats,
     /// The model and its options, for [`Method::Model`].
     pub model: Option<(&'a Inbetweener, &'a FillOptions)>,
+    /// Up direction and units of the windows, for the physical measures.
+    pub ground: Ground,
 }
 
 impl Evaluation<'_> {
@@ -104,9 +146,16 @@ impl Evaluation<'_> {
         self.protocol.cases.len() * methods.len() * windows
     }
 
-    /// The label of a method's results (see [`EvalResult::method`]).
-    pub fn label(&self, method: Method) -> String {
-        method_label(method, self.model)
+    /// The labels of a method's results (see [`EvalResult::method`]).
+    pub fn labels(&self, method: Method) -> Vec<String> {
+        match (method, self.model) {
+            (Method::Model, Some((_, opts))) if opts.cleanup.is_some() => vec![
+                method_label(method, self.model, true),
+                method_label(method, self.model, false),
+            ],
+            (Method::Model, _) => vec![method_label(method, self.model, true)],
+            _ => vec![method_label(method, self.model, false)],
+        }
     }
 
     /// Evaluates every method on every case of the protocol over `windows` (canonical windows
@@ -121,6 +170,7 @@ impl Evaluation<'_> {
         if let Some((m, _)) = self.model {
             m.check_skeleton(self.skeleton)?;
         }
+        let map = HumanoidMap::detect(self.skeleton, None).ok();
         let mut done = 0;
         let mut results = Vec::with_capacity(self.protocol.cases.len() * methods.len());
         for case in &self.protocol.cases {
@@ -130,19 +180,35 @@ impl Evaluation<'_> {
                 .map(|w| w.slice(0..case.frames))
                 .collect::<mib_core::Result<_>>()?;
             for &method in methods {
-                let preds: Vec<Motion> = match (method, self.model) {
-                    (Method::Interpolation, _) => crops
-                        .iter()
-                        .map(|c| baseline::interpolate(c, &case.known))
-                        .collect::<mib_core::Result<_>>()?,
-                    (Method::ZeroVelocity, _) => crops
-                        .iter()
-                        .map(|c| baseline::zero_velocity(c, &case.known))
-                        .collect::<mib_core::Result<_>>()?,
+                let outputs: Outputs = match (method, self.model) {
+                    (Method::Capture, _) => vec![(method.name().into(), crops.clone())],
+                    (Method::Interpolation, _) => vec![(
+                        method.name().into(),
+                        crops
+                            .iter()
+                            .map(|c| baseline::interpolate(c, &case.known))
+                            .collect::<mib_core::Result<_>>()?,
+                    )],
+                    (Method::ZeroVelocity, _) => vec![(
+                        method.name().into(),
+                        crops
+                            .iter()
+                            .map(|c| baseline::zero_velocity(c, &case.known))
+                            .collect::<mib_core::Result<_>>()?,
+                    )],
                     (Method::Model, Some((m, opts))) => {
                         let masks = vec![case.known.clone(); crops.len()];
                         let base = done;
-                        m.fill_many(&crops, &masks, opts, &mut |n| progress(base + n))?
+                        let sampled = FillOptions {
+                            cleanup: None,
+                            ..opts.clone()
+                        };
+                        let raw =
+                            m.fill_many(&crops, &masks, &sampled, &mut |n| progress(base + n))?;
+                        let cleanup = opts.cleanup.unwrap_or_default();
+                        model_rows(m, opts, raw, &mut |c, _| {
+                            m.clean_up(c, &case.known, &cleanup).map(|_| ())
+                        })?
                     }
                     (Method::Model, None) => {
                         return Err(Error::Config {
@@ -152,17 +218,26 @@ impl Evaluation<'_> {
                     }
                 };
                 progress(done);
-                let mut acc = MetricsAccumulator::new();
-                for (c, p) in crops.iter().zip(&preds) {
-                    acc.add(self.skeleton, c, p, &frames, self.stats)?;
-                    done += 1;
-                    progress(done);
+                for (row, (label, preds)) in outputs.iter().enumerate() {
+                    let mut acc = MetricsAccumulator::new();
+                    let mut phys = PhysicsAccumulator::new();
+                    for (c, p) in crops.iter().zip(preds) {
+                        acc.add(self.skeleton, c, p, &frames, self.stats)?;
+                        if let Some(map) = &map {
+                            phys.add(self.skeleton, map, &self.ground, c, p, &case.known)?;
+                        }
+                        if row == 0 {
+                            done += 1;
+                            progress(done);
+                        }
+                    }
+                    results.push(EvalResult {
+                        method: label.clone(),
+                        gap: case.gap,
+                        metrics: acc.finish(),
+                        physics: map.as_ref().map(|_| phys.finish()),
+                    });
                 }
-                results.push(EvalResult {
-                    method: self.label(method),
-                    gap: case.gap,
-                    metrics: acc.finish(),
-                });
             }
         }
         Ok(results)
@@ -186,6 +261,9 @@ pub struct HumanoidResult {
     pub l2p: f64,
     /// Mean joint position error over the mapped joints, as a fraction of body height.
     pub mpjpe: f64,
+    /// Foot skate, floor penetration and boundary pop.
+    #[serde(flatten)]
+    pub physics: Physics,
 }
 
 /// Evaluation on clips of any humanoid skeleton at their own frame rate: windows as the seed
@@ -211,6 +289,9 @@ pub struct HumanoidEvaluation {
     pub window: f64,
     /// Seconds between window starts.
     pub stride: f64,
+    /// The clip's up direction and units, for the physical measures (see
+    /// [`Inbetweener::character_ground`]).
+    pub ground: Ground,
 }
 
 impl Default for HumanoidEvaluation {
@@ -218,6 +299,7 @@ impl Default for HumanoidEvaluation {
         Self {
             window: 50.0 / 30.0,
             stride: 20.0 / 30.0,
+            ground: Ground::default(),
         }
     }
 }
@@ -240,7 +322,7 @@ impl HumanoidEvaluation {
         &self,
         skeleton: &Skeleton,
         motion: &Motion,
-        map: &mib_core::HumanoidMap,
+        map: &HumanoidMap,
         gaps_seconds: &[f64],
         methods: &[Method],
         model: Option<(&Inbetweener, &FillOptions)>,
@@ -279,17 +361,41 @@ impl HumanoidEvaluation {
         }
         let total: usize = plan.iter().map(|p| p.4.len() * methods.len()).sum();
         let mut done = 0;
+        // One row per label: the model's raw and cleaned outputs are two rows.
+        let labels: Vec<(usize, String)> = methods
+            .iter()
+            .enumerate()
+            .flat_map(|(mi, &method)| {
+                let ev = match model {
+                    Some((m, opts)) if opts.cleanup.is_some() && method == Method::Model => {
+                        vec![
+                            method_label(method, Some((m, opts)), true),
+                            method_label(method, Some((m, opts)), false),
+                        ]
+                    }
+                    _ => vec![method_label(method, model, method == Method::Model)],
+                };
+                ev.into_iter().map(move |l| (mi, l))
+            })
+            .collect();
         for (gs, gap, w, ctx, starts) in plan {
             let mut per_method: Vec<Vec<WindowPoses>> =
-                (0..methods.len()).map(|_| Vec::new()).collect();
+                (0..labels.len()).map(|_| Vec::new()).collect();
+            let mut physics: Vec<PhysicsAccumulator> = (0..labels.len())
+                .map(|_| PhysicsAccumulator::new())
+                .collect();
             for &s in &starts {
                 let window = motion.slice(s..s + w)?;
                 let known = KnownFrames::from_gaps(w, &[ctx..ctx + gap])?;
                 let truth_g = mib_core::forward_kinematics(skeleton, &window)?;
-                for (mi, &method) in methods.iter().enumerate() {
-                    let pred = match (method, model) {
-                        (Method::Interpolation, _) => baseline::interpolate(&window, &known)?,
-                        (Method::ZeroVelocity, _) => baseline::zero_velocity(&window, &known)?,
+                let mut row = 0;
+                for &method in methods {
+                    let preds: Vec<Motion> = match (method, model) {
+                        (Method::Capture, _) => vec![window.clone()],
+                        (Method::Interpolation, _) => vec![baseline::interpolate(&window, &known)?],
+                        (Method::ZeroVelocity, _) => {
+                            vec![baseline::zero_velocity(&window, &known)?]
+                        }
                         (Method::Model, Some((m, opts))) => {
                             // Calibrated on the clip without this gap.
                             let clip_known =
@@ -300,7 +406,19 @@ impl HumanoidEvaluation {
                                 motion,
                                 &clip_known,
                             )?;
-                            m.fill_character(&ch, &window, &known, opts, &mut |_| {})?
+                            let sampled = FillOptions {
+                                cleanup: None,
+                                ..opts.clone()
+                            };
+                            let raw =
+                                m.fill_character(&ch, &window, &known, &sampled, &mut |_| {})?;
+                            model_rows(m, opts, vec![raw], &mut |c, _| {
+                                let cleanup = opts.cleanup.unwrap_or_default();
+                                m.clean_up_character(&ch, c, &known, &cleanup).map(|_| ())
+                            })?
+                            .into_iter()
+                            .map(|(_, v)| v.into_iter().next().expect("one window"))
+                            .collect()
                         }
                         (Method::Model, None) => {
                             return Err(Error::Config {
@@ -309,15 +427,19 @@ impl HumanoidEvaluation {
                             });
                         }
                     };
-                    let pred_g = mib_core::forward_kinematics(skeleton, &pred)?;
-                    per_method[mi].push(canonical_poses(
-                        map,
-                        &joints,
-                        &truth_g,
-                        &pred_g,
-                        ctx - 1,
-                        ctx..ctx + gap,
-                    ));
+                    for pred in preds {
+                        let pred_g = mib_core::forward_kinematics(skeleton, &pred)?;
+                        physics[row].add_poses(map, &self.ground, &truth_g, &pred_g, &known, dt)?;
+                        per_method[row].push(canonical_poses(
+                            map,
+                            &joints,
+                            &truth_g,
+                            &pred_g,
+                            ctx - 1,
+                            ctx..ctx + gap,
+                        ));
+                        row += 1;
+                    }
                     done += 1;
                     progress(done, total);
                 }
@@ -347,7 +469,7 @@ impl HumanoidEvaluation {
                     v.max(0.01 * height)
                 })
                 .collect();
-            for (mi, &method) in methods.iter().enumerate() {
+            for (mi, (_, label)) in labels.iter().enumerate() {
                 let (mut l2q, mut l2p, mut mpjpe, mut n) = (0.0, 0.0, 0.0, 0.0);
                 for wp in &per_method[mi] {
                     let nj = joints.len();
@@ -378,12 +500,13 @@ impl HumanoidEvaluation {
                 }
                 let n = f64::max(n, 1.0);
                 results.push(HumanoidResult {
-                    method: method_label(method, model),
+                    method: label.clone(),
                     gap_seconds: gs,
                     windows: per_method[mi].len(),
                     l2q: l2q / n,
                     l2p: l2p / n,
                     mpjpe: mpjpe / n,
+                    physics: physics[mi].finish(),
                 });
             }
         }
@@ -393,7 +516,7 @@ impl HumanoidEvaluation {
 
 /// Truth and prediction of the evaluated frames, canonicalised at frame `at` of the truth.
 fn canonical_poses(
-    map: &mib_core::HumanoidMap,
+    map: &HumanoidMap,
     joints: &[usize],
     truth: &mib_core::GlobalPoses,
     pred: &mib_core::GlobalPoses,

@@ -15,6 +15,8 @@
 //!    rotations sampled by the UNet, de-canonicalised.
 //! 4. Generated frames are written into a copy of the input motion, their quaternion signs made
 //!    continuous with the previous frame.
+//! 5. The clean-up ([`FillOptions::cleanup`], on by default) puts the feet on the ground and makes
+//!    the generated frames continue the keyframes' velocities (`mib_core::cleanup`).
 
 use std::borrow::Cow;
 use std::fmt;
@@ -23,7 +25,9 @@ use std::sync::Mutex;
 
 use mib_core::rotation::align_to_previous_frame;
 use mib_core::window::ResolvedCanonical;
-use mib_core::{KnownFrames, Motion, Skeleton, baseline};
+use mib_core::{
+    Contacts, FeetCleanup, Ground, HumanoidMap, KnownFrames, Motion, Skeleton, baseline, clean_feet,
+};
 
 use crate::backend::Backend;
 use crate::bundle::{BUNDLE_KEY, Bundle, BundleMeta};
@@ -110,6 +114,10 @@ pub struct FillOptions {
     pub max_batch: usize,
     /// Which gaps are accepted (default: those the model was trained for).
     pub gaps: GapPolicy,
+    /// Clean-up of the generated frames after sampling (default: [`FeetCleanup::default`]);
+    /// `None` gives the model's raw output. It runs on humanoid skeletons (the model's own, or a
+    /// [`crate::Character`]'s) and leaves other skeletons as sampled.
+    pub cleanup: Option<FeetCleanup>,
 }
 
 impl Default for FillOptions {
@@ -122,6 +130,7 @@ impl Default for FillOptions {
             kernels: Kernels::default(),
             max_batch: 16,
             gaps: GapPolicy::default(),
+            cleanup: Some(FeetCleanup::default()),
         }
     }
 }
@@ -145,6 +154,8 @@ pub struct Inbetweener {
     meta: BundleMeta,
     skeleton: Skeleton,
     canonical: ResolvedCanonical,
+    /// The humanoid map of the model's skeleton, when it is one (for the clean-up).
+    pub(crate) humanoid: Option<HumanoidMap>,
     loaded: Mutex<Vec<(Backend, Bundle)>>,
 }
 
@@ -172,11 +183,13 @@ impl Inbetweener {
         };
         let skeleton = meta.skeleton.clone().ok_or_else(|| missing("skeleton"))?;
         let canonical = meta.canonical.ok_or_else(|| missing("canonical"))?;
+        let humanoid = HumanoidMap::detect(&skeleton, None).ok();
         Ok(Self {
             bytes,
             meta,
             skeleton,
             canonical,
+            humanoid,
             loaded: Mutex::new(vec![(backend, bundle)]),
         })
     }
@@ -325,9 +338,43 @@ impl Inbetweener {
         if known.generated_count() == 0 {
             return Ok(motion.clone());
         }
-        self.with_bundle(opts.backend, |bundle| {
+        let mut out = self.with_bundle(opts.backend, |bundle| {
             self.fill_on(bundle, motion, known, opts, progress)
-        })
+        })?;
+        if let Some(cleanup) = &opts.cleanup {
+            self.clean_up(&mut out, known, cleanup)?;
+        }
+        Ok(out)
+    }
+
+    /// The model skeleton's up direction and units: its calibration's world up (Y without
+    /// one), in centimetres (the unit of the skeletons mib's models are trained on).
+    pub fn ground(&self) -> Ground {
+        let up = self
+            .meta
+            .humanoid
+            .as_ref()
+            .and_then(|h| mib_core::retarget::Calibration::try_from(h).ok())
+            .map(|c| c.world_up.inverse() * glam::DVec3::Y)
+            .unwrap_or(glam::DVec3::Y);
+        Ground::new(up, 1.0).unwrap_or_default()
+    }
+
+    /// Runs the clean-up `cleanup` on a fill of the model's own skeleton (what
+    /// [`Inbetweener::fill`] does after sampling when [`FillOptions::cleanup`] is set), and
+    /// returns the feet contacts it held; `None` (and nothing changed) when the model's skeleton
+    /// is not a humanoid.
+    pub fn clean_up(
+        &self,
+        motion: &mut Motion,
+        known: &KnownFrames,
+        cleanup: &FeetCleanup,
+    ) -> Result<Option<Contacts>> {
+        let Some(map) = &self.humanoid else {
+            return Ok(None);
+        };
+        let contacts = clean_feet(&self.skeleton, map, &self.ground(), motion, known, cleanup)?;
+        Ok(Some(contacts))
     }
 
     /// Fills every motion of `motions` (generated frames: those not known in the matching entry
@@ -379,7 +426,10 @@ impl Inbetweener {
                 let mut noise = Noise::seeded(opts.seed);
                 for chunk in batch.chunks(opts.max_batch) {
                     let windows = fill_chunk(&ctx, motions, knowns, chunk, &mut noise)?;
-                    for (&i, w) in chunk.iter().zip(windows) {
+                    for (&i, mut w) in chunk.iter().zip(windows) {
+                        if let Some(cleanup) = &opts.cleanup {
+                            self.clean_up(&mut w, &knowns[i], cleanup)?;
+                        }
                         out[i] = Some(w);
                         done += 1;
                     }

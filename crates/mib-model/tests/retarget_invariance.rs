@@ -132,9 +132,19 @@ fn double_rate(motion: &Motion) -> Motion {
 }
 
 fn fill(model: &Inbetweener, skeleton: &Skeleton, motion: &Motion, known: &KnownFrames) -> Motion {
+    fill_with(model, skeleton, motion, known, &FillOptions::default())
+}
+
+fn fill_with(
+    model: &Inbetweener,
+    skeleton: &Skeleton,
+    motion: &Motion,
+    known: &KnownFrames,
+    opts: &FillOptions,
+) -> Motion {
     let ch = Character::detect(skeleton, motion, known).expect("a humanoid");
     model
-        .fill_character(&ch, motion, known, &FillOptions::default(), &mut |_| {})
+        .fill_character(&ch, motion, known, opts, &mut |_| {})
         .expect("fills")
 }
 
@@ -211,14 +221,20 @@ fn a_disguised_rig_at_60_fps_fills_to_the_same_world_motion() {
     let frames = clip.motion.frames();
     let gap = frames / 2 - 7..frames / 2 + 8;
     let known = KnownFrames::from_gaps(frames, std::slice::from_ref(&gap)).expect("mask");
-    let original = fill(&model, &clip.skeleton, &clip.motion, &known);
+    // The retarget alone: the clean-up works at the clip's own rate (its blends, its velocity
+    // estimates), so at another rate it is not the same function of the world motion.
+    let raw = FillOptions {
+        cleanup: None,
+        ..FillOptions::default()
+    };
+    let original = fill_with(&model, &clip.skeleton, &clip.motion, &known, &raw);
 
     let d = disguise(&clip.skeleton, &clip.motion);
     let fast = double_rate(&d.motion);
     // The gap: every 60 fps frame strictly between the known frames around the 30 fps gap.
     let fast_gap = 2 * gap.start - 1..2 * (gap.end - 1) + 2;
     let fast_known = KnownFrames::from_gaps(fast.frames(), &[fast_gap]).expect("mask");
-    let filled = fill(&model, &d.skeleton, &fast, &fast_known);
+    let filled = fill_with(&model, &d.skeleton, &fast, &fast_known, &raw);
     let worst = worst_difference((&clip.skeleton, &original), (&d.skeleton, &filled), gap, 2);
     eprintln!("disguised rig at 60 fps: worst world-position difference {worst:.3e} cm");
     assert!(worst < 0.1, "worst difference {worst} cm");

@@ -1,13 +1,16 @@
-//! `mib eval`: L2Q, L2P and NPSS of the baselines (and the model) on a set of clips, under the
-//! seed or the LaFAN1 protocol. The evaluation itself is [`mib_model::Evaluation`]; this file
+//! `mib eval`: L2Q, L2P and NPSS, foot skate, floor penetration and boundary pop of the capture,
+//! the baselines (and the model, raw and cleaned) on a set of clips, under the seed or the LaFAN1
+//! protocol. The evaluation itself is [`mib_model::Evaluation`]; this file
 //! finds and loads the clips, gets the L2P statistics and prints the table.
 
 use crate::cli::EvalArgs;
 use crate::files::{canonical, check_topology, collect_bvh, load_all, progress};
 use anyhow::{Context, Result, bail};
 use mib_core::window::{canonical_windows, window_starts};
-use mib_core::{BvhClip, PosStats, PosStatsBuilder, Protocol, ResolvedCanonical, Skeleton};
-use mib_model::{BundleMeta, Evaluation, HumanoidEvaluation, Method};
+use mib_core::{
+    BvhClip, Physics, PosStats, PosStatsBuilder, Protocol, ResolvedCanonical, Skeleton,
+};
+use mib_model::{BundleMeta, Character, Evaluation, HumanoidEvaluation, Inbetweener, Method};
 use std::path::Path;
 
 /// Reads L2P statistics from an export file (`pos_mean`/`pos_std` tensors), a model bundle (its
@@ -170,6 +173,7 @@ pub fn run(args: EvalArgs) -> Result<()> {
         skeleton: &skeleton,
         stats: &stats,
         model: model.as_ref().map(|(m, _)| (m, &opts)),
+        ground: model.as_ref().map(|(m, _)| m.ground()).unwrap_or_default(),
     };
     let pb = progress(eval.work(methods, windows.len()), "eval");
     let results = eval.run(&windows, methods, &mut |done| pb.set_position(done as u64))?;
@@ -182,13 +186,18 @@ pub fn run(args: EvalArgs) -> Result<()> {
         stats_source
     );
     println!(
-        "{:<10} {:>4} {:>9} {:>9} {:>9}",
+        "{:<18} {:>4} {:>9} {:>9} {:>9} {PHYSICS_HEADER}",
         "method", "gap", "L2Q", "L2P", "NPSS"
     );
     for r in &results {
         println!(
-            "{:<10} {:>4} {:>9.5} {:>9.5} {:>9.5}",
-            r.method, r.gap, r.metrics.l2q, r.metrics.l2p, r.metrics.npss
+            "{:<18} {:>4} {:>9.5} {:>9.5} {:>9.5} {}",
+            r.method,
+            r.gap,
+            r.metrics.l2q,
+            r.metrics.l2p,
+            r.metrics.npss,
+            physics_cells(r.physics.as_ref())
         );
     }
     if let Some(out) = &args.json {
@@ -202,9 +211,23 @@ pub fn run(args: EvalArgs) -> Result<()> {
     Ok(())
 }
 
+/// Column titles of [`physics_cells`].
+const PHYSICS_HEADER: &str = "skate cm/s  skating  below cm  below>1cm  pop ×cap";
+
+/// The physical measures of one row (blank for a skeleton that is not a humanoid).
+fn physics_cells(p: Option<&Physics>) -> String {
+    match p {
+        Some(p) => format!(
+            "{:>10.1} {:>8.3} {:>9.3} {:>10.3} {:>9.2}",
+            p.foot_skate, p.skating_frames, p.penetration, p.penetrating_frames, p.boundary_pop
+        ),
+        None => String::new(),
+    }
+}
+
 /// Whether a skeleton is the default model's own (the Bandai-Namco one).
 fn own_skeleton(s: &Skeleton) -> bool {
-    mib_model::Inbetweener::default_model().is_ok_and(|m| m.is_model_skeleton(s))
+    Inbetweener::default_model().is_ok_and(|m| m.is_model_skeleton(s))
 }
 
 /// `mib eval` on clips of any humanoid skeleton, each at its own frame rate
@@ -221,12 +244,22 @@ fn run_humanoid(args: &EvalArgs, clips: &[BvhClip], paths: &[std::path::PathBuf]
     } else {
         None
     };
-    let eval = HumanoidEvaluation::default();
     let mut docs = Vec::new();
     for (clip, path) in clips.iter().zip(paths) {
         let known = mib_core::KnownFrames::all(clip.motion.frames());
         let map = crate::model::humanoid_map(clip, &known, &args.map)
             .with_context(|| path.display().to_string())?;
+        // Up and units of this clip, as the model sees them (the default model without one).
+        let character = Character::with_map(&clip.skeleton, map.clone(), &clip.motion, &known)
+            .with_context(|| path.display().to_string())?;
+        let ground = match &model {
+            Some((m, _)) => m.character_ground(&character),
+            None => Inbetweener::default_model()?.character_ground(&character),
+        };
+        let eval = HumanoidEvaluation {
+            ground,
+            ..HumanoidEvaluation::default()
+        };
         let pb = progress(1, "eval");
         let results = match eval.run(
             &clip.skeleton,
@@ -257,13 +290,19 @@ fn run_humanoid(args: &EvalArgs, clips: &[BvhClip], paths: &[std::path::PathBuf]
             (eval.window / clip.motion.frame_time()).round()
         );
         println!(
-            "{:<14} {:>6} {:>7} {:>9} {:>9} {:>9}",
+            "{:<18} {:>6} {:>7} {:>9} {:>9} {:>9} {PHYSICS_HEADER}",
             "method", "gap s", "windows", "L2Q", "L2P", "MPJPE/h"
         );
         for r in &results {
             println!(
-                "{:<14} {:>6.2} {:>7} {:>9.5} {:>9.5} {:>9.5}",
-                r.method, r.gap_seconds, r.windows, r.l2q, r.l2p, r.mpjpe
+                "{:<18} {:>6.2} {:>7} {:>9.5} {:>9.5} {:>9.5} {}",
+                r.method,
+                r.gap_seconds,
+                r.windows,
+                r.l2q,
+                r.l2p,
+                r.mpjpe,
+                physics_cells(Some(&r.physics))
             );
         }
         docs.push(serde_json::json!({

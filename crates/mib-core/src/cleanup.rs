@@ -1,0 +1,836 @@
+//! Clean-up of generated frames: the feet on the ground and no velocity jump at the keyframes.
+//!
+//! [`clean_feet`] runs after sampling, on the clip's own skeleton, and changes generated frames
+//! only (known frames stay bit for bit). Its stages, in order:
+//!
+//! 1. **Boundary continuity.** At each side of a gap, every joint's local rotation and
+//!    translation gets an offset that makes the first (last) generated frame continue the known
+//!    frames' velocity: the offset matches position and velocity at the boundary and fades to
+//!    zero across the gap (a cubic Hermite), so the generated motion keeps its shape.
+//! 2. **Root height.** Where both feet are below the floor, the trajectory joint is raised until
+//!    the higher foot reaches it (smoothed over time, faded in from the keyframes).
+//! 3. **Contacts.** A foot joint is in contact when it is less than
+//!    [`FeetCleanup::contact_height_cm`] above the floor and slower than
+//!    [`FeetCleanup::contact_speed_cm_s`]. The floor is the lowest height a foot joint reaches in
+//!    the known frames.
+//! 4. **Foot pinning with leg IK.** A contact's horizontal position is held fixed: at the
+//!    keyframe's position when the contact touches a keyframe (blended between the two when it
+//!    touches both), else at its mean position; the hold blends in and out over
+//!    [`FeetCleanup::blend_seconds`]. No foot joint of a generated frame goes below the floor. An
+//!    analytic two-bone IK (hip, knee) puts the ankle where it must be and turns the foot so
+//!    that the toe follows.
+
+use glam::{DQuat, DVec3};
+
+use crate::error::{Error, Result};
+use crate::fk::{forward_kinematics, forward_kinematics_frame};
+use crate::humanoid::{HumanoidMap, Role};
+use crate::known::KnownFrames;
+use crate::motion::Motion;
+use crate::physics::{Ground, floor_height, foot_joints};
+use crate::skeleton::Skeleton;
+
+/// Time over which stage 1 hands the keyframes' velocity over to the generated motion, seconds.
+pub const VELOCITY_SECONDS: f64 = 0.2;
+/// Share of the velocity mismatch at a gap's ends that stage 1 removes.
+///
+/// Stage 1's shares were chosen on every 8th window of the Bandai-Namco val split (gaps 5, 15,
+/// 30, DDIM-50): removing all of the mismatch costs L2Q and NPSS (the keyframes' velocity is a
+/// worse guess of the true one than the model's), removing none leaves the pop at 1.5× the
+/// capture's.
+pub const VELOCITY_SHARE: f64 = 0.5;
+/// Share of the rotation offsets at a gap's ends that stage 1 applies (translations get all of
+/// theirs). Half to 0.7 of the offset lowers L2Q below the raw model's; all of it raises it.
+pub const ROTATION_SHARE: f64 = 0.7;
+
+/// Settings of [`clean_feet`]. The default is what `mib fill` runs.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct FeetCleanup {
+    /// Stage 1: make the generated frames continue the keyframes' velocities.
+    pub boundaries: bool,
+    /// Stage 2: raise the trajectory joint where both feet are below the floor.
+    pub lift: bool,
+    /// Stages 3–4: pin feet in contact and keep every foot joint above the floor.
+    pub pin: bool,
+    /// Height above the floor under which a foot joint may be in contact, cm.
+    pub contact_height_cm: f64,
+    /// Horizontal speed under which a low foot joint is in contact, cm/s.
+    pub contact_speed_cm_s: f64,
+    /// Time over which a pin blends in and out, seconds.
+    pub blend_seconds: f64,
+}
+
+impl Default for FeetCleanup {
+    fn default() -> Self {
+        FeetCleanup {
+            boundaries: true,
+            lift: true,
+            pin: true,
+            contact_height_cm: 4.0,
+            contact_speed_cm_s: 150.0,
+            blend_seconds: 0.1,
+        }
+    }
+}
+
+/// Which foot joints are held in contact at which frames (the result of [`clean_feet`]).
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct Contacts {
+    /// The foot joints ([`foot_joints`] order: left foot, left toe, right foot, right toe).
+    pub joints: Vec<usize>,
+    /// Frames.
+    pub frames: usize,
+    /// Frame-major flags, `frames × joints.len()`: the joint is in contact at that frame
+    /// (detected in known frames, held in generated ones).
+    pub flags: Vec<bool>,
+    /// Height of the floor, file units along the up direction.
+    pub floor: f64,
+}
+
+impl Contacts {
+    /// Whether foot joint `joint` (a skeleton joint index) is in contact at frame `frame`.
+    pub fn is_contact(&self, frame: usize, joint: usize) -> bool {
+        let Some(k) = self.joints.iter().position(|&j| j == joint) else {
+            return false;
+        };
+        frame < self.frames && self.flags[frame * self.joints.len() + k]
+    }
+}
+
+/// One leg's joints.
+#[derive(Debug, Clone, Copy)]
+struct Leg {
+    upper: usize,
+    lower: usize,
+    foot: usize,
+    toe: Option<usize>,
+}
+
+fn legs(map: &HumanoidMap) -> Result<[Leg; 2]> {
+    let leg = |u: Role, l: Role, f: Role, t: Role| -> Result<Leg> {
+        let get = |r: Role| {
+            map.joint(r)
+                .ok_or_else(|| Error::Humanoid(format!("clean-up: the skeleton has no {r} joint")))
+        };
+        Ok(Leg {
+            upper: get(u)?,
+            lower: get(l)?,
+            foot: get(f)?,
+            toe: map.joint(t),
+        })
+    };
+    Ok([
+        leg(
+            Role::LeftUpperLeg,
+            Role::LeftLowerLeg,
+            Role::LeftFoot,
+            Role::LeftToe,
+        )?,
+        leg(
+            Role::RightUpperLeg,
+            Role::RightLowerLeg,
+            Role::RightFoot,
+            Role::RightToe,
+        )?,
+    ])
+}
+
+/// Cleans the generated frames of `motion` (on `skeleton`, mapped by `map`) in place; see the
+/// module documentation. Returns the contacts it found and held.
+pub fn clean_feet(
+    skeleton: &Skeleton,
+    map: &HumanoidMap,
+    ground: &Ground,
+    motion: &mut Motion,
+    known: &KnownFrames,
+    opts: &FeetCleanup,
+) -> Result<Contacts> {
+    let frames = motion.frames();
+    if known.len() != frames || motion.joints() != skeleton.len() {
+        return Err(Error::Mismatch(format!(
+            "clean-up: {frames} frames of {} joints, a mask of {} frames, a skeleton of {} joints",
+            motion.joints(),
+            known.len(),
+            skeleton.len()
+        )));
+    }
+    if !(opts.contact_height_cm.is_finite()
+        && opts.contact_speed_cm_s.is_finite()
+        && opts.blend_seconds.is_finite()
+        && opts.blend_seconds >= 0.0)
+    {
+        return Err(Error::InvalidArgument(format!(
+            "clean-up settings {opts:?}"
+        )));
+    }
+    let legs = legs(map)?;
+    let feet = foot_joints(map);
+    let known_frames: Vec<usize> = (0..frames).filter(|&f| known.is_known(f)).collect();
+    let poses = forward_kinematics(skeleton, motion)?;
+    let floor = floor_height(&poses, &feet, ground, known_frames.iter().copied())
+        .ok_or_else(|| Error::InvalidArgument("clean-up: no known frame".into()))?;
+    let mut contacts = Contacts {
+        joints: feet.clone(),
+        frames,
+        flags: vec![false; frames * feet.len()],
+        floor,
+    };
+    if known.generated_count() == 0 {
+        return Ok(contacts);
+    }
+    let blend = (opts.blend_seconds / motion.frame_time()).round() as usize;
+    let sampled = motion.clone();
+    if opts.boundaries {
+        continue_boundaries(motion, known);
+    }
+    if opts.lift {
+        lift_root(skeleton, map, &legs, ground, motion, known, floor, blend);
+    }
+    if opts.pin {
+        pin_feet(
+            skeleton,
+            &legs,
+            &feet,
+            ground,
+            motion,
+            known,
+            opts,
+            blend,
+            &mut contacts,
+        )?;
+    }
+    // Each rotation keeps the sign of the sampled one (q and −q are the same rotation; metrics
+    // and blending compare components).
+    let nj = motion.joints();
+    for f in known.generated() {
+        for j in 0..nj {
+            let i = f * nj + j;
+            if motion.rotations()[i].dot(sampled.rotations()[i]) < 0.0 {
+                motion.rotations_mut()[i] = -motion.rotations()[i];
+            }
+        }
+    }
+    Ok(contacts)
+}
+
+/// Rotation vector of `q` taken the short way round.
+fn log(q: DQuat) -> DVec3 {
+    let q = if q.w < 0.0 { -q } else { q };
+    q.to_scaled_axis()
+}
+
+/// Cubic Hermite basis from value 1, slope 0 (`h00`) and value 0, slope 1 (`h10`) at `s = 0`
+/// to value and slope 0 at `s = 1`.
+fn hermite(s: f64) -> (f64, f64) {
+    let s = s.clamp(0.0, 1.0);
+    (
+        2.0 * s * s * s - 3.0 * s * s + 1.0,
+        s * s * s - 2.0 * s * s + s,
+    )
+}
+
+/// Stage 1: per gap and joint, an offset in the rotation's tangent space and in translation
+/// that turns the gap's first generated frame into the continuation of the last two keyframes
+/// (where their velocity leads) and the last generated frame into the continuation of the next
+/// two, fading between the two across the gap (a cubic with flat ends); plus, near each end, a
+/// short bump (over [`VELOCITY_SECONDS`]) that moves the generated frames' velocity there
+/// towards the keyframes'. Rotations take [`ROTATION_SHARE`] of their offset, velocities
+/// [`VELOCITY_SHARE`] of their mismatch. A side with fewer than two keyframes gets no offset
+/// there.
+fn continue_boundaries(motion: &mut Motion, known: &KnownFrames) {
+    let frames = motion.frames();
+    let nj = motion.joints();
+    let reach = ((VELOCITY_SECONDS / motion.frame_time()).round() as usize).max(2);
+    for gap in known.gaps() {
+        let (a, b) = (gap.start, gap.end);
+        let last = b - 1;
+        let left = a >= 2 && known.is_known(a - 2);
+        let right = b + 1 < frames && known.is_known(b + 1);
+        if !left && !right {
+            continue;
+        }
+        let span = last - a;
+        // The generated motion's own velocity at each end, over up to two frames.
+        let k = span.clamp(1, 2);
+        let bump_len = reach.min(span + 1);
+        let bump = |t: usize| {
+            let (t, n) = (t as f64, bump_len as f64);
+            if t >= n {
+                0.0
+            } else {
+                t * (1.0 - t / n).powi(2)
+            }
+        };
+        for j in 0..nj {
+            let r = motion.rotations();
+            let at = |f: usize| r[f * nj + j];
+            // Offset and velocity mismatch on the left, offset and mismatch on the right.
+            let mut rot = [DVec3::ZERO; 4];
+            if left {
+                let vk = at(a - 1) * at(a - 2).inverse();
+                rot[0] = log(vk * at(a - 1) * at(a).inverse());
+                if span > 0 {
+                    rot[1] = log(vk) - log(at(a + k) * at(a).inverse()) / k as f64;
+                }
+            }
+            if right {
+                let vk = at(b + 1) * at(b).inverse();
+                rot[2] = log(vk.inverse() * at(b) * at(last).inverse());
+                if span > 0 {
+                    rot[3] = log(vk) - log(at(last) * at(last - k).inverse()) / k as f64;
+                }
+            }
+            let t = motion.translations();
+            let at = |f: usize| t[f * nj + j];
+            let mut pos = [DVec3::ZERO; 4];
+            if left {
+                pos[0] = 2.0 * at(a - 1) - at(a - 2) - at(a);
+                if span > 0 {
+                    pos[1] = (at(a - 1) - at(a - 2)) - (at(a + k) - at(a)) / k as f64;
+                }
+            }
+            if right {
+                pos[2] = 2.0 * at(b) - at(b + 1) - at(last);
+                if span > 0 {
+                    pos[3] = (at(b + 1) - at(b)) - (at(last) - at(last - k)) / k as f64;
+                }
+            }
+            // Partial shares (see the constants): the sampled motion keeps part of its own
+            // start and end.
+            for v in [&mut rot, &mut pos] {
+                v[1] *= VELOCITY_SHARE;
+                v[3] *= VELOCITY_SHARE;
+            }
+            for r in rot.iter_mut() {
+                *r *= ROTATION_SHARE;
+            }
+            let offset = |v: &[DVec3; 4], f: usize| {
+                if span == 0 {
+                    // One generated frame: halfway between the two continuations.
+                    let w = if left && right { 0.5 } else { 1.0 };
+                    return (v[0] + v[2]) * w;
+                }
+                let s = (f - a) as f64 / span as f64;
+                let (h00, _) = hermite(s);
+                v[0] * h00 + v[2] * (1.0 - h00) + v[1] * bump(f - a) - v[3] * bump(last - f)
+            };
+            for f in a..b {
+                let (c, d) = (offset(&rot, f), offset(&pos, f));
+                let i = f * nj + j;
+                if c != DVec3::ZERO {
+                    let q = motion.rotations()[i];
+                    motion.rotations_mut()[i] = (DQuat::from_scaled_axis(c) * q).normalize();
+                }
+                if d != DVec3::ZERO {
+                    motion.translations_mut()[i] += d;
+                }
+            }
+        }
+    }
+}
+
+/// The joint that carries the trajectory: the hips or the nearest joint above with position
+/// channels.
+fn trajectory_carrier(skeleton: &Skeleton, map: &HumanoidMap) -> Option<usize> {
+    let mut c = map.joint(Role::Hips);
+    while let Some(j) = c {
+        if skeleton.channels()[j].iter().any(|ch| !ch.is_rotation()) {
+            return Some(j);
+        }
+        c = skeleton.parents()[j];
+    }
+    None
+}
+
+/// Stage 2: raise the trajectory where both feet are below the floor.
+#[allow(clippy::too_many_arguments)]
+fn lift_root(
+    skeleton: &Skeleton,
+    map: &HumanoidMap,
+    legs: &[Leg; 2],
+    ground: &Ground,
+    motion: &mut Motion,
+    known: &KnownFrames,
+    floor: f64,
+    blend: usize,
+) {
+    let Some(carrier) = trajectory_carrier(skeleton, map) else {
+        return;
+    };
+    let Ok(poses) = forward_kinematics(skeleton, motion) else {
+        return;
+    };
+    let frames = motion.frames();
+    let nj = motion.joints();
+    let lowest = |f: usize, leg: &Leg| {
+        let p = poses.frame_positions(f);
+        let mut h = ground.height(p[leg.foot]);
+        if let Some(t) = leg.toe {
+            h = h.min(ground.height(p[t]));
+        }
+        h
+    };
+    let r = blend.max(1);
+    for gap in known.gaps() {
+        let (a, b) = (gap.start, gap.end);
+        let need: Vec<f64> = (a..b)
+            .map(|f| (floor - lowest(f, &legs[0]).max(lowest(f, &legs[1]))).max(0.0))
+            .collect();
+        if need.iter().all(|&n| n == 0.0) {
+            continue;
+        }
+        // Dilate then average over the same radius: at least the need, smooth in time.
+        let n = need.len();
+        let dilated: Vec<f64> = (0..n)
+            .map(|i| {
+                need[i.saturating_sub(r)..(i + r + 1).min(n)]
+                    .iter()
+                    .fold(0.0, |m: f64, &v| m.max(v))
+            })
+            .collect();
+        for (i, f) in (a..b).enumerate() {
+            let w = &dilated[i.saturating_sub(r)..(i + r + 1).min(n)];
+            let mut lift = w.iter().sum::<f64>() / w.len() as f64;
+            // Faded in from the keyframes on either side (none at a clip end).
+            let from_left = if a > 0 { i + 1 } else { usize::MAX };
+            let from_right = if b < frames { n - i } else { usize::MAX };
+            let edge = from_left.min(from_right);
+            if edge <= r {
+                let (h0, _) = hermite(edge as f64 / (r + 1) as f64);
+                lift *= 1.0 - h0;
+            }
+            if lift <= 0.0 {
+                continue;
+            }
+            let parent_rot = skeleton.parents()[carrier]
+                .map(|p| poses.frame_rotations(f)[p])
+                .unwrap_or(DQuat::IDENTITY);
+            motion.translations_mut()[f * nj + carrier] += parent_rot.inverse() * ground.up * lift;
+        }
+    }
+    let _ = frames;
+}
+
+/// Stages 3–4: contacts, pins and leg IK.
+#[allow(clippy::too_many_arguments)]
+fn pin_feet(
+    skeleton: &Skeleton,
+    legs: &[Leg; 2],
+    feet: &[usize],
+    ground: &Ground,
+    motion: &mut Motion,
+    known: &KnownFrames,
+    opts: &FeetCleanup,
+    blend: usize,
+    contacts: &mut Contacts,
+) -> Result<()> {
+    let frames = motion.frames();
+    let nf = feet.len();
+    let floor = contacts.floor;
+    let cm = ground.units_per_cm;
+    let dt = motion.frame_time();
+    let poses = forward_kinematics(skeleton, motion)?;
+    let pos = |f: usize, j: usize| poses.frame_positions(f)[j];
+    // Contact detection on every frame.
+    let mut detected = vec![false; frames * nf];
+    for f in 0..frames {
+        for (k, &j) in feet.iter().enumerate() {
+            let h = (ground.height(pos(f, j)) - floor) / cm;
+            let (f0, f1) = (f.saturating_sub(1), (f + 1).min(frames - 1));
+            let speed = if f1 > f0 {
+                ground.horizontal(pos(f1, j) - pos(f0, j)).length() / cm / ((f1 - f0) as f64 * dt)
+            } else {
+                0.0
+            };
+            detected[f * nf + k] = h < opts.contact_height_cm && speed < opts.contact_speed_cm_s;
+        }
+    }
+    // Per generated frame and foot joint: pin weight and horizontal target.
+    let mut weight = vec![0.0f64; frames * nf];
+    let mut target = vec![DVec3::ZERO; frames * nf];
+    for gap in known.gaps() {
+        let (a, b) = (gap.start, gap.end);
+        for (k, &j) in feet.iter().enumerate() {
+            let mut f = a;
+            while f < b {
+                if !detected[f * nf + k] {
+                    f += 1;
+                    continue;
+                }
+                let start = f;
+                while f < b && detected[f * nf + k] {
+                    f += 1;
+                }
+                let end = f; // exclusive
+                let before = (start == a && a > 0 && detected[(a - 1) * nf + k])
+                    .then(|| ground.horizontal(pos(a - 1, j)));
+                let after = (end == b && b < frames && detected[b * nf + k])
+                    .then(|| ground.horizontal(pos(b, j)));
+                let mean = (start..end)
+                    .map(|g| ground.horizontal(pos(g, j)))
+                    .sum::<DVec3>()
+                    / (end - start) as f64;
+                let pin = |g: usize| match (before, after) {
+                    (Some(p), Some(q)) => p.lerp(q, (g + 1 - a) as f64 / (b + 1 - a) as f64),
+                    (Some(p), None) => p,
+                    (None, Some(q)) => q,
+                    (None, None) => mean,
+                };
+                for g in start..end {
+                    weight[g * nf + k] = 1.0;
+                    target[g * nf + k] = pin(g);
+                    contacts.flags[g * nf + k] = true;
+                }
+                // Blend in before and out after, over generated frames not held themselves.
+                for d in 1..=blend {
+                    let (h0, _) = hermite(d as f64 / (blend + 1) as f64);
+                    for (g, edge) in [(start.checked_sub(d), start), (Some(end - 1 + d), end - 1)] {
+                        let Some(g) = g.filter(|&g| g >= a && g < b) else {
+                            continue;
+                        };
+                        if detected[g * nf + k] || weight[g * nf + k] >= h0 {
+                            continue;
+                        }
+                        weight[g * nf + k] = h0;
+                        target[g * nf + k] = pin(edge);
+                    }
+                }
+            }
+        }
+    }
+    // A contact in the keyframe next to a gap that the generated frames let go of still blends
+    // out from the keyframe's position.
+    for gap in known.gaps() {
+        let (a, b) = (gap.start, gap.end);
+        for (k, &j) in feet.iter().enumerate() {
+            let sides = [
+                (a.checked_sub(1), a, true),
+                ((b < frames).then_some(b), b.saturating_sub(1), false),
+            ];
+            for (key, first, forward) in sides {
+                let Some(key) = key.filter(|&x| detected[x * nf + k]) else {
+                    continue;
+                };
+                if first < a || first >= b || detected[first * nf + k] {
+                    continue;
+                }
+                let pin = ground.horizontal(pos(key, j));
+                for d in 0..blend {
+                    let g = if forward {
+                        first + d
+                    } else {
+                        first.wrapping_sub(d)
+                    };
+                    if g < a || g >= b || detected[g * nf + k] {
+                        break;
+                    }
+                    let (h0, _) = hermite((d + 1) as f64 / (blend + 1) as f64);
+                    if weight[g * nf + k] < h0 {
+                        weight[g * nf + k] = h0;
+                        target[g * nf + k] = pin;
+                    }
+                }
+            }
+        }
+    }
+    for f in 0..frames {
+        if known.is_known(f) {
+            for k in 0..nf {
+                contacts.flags[f * nf + k] = detected[f * nf + k];
+            }
+        }
+    }
+    // Leg IK per generated frame.
+    let nj = motion.joints();
+    let parents = skeleton.parents();
+    let mut g_rot = vec![DQuat::IDENTITY; nj];
+    let mut g_pos = vec![DVec3::ZERO; nj];
+    let eps = 1e-6 * cm;
+    for f in known.generated() {
+        for leg in legs {
+            let goal = |j: usize, g_pos: &[DVec3]| -> DVec3 {
+                let p = g_pos[j];
+                let mut t = p;
+                if let Some(k) = feet.iter().position(|&x| x == j) {
+                    let w = weight[f * nf + k];
+                    if w > 0.0 {
+                        t += (target[f * nf + k] - ground.horizontal(p)) * w;
+                    }
+                }
+                let h = ground.height(t);
+                if h < floor {
+                    t += ground.up * (floor - h);
+                }
+                t
+            };
+            let r = f * nj..(f + 1) * nj;
+            forward_kinematics_frame(
+                parents,
+                &motion.rotations()[r.clone()],
+                &motion.translations()[r.clone()],
+                &mut g_rot,
+                &mut g_pos,
+            );
+            let ankle = g_pos[leg.foot];
+            let ankle_goal = goal(leg.foot, &g_pos);
+            let toe = leg.toe.map(|t| (g_pos[t], goal(t, &g_pos)));
+            let moved_ankle = ankle_goal.distance(ankle) > eps;
+            let moved_toe = toe.is_some_and(|(p, q)| p.distance(q) > eps);
+            if !moved_ankle && !moved_toe {
+                continue;
+            }
+            let foot_rot = g_rot[leg.foot];
+            let (ankle_target, foot_target) = match toe {
+                Some((p, q)) if moved_toe && !moved_ankle => (ankle + (q - p), foot_rot),
+                Some((p, q)) if moved_toe => {
+                    // The toe towards its goal at the foot's length, no lower than the floor.
+                    let len = p.distance(ankle);
+                    let mut toe_at = ankle_goal + (q - ankle_goal).normalize_or_zero() * len;
+                    let rise = floor - ground.height(ankle_goal);
+                    if ground.height(toe_at) < floor && rise.abs() < len {
+                        let flat = ground.horizontal(q - ankle_goal).normalize_or_zero();
+                        toe_at =
+                            ankle_goal + ground.up * rise + flat * (len * len - rise * rise).sqrt();
+                    }
+                    let arc = DQuat::from_rotation_arc(
+                        (p - ankle).normalize_or_zero(),
+                        (toe_at - ankle_goal).normalize_or_zero(),
+                    );
+                    (ankle_goal, arc * foot_rot)
+                }
+                _ => (ankle_goal, foot_rot),
+            };
+            let trans = motion.translations()[r.clone()].to_vec();
+            let rot = &mut motion.rotations_mut()[r];
+            two_bone_ik(parents, rot, &mut g_rot, &g_pos, leg, ankle_target, ground);
+            forward_kinematics_frame(parents, rot, &trans, &mut g_rot, &mut g_pos);
+            let parent = parents[leg.foot]
+                .map(|p| g_rot[p])
+                .unwrap_or(DQuat::IDENTITY);
+            rot[leg.foot] = (parent.inverse() * foot_target).normalize();
+        }
+    }
+    Ok(())
+}
+
+/// Analytic two-bone IK: turns the lower leg about the knee's hinge, then the upper leg about
+/// the hip, so that the ankle reaches `target` (or the nearest reachable point on the line to
+/// it). `g_rot`/`g_pos` are the frame's global poses before the change.
+fn two_bone_ik(
+    parents: &[Option<usize>],
+    rot: &mut [DQuat],
+    g_rot: &mut [DQuat],
+    g_pos: &[DVec3],
+    leg: &Leg,
+    target: DVec3,
+    ground: &Ground,
+) {
+    let (h, k, a) = (g_pos[leg.upper], g_pos[leg.lower], g_pos[leg.foot]);
+    let (u, v) = (k - h, a - k);
+    let (l1, l2) = (u.length(), v.length());
+    if l1 <= 0.0 || l2 <= 0.0 {
+        return;
+    }
+    let reach = target - h;
+    let d = reach
+        .length()
+        .clamp((l1 - l2).abs() * 1.0001, (l1 + l2) * 0.9999);
+    let mut n = u.cross(v);
+    if n.length() < 1e-3 * l1 * l2 {
+        // A straight leg: bend the knee forward, towards where the toes point.
+        let forward = leg
+            .toe
+            .map(|t| ground.horizontal(g_pos[t] - a))
+            .unwrap_or(DVec3::ZERO);
+        n = forward.cross(-ground.up);
+    }
+    let Some(n) = n.try_normalize() else { return };
+    let beta = (u.dot(v) / (l1 * l2)).clamp(-1.0, 1.0).acos();
+    let beta_goal = ((d * d - l1 * l1 - l2 * l2) / (2.0 * l1 * l2))
+        .clamp(-1.0, 1.0)
+        .acos();
+    let knee = DQuat::from_axis_angle(n, beta_goal - beta);
+    let kp = parents[leg.lower]
+        .map(|p| g_rot[p])
+        .unwrap_or(DQuat::IDENTITY);
+    g_rot[leg.lower] = knee * g_rot[leg.lower];
+    rot[leg.lower] = (kp.inverse() * g_rot[leg.lower]).normalize();
+    let a2 = k + knee * v;
+    let (Some(from), Some(to)) = ((a2 - h).try_normalize(), reach.try_normalize()) else {
+        return;
+    };
+    let hip = DQuat::from_rotation_arc(from, to);
+    let hp = parents[leg.upper]
+        .map(|p| g_rot[p])
+        .unwrap_or(DQuat::IDENTITY);
+    g_rot[leg.upper] = hip * g_rot[leg.upper];
+    rot[leg.upper] = (hp.inverse() * g_rot[leg.upper]).normalize();
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::physics::PhysicsAccumulator;
+    use crate::physics::tests::{legs as skeleton, rest};
+
+    fn physics(
+        s: &Skeleton,
+        map: &HumanoidMap,
+        truth: &Motion,
+        pred: &Motion,
+        known: &KnownFrames,
+    ) -> crate::Physics {
+        let mut acc = PhysicsAccumulator::new();
+        acc.add(s, map, &Ground::default(), truth, pred, known)
+            .expect("test data");
+        acc.finish()
+    }
+
+    #[test]
+    fn sliding_sinking_feet_are_pinned_above_the_floor_and_keyframes_kept() {
+        let s = skeleton();
+        let map = HumanoidMap::detect(&s, None).expect("test data");
+        let knee = s.find("LeftLeg").expect("test data");
+        // Both knees a little bent, the hips 1 cm lower for it: the feet flat on the floor.
+        let mut truth = rest(&s, 40, |_| DVec3::new(0.0, 89.0, 0.0));
+        let nj = s.len();
+        for f in 0..40 {
+            for k in [knee, s.find("RightLeg").expect("test data")] {
+                truth.rotations_mut()[f * nj + k] = DQuat::from_rotation_x(0.15);
+                truth.rotations_mut()[f * nj + k - 1] = DQuat::from_rotation_x(-0.075);
+            }
+        }
+        let known = KnownFrames::from_gaps(40, &[12..28]).expect("test data");
+        // A "model" that sways the whole body 4 cm side to side and sinks it 1.5 cm in the gap.
+        let mut raw = truth.clone();
+        for f in 12..28 {
+            let p = &mut raw.translations_mut()[f * nj];
+            p.x += 4.0 * ((f - 11) as f64 / 17.0 * std::f64::consts::PI).sin();
+            p.y -= 1.5;
+        }
+        let before = physics(&s, &map, &truth, &raw, &known);
+        assert!(
+            before.foot_skate > 10.0 && before.penetration > 1.0,
+            "{before:?}"
+        );
+        let mut clean = raw.clone();
+        let contacts = clean_feet(
+            &s,
+            &map,
+            &Ground::default(),
+            &mut clean,
+            &known,
+            &FeetCleanup::default(),
+        )
+        .expect("test data");
+        let after = physics(&s, &map, &truth, &clean, &known);
+        assert!(after.penetration < 1e-9, "{after:?}");
+        assert!(
+            after.foot_skate < 0.02 * before.foot_skate,
+            "{before:?} → {after:?}"
+        );
+        let toe = s.find("LeftToeBase").expect("test data");
+        assert!((12..28).all(|f| contacts.is_contact(f, toe)));
+        // Keyframes bit for bit; the same input gives the same output.
+        for f in (0..40).filter(|&f| known.is_known(f)) {
+            assert_eq!(clean.frame_rotations(f), raw.frame_rotations(f));
+            assert_eq!(clean.frame_translations(f), raw.frame_translations(f));
+        }
+        let mut again = raw.clone();
+        clean_feet(
+            &s,
+            &map,
+            &Ground::default(),
+            &mut again,
+            &known,
+            &FeetCleanup::default(),
+        )
+        .expect("test data");
+        assert_eq!(again, clean);
+    }
+
+    #[test]
+    fn generated_frames_continue_the_keyframes_velocity() {
+        let s = skeleton();
+        let map = HumanoidMap::detect(&s, None).expect("test data");
+        let nj = s.len();
+        let head = s.find("Spine").expect("test data");
+        // Keyframes walk the hips at 1 cm per frame and turn the spine at 0.01 rad per frame;
+        // the gap is 5 cm ahead and 0.1 rad off.
+        let mut truth = rest(&s, 30, |f| DVec3::new(0.0, 90.0, f as f64));
+        for f in 0..30 {
+            truth.rotations_mut()[f * nj + head] = DQuat::from_rotation_y(0.01 * f as f64);
+        }
+        let known = KnownFrames::from_gaps(30, &[10..20]).expect("test data");
+        let mut raw = truth.clone();
+        for f in 10..20 {
+            raw.translations_mut()[f * nj].z += 5.0;
+            raw.rotations_mut()[f * nj + head] *= DQuat::from_rotation_y(0.1);
+        }
+        let opts = FeetCleanup {
+            lift: false,
+            pin: false,
+            ..FeetCleanup::default()
+        };
+        let mut clean = raw.clone();
+        clean_feet(&s, &map, &Ground::default(), &mut clean, &known, &opts).expect("test data");
+        assert!(physics(&s, &map, &truth, &raw, &known).boundary_pop > 1.0);
+        // A constant offset over the gap: translations get all of it back, rotations
+        // ROTATION_SHARE of it.
+        for (a, b) in clean.translations().iter().zip(truth.translations()) {
+            assert!(a.distance(*b) < 1e-9);
+        }
+        for f in 10..20 {
+            let off = clean
+                .rotation(f, head)
+                .angle_between(truth.rotation(f, head));
+            assert!(
+                (off - 0.1 * (1.0 - ROTATION_SHARE)).abs() < 1e-6,
+                "{f}: {off}"
+            );
+        }
+        let pop = physics(&s, &map, &truth, &clean, &known).boundary_pop;
+        assert!(pop < 0.1 * physics(&s, &map, &truth, &raw, &known).boundary_pop);
+        // A motion that already continues its keyframes is left as it is.
+        let mut same = truth.clone();
+        clean_feet(&s, &map, &Ground::default(), &mut same, &known, &opts).expect("test data");
+        for (a, b) in same.translations().iter().zip(truth.translations()) {
+            assert!(a.distance(*b) < 1e-9);
+        }
+    }
+
+    #[test]
+    fn two_bone_ik_puts_the_ankle_on_a_reachable_target() {
+        let s = skeleton();
+        let map = HumanoidMap::detect(&s, None).expect("test data");
+        let [leg, _] = legs(&map).expect("test data");
+        let mut m = rest(&s, 1, |_| DVec3::new(0.0, 90.0, 0.0));
+        let g = Ground::default();
+        for target in [
+            DVec3::new(13.0, 12.0, 6.0),
+            DVec3::new(8.0, 30.0, -10.0),
+            DVec3::new(10.0, 8.5, 0.0), // a straight leg: bends forward
+        ] {
+            let nj = s.len();
+            let mut g_rot = vec![DQuat::IDENTITY; nj];
+            let mut g_pos = vec![DVec3::ZERO; nj];
+            let trans = m.frame_translations(0).to_vec();
+            forward_kinematics_frame(
+                s.parents(),
+                m.frame_rotations(0),
+                &trans,
+                &mut g_rot,
+                &mut g_pos,
+            );
+            let rot = &mut m.rotations_mut()[0..nj];
+            two_bone_ik(s.parents(), rot, &mut g_rot, &g_pos, &leg, target, &g);
+            forward_kinematics_frame(s.parents(), rot, &trans, &mut g_rot, &mut g_pos);
+            assert!(
+                g_pos[leg.foot].distance(target) < 1e-9,
+                "{target} → {}",
+                g_pos[leg.foot]
+            );
+            assert!(g_pos[leg.lower].z > -1e-9, "the knee bends forward");
+        }
+    }
+}
