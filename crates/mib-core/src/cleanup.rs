@@ -213,6 +213,58 @@ pub fn clean_feet(
     Ok(contacts)
 }
 
+/// Frame-major contact flags of `feet` over every frame of `poses`: less than
+/// `contact_height_cm` above `floor` and slower than `contact_speed_cm_s` (central differences).
+fn contact_flags(
+    poses: &crate::fk::GlobalPoses,
+    feet: &[usize],
+    ground: &Ground,
+    floor: f64,
+    dt: f64,
+    opts: &FeetCleanup,
+) -> Vec<bool> {
+    let frames = poses.frames();
+    let nf = feet.len();
+    let cm = ground.units_per_cm;
+    let pos = |f: usize, j: usize| poses.frame_positions(f)[j];
+    let mut detected = vec![false; frames * nf];
+    for f in 0..frames {
+        for (k, &j) in feet.iter().enumerate() {
+            let h = (ground.height(pos(f, j)) - floor) / cm;
+            let (f0, f1) = (f.saturating_sub(1), (f + 1).min(frames - 1));
+            let speed = if f1 > f0 {
+                ground.horizontal(pos(f1, j) - pos(f0, j)).length() / cm / ((f1 - f0) as f64 * dt)
+            } else {
+                0.0
+            };
+            detected[f * nf + k] = h < opts.contact_height_cm && speed < opts.contact_speed_cm_s;
+        }
+    }
+    detected
+}
+
+/// The foot contacts of a whole motion as [`clean_feet`] detects them (every frame taken as
+/// known, the floor the lowest foot joint of the motion), for display.
+pub fn detect_contacts(
+    skeleton: &Skeleton,
+    map: &HumanoidMap,
+    ground: &Ground,
+    motion: &Motion,
+    opts: &FeetCleanup,
+) -> Result<Contacts> {
+    let poses = forward_kinematics(skeleton, motion)?;
+    let feet = foot_joints(map);
+    let floor = floor_height(&poses, &feet, ground, 0..motion.frames())
+        .ok_or_else(|| Error::Humanoid("the skeleton has no foot or toe joint".into()))?;
+    let flags = contact_flags(&poses, &feet, ground, floor, motion.frame_time(), opts);
+    Ok(Contacts {
+        joints: feet,
+        frames: motion.frames(),
+        flags,
+        floor,
+    })
+}
+
 /// Rotation vector of `q` taken the short way round.
 fn log(q: DQuat) -> DVec3 {
     let q = if q.w < 0.0 { -q } else { q };
@@ -431,20 +483,7 @@ fn pin_feet(
     let dt = motion.frame_time();
     let poses = forward_kinematics(skeleton, motion)?;
     let pos = |f: usize, j: usize| poses.frame_positions(f)[j];
-    // Contact detection on every frame.
-    let mut detected = vec![false; frames * nf];
-    for f in 0..frames {
-        for (k, &j) in feet.iter().enumerate() {
-            let h = (ground.height(pos(f, j)) - floor) / cm;
-            let (f0, f1) = (f.saturating_sub(1), (f + 1).min(frames - 1));
-            let speed = if f1 > f0 {
-                ground.horizontal(pos(f1, j) - pos(f0, j)).length() / cm / ((f1 - f0) as f64 * dt)
-            } else {
-                0.0
-            };
-            detected[f * nf + k] = h < opts.contact_height_cm && speed < opts.contact_speed_cm_s;
-        }
-    }
+    let detected = contact_flags(&poses, feet, ground, floor, dt, opts);
     // Per generated frame and foot joint: pin weight and horizontal target.
     let mut weight = vec![0.0f64; frames * nf];
     let mut target = vec![DVec3::ZERO; frames * nf];

@@ -78,6 +78,8 @@ pub struct Palette {
     pub ghost_alpha: f32,
     /// Background.
     pub background: [u8; 3],
+    /// Feet in contact with the floor (a flat square under the joint).
+    pub contact: [u8; 3],
 }
 
 impl Default for Palette {
@@ -88,6 +90,7 @@ impl Default for Palette {
             reference: [90, 220, 140],
             ghost_alpha: 0.35,
             background: [30, 31, 34],
+            contact: [235, 64, 96],
         }
     }
 }
@@ -257,6 +260,34 @@ pub fn push_pose(list: &mut DrawList, track: &Track, frame: usize, offset: Vec3,
     }
 }
 
+/// A flat square on the floor under each foot joint of `track` in contact at `frame`
+/// ([`Track::contacts`]).
+pub fn push_contacts(
+    list: &mut DrawList,
+    track: &Track,
+    frame: usize,
+    offset: Vec3,
+    color: [f32; 4],
+) {
+    let Some(c) = &track.contacts else { return };
+    let f = frame.min(track.frames() - 1);
+    let pos = track.poses.frame_positions(f);
+    let (half, thick) = (track.size * 0.025, track.size * 0.002);
+    for &j in &c.joints {
+        if !c.is_contact(f, j) {
+            continue;
+        }
+        let p = pos[j].as_vec3() + offset;
+        let at = Vec3::new(p.x - half, track.floor + offset.y + thick, p.z);
+        list.markers.push(Instance {
+            translation: at.extend(0.0).to_array(),
+            scale: [thick, 2.0 * half, 2.0 * half, 0.0],
+            rotation: Quat::from_rotation_arc(Vec3::Y, Vec3::X).to_array(),
+            color,
+        });
+    }
+}
+
 /// The scene at `frame`: every track coloured by whether that frame was generated, and the
 /// reference as a ghost or beside them.
 pub fn build_scene(
@@ -276,6 +307,7 @@ pub fn build_scene(
             p.kept
         };
         push_pose(&mut solid, t, frame, *o, linear_rgba(c, 1.0));
+        push_contacts(&mut solid, t, frame, *o, linear_rgba(p.contact, 1.0));
     }
     if let Some(r) = reference {
         match opts.compare {
@@ -445,6 +477,36 @@ mod tests {
         assert_eq!(with_ref.ghost.bones.len(), t.bones.len());
     }
 
+    #[test]
+    fn feet_in_contact_get_a_square_on_the_floor() {
+        let sample = concat!(env!("CARGO_MANIFEST_DIR"), "/../mib-cli/assets/sample.bvh");
+        let t = Track::load(std::path::Path::new(sample), None).expect("the sample clip");
+        let c = t.contacts.as_ref().expect("the sample is a humanoid");
+        let opts = SceneOptions::default();
+        let colour = linear_rgba(opts.palette.contact, 1.0);
+        let mut seen = 0;
+        for frame in 0..t.frames() {
+            let scene = build_scene(&[&t], None, frame, &opts);
+            let squares: Vec<&Instance> = scene
+                .solid
+                .markers
+                .iter()
+                .filter(|m| m.color == colour)
+                .collect();
+            let held = c.joints.iter().filter(|&&j| c.is_contact(frame, j)).count();
+            assert_eq!(squares.len(), held, "frame {frame}");
+            for m in squares {
+                let mid = {
+                    let (a, e) = bone_ends(m);
+                    (a + e) * 0.5
+                };
+                assert!((mid.y - t.floor).abs() < 0.01 * t.size, "{mid}");
+            }
+            seen += held;
+        }
+        assert!(seen > 0, "no foot of the walker ever touches the floor");
+    }
+
     /// The two ends of a drawn bone.
     fn bone_ends(b: &Instance) -> (Vec3, Vec3) {
         let a = Vec3::from_slice(&b.translation[..3]);
@@ -484,8 +546,15 @@ mod tests {
                     .all(|j| { Vec3::from_slice(&j.translation[..3]).distance(root) > 1.0 })
             );
             // The marker: a small cross on the floor right below the root.
-            assert_eq!(scene.solid.markers.len(), 2);
-            for m in &scene.solid.markers {
+            let contact = linear_rgba(opts.palette.contact, 1.0);
+            let cross: Vec<&Instance> = scene
+                .solid
+                .markers
+                .iter()
+                .filter(|m| m.color != contact)
+                .collect();
+            assert_eq!(cross.len(), 2);
+            for m in cross {
                 let (a, e) = bone_ends(m);
                 let mid = (a + e) * 0.5;
                 assert!(

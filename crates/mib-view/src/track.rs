@@ -11,6 +11,32 @@ use mib_core::{
 };
 use std::path::{Path, PathBuf};
 
+/// Body height of the default model's skeleton (file units: centimetres), once per process.
+fn model_body_height() -> Option<f64> {
+    static HEIGHT: std::sync::OnceLock<Option<f64>> = std::sync::OnceLock::new();
+    *HEIGHT.get_or_init(|| {
+        let model = mib_model::Inbetweener::default_model().ok()?;
+        let map = mib_core::HumanoidMap::detect(model.skeleton(), None).ok()?;
+        mib_core::retarget::body_height(model.skeleton(), &map)
+    })
+}
+
+/// The feet contacts of a humanoid clip (Y up, the viewer's convention), lengths scaled by its
+/// body height against the model skeleton's as `mib eval` does; `None` for other skeletons.
+fn foot_contacts(skeleton: &Skeleton, motion: &Motion) -> Option<mib_core::Contacts> {
+    let map = mib_core::HumanoidMap::detect(skeleton, Some((motion, 0))).ok()?;
+    let height = mib_core::retarget::body_height(skeleton, &map)?;
+    let ground = mib_core::Ground::new(DVec3::Y, height / model_body_height()?).ok()?;
+    mib_core::cleanup::detect_contacts(
+        skeleton,
+        &map,
+        &ground,
+        motion,
+        &mib_core::FeetCleanup::default(),
+    )
+    .ok()
+}
+
 /// One bone to draw: from a joint to a child joint or to an End Site.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub enum BoneEnd {
@@ -113,6 +139,9 @@ pub struct Track {
     pub size: f32,
     /// How the viewer filled this clip, for the sidecar it saves (`None`: loaded from a file).
     pub fill: Option<crate::fill::FillProvenance>,
+    /// Feet in contact with the floor at each frame (`mib_core::cleanup::detect_contacts`);
+    /// `None` for a skeleton that is not a humanoid.
+    pub contacts: Option<mib_core::Contacts>,
 }
 
 impl Track {
@@ -211,6 +240,7 @@ impl Track {
             1.0
         };
         let floor = if bounds.is_valid() { bounds.min.y } else { 0.0 };
+        let contacts = foot_contacts(&skeleton, &motion);
         Ok(Track {
             name,
             path: None,
@@ -227,6 +257,7 @@ impl Track {
             floor,
             size,
             fill: None,
+            contacts,
         })
     }
 

@@ -67,7 +67,16 @@ fn assert_body_only(track: &Track, want: &[&str]) {
     // Every drawn bone of a frame starts at a body joint.
     let scene = build_scene(&[track], None, track.frames() / 2, &opts);
     assert_eq!(scene.solid.bones.len(), track.bones.len());
-    assert_eq!(scene.solid.markers.len(), 2 * track.bookkeeping.len());
+    // Floor markers: a cross (two flat bars) per bookkeeping joint, a square per foot joint in
+    // contact.
+    let f = track.frames() / 2;
+    let held = track.contacts.as_ref().map_or(0, |c| {
+        c.joints.iter().filter(|&&j| c.is_contact(f, j)).count()
+    });
+    assert_eq!(
+        scene.solid.markers.len(),
+        2 * track.bookkeeping.len() + held
+    );
 }
 
 /// Largest side of the box around joint `j`'s world positions over the clip.
