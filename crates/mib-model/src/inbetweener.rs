@@ -21,7 +21,7 @@
 use std::borrow::Cow;
 use std::fmt;
 use std::str::FromStr;
-use std::sync::Mutex;
+use std::sync::{Arc, Mutex};
 
 use mib_core::rotation::align_to_previous_frame;
 use mib_core::window::ResolvedCanonical;
@@ -100,7 +100,7 @@ pub enum GapPolicy {
 /// Options of one fill.
 #[derive(Debug, Clone, PartialEq)]
 pub struct FillOptions {
-    /// Sampler and number of steps (default DDIM, 50 steps).
+    /// Sampler and number of steps (default DDIM, [`crate::DEFAULT_DDIM_STEPS`] = 5 steps).
     pub sampler: SamplerKind,
     /// Seed of the sampler's noise; the same seed gives the same result bit for bit.
     pub seed: u64,
@@ -146,9 +146,12 @@ pub struct Progress {
     pub steps: usize,
 }
 
-/// A loaded model ready to fill motions. `fill` takes `&self` and may be called from several
-/// threads, but fills on the same backend are serialised: the backend's loaded networks are
-/// held under one lock for the whole of a fill.
+/// A loaded model ready to fill motions.
+///
+/// `Inbetweener` is `Send + Sync`: share one (`&Inbetweener`, `Arc<Inbetweener>`) between
+/// threads, and fills on several threads run at the same time. The weights are read-only and
+/// shared; each thread keeps its own scratch buffers. A fill's result depends only on its input
+/// and options, never on which thread runs it or what runs beside it.
 pub struct Inbetweener {
     bytes: Cow<'static, [u8]>,
     meta: BundleMeta,
@@ -156,7 +159,9 @@ pub struct Inbetweener {
     canonical: ResolvedCanonical,
     /// The humanoid map of the model's skeleton, when it is one (for the clean-up).
     pub(crate) humanoid: Option<HumanoidMap>,
-    loaded: Mutex<Vec<(Backend, Bundle)>>,
+    /// The bundle loaded on each backend used so far; the lock is held only to find or load
+    /// one, never during a fill.
+    loaded: Mutex<Vec<(Backend, Arc<Bundle>)>>,
 }
 
 impl fmt::Debug for Inbetweener {
@@ -190,7 +195,7 @@ impl Inbetweener {
             skeleton,
             canonical,
             humanoid,
-            loaded: Mutex::new(vec![(backend, bundle)]),
+            loaded: Mutex::new(vec![(backend, Arc::new(bundle))]),
         })
     }
 
@@ -443,21 +448,23 @@ impl Inbetweener {
             .collect()
     }
 
-    /// Runs `f` on the bundle loaded on `backend` (loading it on first use), holding the lock
-    /// for the duration: calls on the same backend run one at a time.
+    /// Runs `f` on the bundle loaded on `backend`, loading it on first use. The lock is held
+    /// only to find or load the bundle: calls run `f` concurrently.
     fn with_bundle<R>(&self, backend: Backend, f: impl FnOnce(&Bundle) -> Result<R>) -> Result<R> {
-        let mut loaded = self
-            .loaded
-            .lock()
-            .map_err(|_| Error::Fill("a previous fill panicked; the model is unusable".into()))?;
-        let i = match loaded.iter().position(|(b, _)| *b == backend) {
-            Some(i) => i,
-            None => {
-                loaded.push((backend, Bundle::from_bytes(&self.bytes, &backend.device())?));
-                loaded.len() - 1
+        let bundle = {
+            let mut loaded = self.loaded.lock().map_err(|_| {
+                Error::Fill("a model load panicked on another thread; the model is unusable".into())
+            })?;
+            match loaded.iter().find(|(b, _)| *b == backend) {
+                Some((_, bundle)) => Arc::clone(bundle),
+                None => {
+                    let bundle = Arc::new(Bundle::from_bytes(&self.bytes, &backend.device())?);
+                    loaded.push((backend, Arc::clone(&bundle)));
+                    bundle
+                }
             }
         };
-        f(&loaded[i].1)
+        f(&bundle)
     }
 
     fn context<'a>(

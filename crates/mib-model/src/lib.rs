@@ -94,6 +94,7 @@ pub mod rng;
 pub mod sampler;
 pub mod schedule;
 pub mod time_embedding;
+pub mod transition;
 pub mod unet;
 mod unet_packed;
 pub mod weights;
@@ -110,6 +111,7 @@ pub use kernels::Kernels;
 pub use lstm::{LstmConfig, PositionLstm};
 pub use sampler::{DEFAULT_DDIM_STEPS, Ddim, Ddpm, Noise, Sampler, SamplerKind};
 pub use schedule::{Schedule, ScheduleConfig};
+pub use transition::{Placement, RootPlacement, Transition, TransitionOptions};
 pub use unet::{Prediction, SimpleUnet, UnetConfig, UnetTrace, UnetVariant};
 
 /// burn, re-exported so that users name the same `Tensor` and `Device` types.

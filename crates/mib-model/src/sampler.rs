@@ -153,8 +153,11 @@ pub enum SamplerKind {
     },
 }
 
-/// DDIM steps of the default sampler.
-pub const DEFAULT_DDIM_STEPS: usize = 50;
+/// DDIM steps of the default sampler: 5. On the val split (seed protocol, gaps 5/15/30) DDIM-5
+/// scored better than DDIM-10, -20 and -50 on L2Q, L2P and NPSS of the raw model at every gap,
+/// and on L2P and NPSS after the clean-up (L2Q within 0.3 % of DDIM-10), at a tenth of DDIM-50's
+/// cost (BENCHMARKS.md, "Step count").
+pub const DEFAULT_DDIM_STEPS: usize = 5;
 
 impl Default for SamplerKind {
     /// DDIM with [`DEFAULT_DDIM_STEPS`] steps.
