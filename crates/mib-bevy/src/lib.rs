@@ -39,6 +39,23 @@
 //!
 //! Lengths are the motion's own (centimetres for mib's default model): scale the root's
 //! `Transform` to put them in the game's units. Bevy's animation runs in `f32`; mib in `f64`.
+//!
+//! # Picking a step count
+//!
+//! A fill's cost grows with its DDIM steps ([`mib_model::SamplerKind::Ddim`] in
+//! [`FillOptions::sampler`]); its quality, on mib's default model, does not. One transition of 15
+//! frames on one core of a 2-core Xeon (BENCHMARKS.md, "Real-time use"), and the quality of the
+//! cleaned output on the val split at gap 15 (1,184 windows):
+//!
+//! | DDIM steps | latency (median ms) | L2Q | L2P | NPSS |
+//! |---|---|---|---|---|
+//! | **5 (default)** | **24.0** | 0.1769 | **1.454** | **0.01211** |
+//! | 10 | 40.4 | **0.1764** | 1.459 | 0.01219 |
+//! | 20 | 69.3 | 0.1784 | 1.464 | 0.01241 |
+//! | 50 | 129.8 | 0.1805 | 1.470 | 0.01262 |
+//!
+//! None of them fits in a 16 ms frame, which is why fills run on the task pool. Concurrent
+//! fills share one model: 2 threads give 2.0× the fills per second of one (DDIM-50).
 
 use std::sync::Arc;
 

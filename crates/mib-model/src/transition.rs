@@ -265,7 +265,7 @@ fn transition_on(
 
     let generated = a.frames()..a.frames() + frames;
     let motion = concat(&[a.clone(), filled.slice(ca..ca + frames)?, placed], dt)?;
-    let known = KnownFrames::from_gaps(motion.frames(), &[generated.clone()])?;
+    let known = KnownFrames::from_gaps(motion.frames(), std::slice::from_ref(&generated))?;
     Ok(Transition {
         motion,
         known,

@@ -141,7 +141,7 @@ impl ViewerApp {
             },
             ddim_steps: match opts.model.as_ref().map(|m| m.sampler) {
                 Some(SamplerKind::Ddim { steps }) => steps,
-                _ => 50,
+                _ => mib_model::DEFAULT_DDIM_STEPS,
             },
             model: opts.model,
             job: None,
