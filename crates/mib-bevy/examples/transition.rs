@@ -47,6 +47,10 @@ struct Setup {
     scale: f32,
     upright: Quat,
     label: String,
+    /// The hips joint (the camera follows it), and which bones are drawn: those below the hips
+    /// (a root joint on the floor that carries the trajectory is not a bone).
+    hips: usize,
+    drawn: Vec<bool>,
 }
 
 /// The playing skeleton and what it plays.
@@ -178,6 +182,10 @@ fn load() -> Result<Setup, String> {
         ),
     };
     let height = mib_core::retarget::body_height(&skeleton, &map).unwrap_or(170.0);
+    let hips = map.joint(mib_core::Role::Hips).unwrap_or(0);
+    let drawn = (0..skeleton.len())
+        .map(|j| skeleton.parents()[j].is_some_and(|p| skeleton.is_ancestor_or_self(hips, p)))
+        .collect();
     let frames = frames.unwrap_or_else(|| (2.0 / 3.0 / a.frame_time()).round() as usize);
     let mut fill = FillOptions {
         seed,
@@ -200,6 +208,8 @@ fn load() -> Result<Setup, String> {
         scale: (1.7 / height) as f32,
         upright: Quat::from_rotation_arc(vec3(up.normalize()), Vec3::Y),
         label,
+        hips,
+        drawn,
     })
 }
 
@@ -311,6 +321,7 @@ fn current_frame(playing: &Playing, players: &Query<&AnimationPlayer>) -> Option
 
 fn draw(
     mut gizmos: Gizmos,
+    setup: Res<Setup>,
     playing: Option<Res<Playing>>,
     skeletons: Query<&SkeletonJoints>,
     globals: Query<&GlobalTransform>,
@@ -337,11 +348,10 @@ fn draw(
         Color::srgb(0.78, 0.84, 0.92)
     };
     for (j, parent) in joints.parents.iter().enumerate() {
-        let Some(p) = parent else { continue };
-        if let (Ok(a), Ok(b)) = (
-            globals.get(joints.joints[*p]),
-            globals.get(joints.joints[j]),
-        ) {
+        let Some(p) = parent.filter(|_| setup.drawn[j]) else {
+            continue;
+        };
+        if let (Ok(a), Ok(b)) = (globals.get(joints.joints[p]), globals.get(joints.joints[j])) {
             gizmos.line(a.translation(), b.translation(), colour);
         }
     }
@@ -349,6 +359,7 @@ fn draw(
 
 /// The camera keeps the hips in view, from the side of the walk.
 fn follow(
+    setup: Res<Setup>,
     playing: Option<Res<Playing>>,
     skeletons: Query<&SkeletonJoints>,
     globals: Query<&GlobalTransform>,
@@ -358,7 +369,7 @@ fn follow(
     let Some(hips) = skeletons
         .get(playing.root)
         .ok()
-        .and_then(|s| s.joints.first())
+        .and_then(|s| s.joints.get(setup.hips))
         .and_then(|e| globals.get(*e).ok())
     else {
         return;
