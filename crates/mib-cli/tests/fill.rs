@@ -51,10 +51,11 @@ fn fill_without_arguments_runs_the_demo() {
         "{}",
         String::from_utf8_lossy(&out.stderr)
     );
+    let sampler = format!("ddim, {} steps", mib_model::DEFAULT_DDIM_STEPS);
     for needle in [
         "sample clip",
         "generated: 15 frames",
-        "ddim, 50 steps",
+        sampler.as_str(),
         "seed 0",
         "filled.bvh",
         "mib-view",
