@@ -266,6 +266,19 @@ pub fn target_ids(skeleton: &Skeleton) -> Vec<AnimationTargetId> {
         .collect()
 }
 
+/// The motion has one value per joint of the skeleton.
+fn check_joints(skeleton: &Skeleton, motion: &Motion) -> Result<()> {
+    if motion.joints() == skeleton.len() {
+        Ok(())
+    } else {
+        Err(Error::Clip(format!(
+            "the motion has {} joints, the skeleton {}",
+            motion.joints(),
+            skeleton.len()
+        )))
+    }
+}
+
 fn vec3(v: glam::DVec3) -> Vec3 {
     Vec3::new(v.x as f32, v.y as f32, v.z as f32)
 }
@@ -284,13 +297,7 @@ pub fn spawn_skeleton(
     motion: &Motion,
     frame: usize,
 ) -> Result<Entity> {
-    if motion.joints() != skeleton.len() {
-        return Err(Error::Clip(format!(
-            "the motion has {} joints, the skeleton {}",
-            motion.joints(),
-            skeleton.len()
-        )));
-    }
+    check_joints(skeleton, motion)?;
     if frame >= motion.frames() {
         return Err(Error::Clip(format!(
             "frame {frame} is past the motion's {} frames",
@@ -339,13 +346,7 @@ pub fn spawn_skeleton(
 /// curve on every joint and a translation curve on every joint whose translation changes,
 /// keyframed at `frame · frame_time` seconds and interpolated as Bevy does (slerp, lerp).
 pub fn motion_clip(skeleton: &Skeleton, motion: &Motion) -> Result<AnimationClip> {
-    let n = skeleton.len();
-    if motion.joints() != n {
-        return Err(Error::Clip(format!(
-            "the motion has {} joints, the skeleton {n}",
-            motion.joints()
-        )));
-    }
+    check_joints(skeleton, motion)?;
     if motion.frames() < 2 {
         return Err(Error::Clip(
             "an animation clip needs at least two frames".into(),
