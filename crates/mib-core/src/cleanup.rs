@@ -6,19 +6,34 @@
 //! 1. **Boundary continuity.** At each side of a gap, every joint's local rotation and
 //!    translation gets an offset that makes the first (last) generated frame continue the known
 //!    frames' velocity: the offset matches position and velocity at the boundary and fades to
-//!    zero across the gap (a cubic Hermite), so the generated motion keeps its shape.
-//! 2. **Root height.** Where both feet are below the floor, the trajectory joint is raised until
-//!    the higher foot reaches it (smoothed over time, faded in from the keyframes).
+//!    zero across the gap (a cubic Hermite), so the generated motion keeps its shape. Leg joints
+//!    take a smaller share of their rotation offsets: their continuity comes mostly from the
+//!    pins of stage 5, which start at the keyframes' feet.
+//! 2. **Root height.** Where a foot joint is below the floor, the trajectory joint is raised
+//!    until the lowest one reaches it (smoothed over time, faded in from the keyframes over
+//!    [`FeetCleanup::fade_seconds`]), so that the legs keep their sampled shape.
 //! 3. **Contacts.** A foot joint is in contact when it is less than
 //!    [`FeetCleanup::contact_height_cm`] above the floor and slower than
 //!    [`FeetCleanup::contact_speed_cm_s`]. The floor is the lowest height a foot joint reaches in
 //!    the known frames.
-//! 4. **Foot pinning with leg IK.** A contact's horizontal position is held fixed: at the
+//! 4. **Glide.** The trajectory joint moves along the floor against the mean slide of the feet
+//!    in contact (smoothed, faded in from the keyframes, and handed back to the next keyframe
+//!    mostly over frames without a contact): a slide the stance feet share is the body's to
+//!    take, not the legs'.
+//! 5. **Foot pinning with leg IK.** A contact's horizontal position is held fixed: at the
 //!    keyframe's position when the contact touches a keyframe (blended between the two when it
-//!    touches both), else at its mean position; the hold blends in and out over
-//!    [`FeetCleanup::blend_seconds`]. No foot joint of a generated frame goes below the floor. An
-//!    analytic two-bone IK (hip, knee) puts the ankle where it must be and turns the foot so
-//!    that the toe follows.
+//!    touches both), else at its mean position. Between holds (and between a hold and the
+//!    keyframes) the foot joint carries the difference from one to the next with a smooth step,
+//!    so that a foot let go of catches up with the sampled motion over its whole swing. No foot
+//!    joint of a generated frame goes below the floor. An analytic two-bone IK (hip, knee) puts
+//!    the ankle where it must be and turns the foot so that the toe follows.
+//!
+//! The shares and times below were chosen on every other window of the Bandai-Namco val split
+//! (gaps 5, 15 and 30, DDIM-5) with `cargo run --release -p mib-model --example
+//! cleanup_ablation`, against four targets at once: foot skate at most 1.5× the capture's, no
+//! floor penetration, a boundary pop at most 1.3× the capture's, and L2Q, L2P and NPSS within
+//! 3 % of the raw model's. Each share trades the pop against NPSS: the keyframes' velocity is a
+//! worse guess of the motion inside the gap than the model's own.
 
 use glam::{DQuat, DVec3};
 
@@ -30,34 +45,40 @@ use crate::motion::Motion;
 use crate::physics::{Ground, floor_height, foot_joints};
 use crate::skeleton::Skeleton;
 
-/// Time over which stage 1 hands the keyframes' velocity over to the generated motion, seconds.
+/// Time over which stage 1 hands the keyframes' velocity over to the generated motion, and over
+/// which stage 4 fades in from the keyframes, seconds.
 pub const VELOCITY_SECONDS: f64 = 0.2;
 /// Share of the velocity mismatch at a gap's ends that stage 1 removes.
-///
-/// Stage 1's shares were chosen on every 8th window of the Bandai-Namco val split (gaps 5, 15,
-/// 30, DDIM-50): removing all of the mismatch costs L2Q and NPSS (the keyframes' velocity is a
-/// worse guess of the true one than the model's), removing none leaves the pop at 1.5× the
-/// capture's.
-pub const VELOCITY_SHARE: f64 = 0.5;
-/// Share of the rotation offsets at a gap's ends that stage 1 applies (translations get all of
-/// theirs). Half to 0.7 of the offset lowers L2Q below the raw model's; all of it raises it.
-pub const ROTATION_SHARE: f64 = 0.7;
+pub const VELOCITY_SHARE: f64 = 0.9;
+/// Share of the rotation offsets at a gap's ends that stage 1 applies to joints other than the
+/// legs' (translations get all of theirs). More raises NPSS; less leaves a larger pop.
+pub const ROTATION_SHARE: f64 = 0.45;
+/// Share of the rotation offsets that stage 1 applies to the legs (the upper legs and every
+/// joint below them). More turns the feet away from the model's and raises NPSS.
+pub const LEG_ROTATION_SHARE: f64 = 0.2;
+/// Radius of stage 4's smoothing of the body's slide correction, seconds.
+pub const GLIDE_SMOOTH_SECONDS: f64 = 0.1;
+/// Weight of a frame with a foot in contact, against 1 for a frame without, when stage 4 hands
+/// the body's displacement back to the next keyframe.
+pub const GLIDE_CONTACT_WEIGHT: f64 = 0.1;
 
 /// Settings of [`clean_feet`]. The default is what `mib fill` runs.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct FeetCleanup {
     /// Stage 1: make the generated frames continue the keyframes' velocities.
     pub boundaries: bool,
-    /// Stage 2: raise the trajectory joint where both feet are below the floor.
+    /// Stage 2: raise the trajectory joint where a foot joint is below the floor.
     pub lift: bool,
-    /// Stages 3–4: pin feet in contact and keep every foot joint above the floor.
+    /// Stage 4: move the trajectory joint against the common slide of the feet in contact.
+    pub glide: bool,
+    /// Stage 5: pin feet in contact and keep every foot joint above the floor.
     pub pin: bool,
     /// Height above the floor under which a foot joint may be in contact, cm.
     pub contact_height_cm: f64,
     /// Horizontal speed under which a low foot joint is in contact, cm/s.
     pub contact_speed_cm_s: f64,
-    /// Time over which a pin blends in and out, seconds.
-    pub blend_seconds: f64,
+    /// Time over which stage 2's lift fades in from the keyframes, seconds.
+    pub fade_seconds: f64,
 }
 
 impl Default for FeetCleanup {
@@ -65,10 +86,11 @@ impl Default for FeetCleanup {
         FeetCleanup {
             boundaries: true,
             lift: true,
+            glide: true,
             pin: true,
             contact_height_cm: 4.0,
             contact_speed_cm_s: 150.0,
-            blend_seconds: 0.1,
+            fade_seconds: 1.0 / 6.0,
         }
     }
 }
@@ -156,8 +178,8 @@ pub fn clean_feet(
     }
     if !(opts.contact_height_cm.is_finite()
         && opts.contact_speed_cm_s.is_finite()
-        && opts.blend_seconds.is_finite()
-        && opts.blend_seconds >= 0.0)
+        && opts.fade_seconds.is_finite()
+        && opts.fade_seconds >= 0.0)
     {
         return Err(Error::InvalidArgument(format!(
             "clean-up settings {opts:?}"
@@ -178,13 +200,17 @@ pub fn clean_feet(
     if known.generated_count() == 0 {
         return Ok(contacts);
     }
-    let blend = (opts.blend_seconds / motion.frame_time()).round() as usize;
+    let fade = (opts.fade_seconds / motion.frame_time()).round() as usize;
     let sampled = motion.clone();
     if opts.boundaries {
-        continue_boundaries(motion, known);
+        let shares = rotation_shares(skeleton, &legs);
+        continue_boundaries(motion, known, &shares);
     }
     if opts.lift {
-        lift_root(skeleton, map, &legs, ground, motion, known, floor, blend);
+        lift_root(skeleton, map, &legs, ground, motion, known, floor, fade);
+    }
+    if opts.glide {
+        glide_root(skeleton, map, &feet, ground, motion, known, floor, opts);
     }
     if opts.pin {
         pin_feet(
@@ -195,7 +221,6 @@ pub fn clean_feet(
             motion,
             known,
             opts,
-            blend,
             &mut contacts,
         )?;
     }
@@ -289,7 +314,7 @@ fn hermite(s: f64) -> (f64, f64) {
 /// towards the keyframes'. Rotations take [`ROTATION_SHARE`] of their offset, velocities
 /// [`VELOCITY_SHARE`] of their mismatch. A side with fewer than two keyframes gets no offset
 /// there.
-fn continue_boundaries(motion: &mut Motion, known: &KnownFrames) {
+fn continue_boundaries(motion: &mut Motion, known: &KnownFrames, rotation_shares: &[f64]) {
     let frames = motion.frames();
     let nj = motion.joints();
     let reach = ((VELOCITY_SECONDS / motion.frame_time()).round() as usize).max(2);
@@ -354,7 +379,7 @@ fn continue_boundaries(motion: &mut Motion, known: &KnownFrames) {
                 v[3] *= VELOCITY_SHARE;
             }
             for r in rot.iter_mut() {
-                *r *= ROTATION_SHARE;
+                *r *= rotation_shares[j];
             }
             let offset = |v: &[DVec3; 4], f: usize| {
                 if span == 0 {
@@ -381,6 +406,24 @@ fn continue_boundaries(motion: &mut Motion, known: &KnownFrames) {
     }
 }
 
+/// Stage 1's share of the rotation offset per joint: [`LEG_ROTATION_SHARE`] for the upper legs
+/// and every joint below them, [`ROTATION_SHARE`] for the others.
+fn rotation_shares(skeleton: &Skeleton, legs: &[Leg; 2]) -> Vec<f64> {
+    let parents = skeleton.parents();
+    (0..skeleton.len())
+        .map(|j| {
+            let mut c = Some(j);
+            while let Some(x) = c {
+                if legs.iter().any(|l| l.upper == x) {
+                    return LEG_ROTATION_SHARE;
+                }
+                c = parents[x];
+            }
+            ROTATION_SHARE
+        })
+        .collect()
+}
+
 /// The joint that carries the trajectory: the hips or the nearest joint above with position
 /// channels.
 fn trajectory_carrier(skeleton: &Skeleton, map: &HumanoidMap) -> Option<usize> {
@@ -394,7 +437,9 @@ fn trajectory_carrier(skeleton: &Skeleton, map: &HumanoidMap) -> Option<usize> {
     None
 }
 
-/// Stage 2: raise the trajectory where both feet are below the floor.
+/// Stage 2: raise the trajectory where a foot joint is below the floor, until the lowest one
+/// reaches it: dilated and averaged over `fade` frames, and faded in over as many from the
+/// keyframes on either side.
 #[allow(clippy::too_many_arguments)]
 fn lift_root(
     skeleton: &Skeleton,
@@ -404,7 +449,7 @@ fn lift_root(
     motion: &mut Motion,
     known: &KnownFrames,
     floor: f64,
-    blend: usize,
+    fade: usize,
 ) {
     let Some(carrier) = trajectory_carrier(skeleton, map) else {
         return;
@@ -422,11 +467,11 @@ fn lift_root(
         }
         h
     };
-    let r = blend.max(1);
+    let r = fade.max(1);
     for gap in known.gaps() {
         let (a, b) = (gap.start, gap.end);
         let need: Vec<f64> = (a..b)
-            .map(|f| (floor - lowest(f, &legs[0]).max(lowest(f, &legs[1]))).max(0.0))
+            .map(|f| (floor - lowest(f, &legs[0]).min(lowest(f, &legs[1]))).max(0.0))
             .collect();
         if need.iter().all(|&n| n == 0.0) {
             continue;
@@ -460,10 +505,107 @@ fn lift_root(
             motion.translations_mut()[f * nj + carrier] += parent_rot.inverse() * ground.up * lift;
         }
     }
-    let _ = frames;
 }
 
-/// Stages 3–4: contacts, pins and leg IK.
+/// Stage 4: move the trajectory joint along the floor against the mean slide of the foot joints
+/// in contact, so that the body, not the legs, takes up a slide the stance feet share. The
+/// correction of each frame's velocity is smoothed over [`GLIDE_SMOOTH_SECONDS`] and faded in
+/// over [`VELOCITY_SECONDS`] from the keyframes; what it moves the body by is handed back before
+/// the next keyframe, mostly over frames without a contact ([`GLIDE_CONTACT_WEIGHT`]). A gap at
+/// the clip's start (no keyframe before it) is left to stage 5.
+#[allow(clippy::too_many_arguments)]
+fn glide_root(
+    skeleton: &Skeleton,
+    map: &HumanoidMap,
+    feet: &[usize],
+    ground: &Ground,
+    motion: &mut Motion,
+    known: &KnownFrames,
+    floor: f64,
+    opts: &FeetCleanup,
+) {
+    let Some(carrier) = trajectory_carrier(skeleton, map) else {
+        return;
+    };
+    let Ok(poses) = forward_kinematics(skeleton, motion) else {
+        return;
+    };
+    let frames = motion.frames();
+    let nj = motion.joints();
+    let nf = feet.len();
+    let dt = motion.frame_time();
+    let radius = (GLIDE_SMOOTH_SECONDS / dt).round() as usize;
+    let reach = ((VELOCITY_SECONDS / dt).round() as usize).max(1);
+    let detected = contact_flags(&poses, feet, ground, floor, dt, opts);
+    let pos = |f: usize, j: usize| ground.horizontal(poses.frame_positions(f)[j]);
+    for gap in known.gaps() {
+        let (a, b) = (gap.start, gap.end);
+        if a == 0 {
+            continue;
+        }
+        let n = b - a;
+        let open_end = b == frames;
+        // Per generated frame: the velocity correction (against the mean step of the foot
+        // joints in contact at this frame and the one before) and its weight in the hand-back.
+        let mut correction = vec![DVec3::ZERO; n];
+        let mut weight = vec![1.0; n];
+        for (i, f) in (a..b).enumerate() {
+            let (mut step, mut count) = (DVec3::ZERO, 0);
+            for (k, &j) in feet.iter().enumerate() {
+                if detected[f * nf + k] && detected[(f - 1) * nf + k] {
+                    step += pos(f, j) - pos(f - 1, j);
+                    count += 1;
+                }
+            }
+            if count > 0 {
+                correction[i] = -step / count as f64;
+                weight[i] = GLIDE_CONTACT_WEIGHT;
+            }
+        }
+        // A triangular average over `radius` frames on either side.
+        let smooth = |i: usize| -> (DVec3, f64) {
+            let (mut v, mut w, mut total) = (DVec3::ZERO, 0.0, 0.0);
+            for m in i.saturating_sub(radius)..(i + radius + 1).min(n) {
+                let t = (radius + 1 - m.abs_diff(i)) as f64;
+                v += correction[m] * t;
+                w += weight[m] * t;
+                total += t;
+            }
+            (v / total, w / total)
+        };
+        // Zero at the keyframes, one from `reach` frames inside the gap.
+        let edge = |i: usize| {
+            let left = hermite((i + 1) as f64 / (reach + 1) as f64).0;
+            let right = if open_end {
+                0.0
+            } else {
+                hermite((n - i) as f64 / (reach + 1) as f64).0
+            };
+            (1.0 - left).min(1.0 - right)
+        };
+        let (velocity, back): (Vec<DVec3>, Vec<f64>) = (0..n)
+            .map(|i| {
+                let (v, w) = smooth(i);
+                (v * edge(i), w * edge(i))
+            })
+            .unzip();
+        let moved: DVec3 = velocity.iter().sum();
+        let back_total: f64 = back.iter().sum();
+        let mut offset = DVec3::ZERO;
+        for (i, f) in (a..b).enumerate() {
+            offset += velocity[i];
+            if !open_end && back_total > 0.0 {
+                offset -= moved * (back[i] / back_total);
+            }
+            let parent_rot = skeleton.parents()[carrier]
+                .map(|p| poses.frame_rotations(f)[p])
+                .unwrap_or(DQuat::IDENTITY);
+            motion.translations_mut()[f * nj + carrier] += parent_rot.inverse() * offset;
+        }
+    }
+}
+
+/// Stage 5: contacts, pins and leg IK.
 #[allow(clippy::too_many_arguments)]
 fn pin_feet(
     skeleton: &Skeleton,
@@ -473,7 +615,6 @@ fn pin_feet(
     motion: &mut Motion,
     known: &KnownFrames,
     opts: &FeetCleanup,
-    blend: usize,
     contacts: &mut Contacts,
 ) -> Result<()> {
     let frames = motion.frames();
@@ -484,12 +625,22 @@ fn pin_feet(
     let poses = forward_kinematics(skeleton, motion)?;
     let pos = |f: usize, j: usize| poses.frame_positions(f)[j];
     let detected = contact_flags(&poses, feet, ground, floor, dt, opts);
-    // Per generated frame and foot joint: pin weight and horizontal target.
-    let mut weight = vec![0.0f64; frames * nf];
-    let mut target = vec![DVec3::ZERO; frames * nf];
+    // Per generated frame and foot joint: the horizontal offset from where the sampled foot
+    // joint is to where it goes. Held frames get the offset to their pin; a free run between
+    // two anchors (held frames, or the known frames on either side of the gap, whose offset is
+    // zero) carries the offset from one anchor to the next with a smooth step, so that a foot
+    // let go of catches up with the sampled motion over its whole swing, not in a few frames.
+    let mut offset = vec![DVec3::ZERO; frames * nf];
     for gap in known.gaps() {
         let (a, b) = (gap.start, gap.end);
         for (k, &j) in feet.iter().enumerate() {
+            let here = |g: usize| ground.horizontal(pos(g, j));
+            // Anchors: (frame, offset) in frame order; the known frames around the gap first
+            // and last (where they exist).
+            let mut anchors: Vec<(usize, DVec3)> = Vec::new();
+            if a > 0 {
+                anchors.push((a - 1, DVec3::ZERO));
+            }
             let mut f = a;
             while f < b {
                 if !detected[f * nf + k] {
@@ -501,14 +652,10 @@ fn pin_feet(
                     f += 1;
                 }
                 let end = f; // exclusive
-                let before = (start == a && a > 0 && detected[(a - 1) * nf + k])
-                    .then(|| ground.horizontal(pos(a - 1, j)));
-                let after = (end == b && b < frames && detected[b * nf + k])
-                    .then(|| ground.horizontal(pos(b, j)));
-                let mean = (start..end)
-                    .map(|g| ground.horizontal(pos(g, j)))
-                    .sum::<DVec3>()
-                    / (end - start) as f64;
+                let before =
+                    (start == a && a > 0 && detected[(a - 1) * nf + k]).then(|| here(a - 1));
+                let after = (end == b && b < frames && detected[b * nf + k]).then(|| here(b));
+                let mean = (start..end).map(here).sum::<DVec3>() / (end - start) as f64;
                 let pin = |g: usize| match (before, after) {
                     (Some(p), Some(q)) => p.lerp(q, (g + 1 - a) as f64 / (b + 1 - a) as f64),
                     (Some(p), None) => p,
@@ -516,67 +663,43 @@ fn pin_feet(
                     (None, None) => mean,
                 };
                 for g in start..end {
-                    weight[g * nf + k] = 1.0;
-                    target[g * nf + k] = pin(g);
+                    offset[g * nf + k] = pin(g) - here(g);
                     contacts.flags[g * nf + k] = true;
                 }
-                // Blend in before and out after, over generated frames not held themselves.
-                for d in 1..=blend {
-                    let (h0, _) = hermite(d as f64 / (blend + 1) as f64);
-                    for (g, edge) in [(start.checked_sub(d), start), (Some(end - 1 + d), end - 1)] {
-                        let Some(g) = g.filter(|&g| g >= a && g < b) else {
-                            continue;
-                        };
-                        if detected[g * nf + k] || weight[g * nf + k] >= h0 {
-                            continue;
-                        }
-                        weight[g * nf + k] = h0;
-                        target[g * nf + k] = pin(edge);
+                anchors.push((start, offset[start * nf + k]));
+                if end - 1 > start {
+                    anchors.push((end - 1, offset[(end - 1) * nf + k]));
+                }
+            }
+            if b < frames {
+                anchors.push((b, DVec3::ZERO));
+            }
+            for w in anchors.windows(2) {
+                let ((f0, o0), (f1, o1)) = (w[0], w[1]);
+                for g in f0 + 1..f1 {
+                    if detected[g * nf + k] {
+                        continue;
                     }
+                    let (h0, _) = hermite((g - f0) as f64 / (f1 - f0) as f64);
+                    offset[g * nf + k] = o0 * h0 + o1 * (1.0 - h0);
+                }
+            }
+            // A free run at a clip end (no known frame beyond it) keeps the offset of its anchor.
+            if let (Some(&(f0, o0)), true) = (anchors.last(), b == frames) {
+                for g in f0 + 1..b {
+                    offset[g * nf + k] = o0;
+                }
+            }
+            if let (Some(&(f1, o1)), true) = (anchors.first(), a == 0) {
+                for g in a..f1 {
+                    offset[g * nf + k] = o1;
                 }
             }
         }
     }
-    // A contact in the keyframe next to a gap that the generated frames let go of still blends
-    // out from the keyframe's position.
-    for gap in known.gaps() {
-        let (a, b) = (gap.start, gap.end);
-        for (k, &j) in feet.iter().enumerate() {
-            let sides = [
-                (a.checked_sub(1), a, true),
-                ((b < frames).then_some(b), b.saturating_sub(1), false),
-            ];
-            for (key, first, forward) in sides {
-                let Some(key) = key.filter(|&x| detected[x * nf + k]) else {
-                    continue;
-                };
-                if first < a || first >= b || detected[first * nf + k] {
-                    continue;
-                }
-                let pin = ground.horizontal(pos(key, j));
-                for d in 0..blend {
-                    let g = if forward {
-                        first + d
-                    } else {
-                        first.wrapping_sub(d)
-                    };
-                    if g < a || g >= b || detected[g * nf + k] {
-                        break;
-                    }
-                    let (h0, _) = hermite((d + 1) as f64 / (blend + 1) as f64);
-                    if weight[g * nf + k] < h0 {
-                        weight[g * nf + k] = h0;
-                        target[g * nf + k] = pin;
-                    }
-                }
-            }
-        }
-    }
-    for f in 0..frames {
-        if known.is_known(f) {
-            for k in 0..nf {
-                contacts.flags[f * nf + k] = detected[f * nf + k];
-            }
+    for f in (0..frames).filter(|&f| known.is_known(f)) {
+        for k in 0..nf {
+            contacts.flags[f * nf + k] = detected[f * nf + k];
         }
     }
     // Leg IK per generated frame.
@@ -591,10 +714,7 @@ fn pin_feet(
                 let p = g_pos[j];
                 let mut t = p;
                 if let Some(k) = feet.iter().position(|&x| x == j) {
-                    let w = weight[f * nf + k];
-                    if w > 0.0 {
-                        t += (target[f * nf + k] - ground.horizontal(p)) * w;
-                    }
+                    t += offset[f * nf + k];
                 }
                 let h = ground.height(t);
                 if h < floor {
@@ -808,6 +928,7 @@ mod tests {
         }
         let opts = FeetCleanup {
             lift: false,
+            glide: false,
             pin: false,
             ..FeetCleanup::default()
         };
@@ -829,13 +950,70 @@ mod tests {
             );
         }
         let pop = physics(&s, &map, &truth, &clean, &known).boundary_pop;
-        assert!(pop < 0.1 * physics(&s, &map, &truth, &raw, &known).boundary_pop);
+        assert!(pop < 0.6 * physics(&s, &map, &truth, &raw, &known).boundary_pop);
+        // A translation offset alone comes back whole: the capture's own pop.
+        let mut shifted = truth.clone();
+        for f in 10..20 {
+            shifted.translations_mut()[f * nj].z += 5.0;
+        }
+        clean_feet(&s, &map, &Ground::default(), &mut shifted, &known, &opts).expect("test data");
+        let pop = physics(&s, &map, &truth, &shifted, &known).boundary_pop;
+        assert!((pop - 1.0).abs() < 1e-6, "{pop}");
         // A motion that already continues its keyframes is left as it is.
         let mut same = truth.clone();
         clean_feet(&s, &map, &Ground::default(), &mut same, &known, &opts).expect("test data");
         for (a, b) in same.translations().iter().zip(truth.translations()) {
             assert!(a.distance(*b) < 1e-9);
         }
+    }
+
+    #[test]
+    fn a_sinking_body_is_lifted_and_a_slide_both_feet_share_is_the_bodys() {
+        let s = skeleton();
+        let map = HumanoidMap::detect(&s, None).expect("test data");
+        let nj = s.len();
+        let truth = rest(&s, 40, |_| DVec3::new(0.0, 90.0, 0.0));
+        let known = KnownFrames::from_gaps(40, &[12..28]).expect("test data");
+        // A "model" that slides the standing body 6 cm forward and back and sinks it 1.5 cm.
+        let mut raw = truth.clone();
+        for f in 12..28 {
+            let p = &mut raw.translations_mut()[f * nj];
+            p.z += 6.0 * ((f - 11) as f64 / 17.0 * std::f64::consts::PI).sin();
+            p.y -= 1.5;
+        }
+        let ground = Ground::default();
+        let stages = |lift, glide| FeetCleanup {
+            boundaries: false,
+            lift,
+            glide,
+            pin: false,
+            ..FeetCleanup::default()
+        };
+        let feet = foot_joints(&map);
+        let lifted = {
+            let mut m = raw.clone();
+            clean_feet(&s, &map, &ground, &mut m, &known, &stages(true, false)).expect("test data");
+            m
+        };
+        // Past the fade-in, the lowest foot joint is back on the floor.
+        let poses = forward_kinematics(&s, &lifted).expect("test data");
+        let floor = floor_height(&poses, &feet, &ground, 0..12).expect("test data");
+        let fade = (FeetCleanup::default().fade_seconds / raw.frame_time()).round() as usize;
+        for f in 12 + fade + 1..28 - fade - 1 {
+            let lowest = floor_height(&poses, &feet, &ground, [f]).expect("test data");
+            assert!((lowest - floor).abs() < 1e-9, "{f}: {lowest} vs {floor}");
+        }
+        // The glide takes much of the shared slide off the feet (all of it past its fade-in from
+        // the keyframes), without any leg IK.
+        let mut glided = raw.clone();
+        clean_feet(&s, &map, &ground, &mut glided, &known, &stages(true, true)).expect("test data");
+        let before = physics(&s, &map, &truth, &lifted, &known).foot_skate;
+        let after = physics(&s, &map, &truth, &glided, &known).foot_skate;
+        assert!(after < 0.7 * before, "{before} → {after}");
+        for f in (0..40).filter(|&f| known.is_known(f)) {
+            assert_eq!(glided.frame_translations(f), raw.frame_translations(f));
+        }
+        assert_eq!(glided.rotations(), raw.rotations());
     }
 
     #[test]
