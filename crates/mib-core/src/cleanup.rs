@@ -10,8 +10,11 @@
 //!    take a smaller share of their rotation offsets: their continuity comes mostly from the
 //!    pins of stage 5, which start at the keyframes' feet.
 //! 2. **Root height.** Where a foot joint is below the floor, the trajectory joint is raised
-//!    until the lowest one reaches it (smoothed over time, faded in from the keyframes over
-//!    [`FeetCleanup::fade_seconds`]), so that the legs keep their sampled shape.
+//!    until the lowest one reaches it, so that the legs keep their sampled shape; where the
+//!    lowest foot joint is slow and a little above the floor (at most
+//!    [`FeetCleanup::settle_cm`]), the body is lowered onto it, so that a stance foot does not
+//!    float. Smoothed over time and faded in from the keyframes over
+//!    [`FeetCleanup::fade_seconds`].
 //! 3. **Contacts.** A foot joint is in contact when it is less than
 //!    [`FeetCleanup::contact_height_cm`] above the floor and slower than
 //!    [`FeetCleanup::contact_speed_cm_s`]. The floor is the lowest height a foot joint reaches in
@@ -56,6 +59,8 @@ pub const ROTATION_SHARE: f64 = 0.45;
 /// Share of the rotation offsets that stage 1 applies to the legs (the upper legs and every
 /// joint below them). More turns the feet away from the model's and raises NPSS.
 pub const LEG_ROTATION_SHARE: f64 = 0.2;
+/// Radius over which stage 2 spreads a raise before smoothing it, seconds.
+pub const LIFT_DILATE_SECONDS: f64 = 1.0 / 15.0;
 /// Radius of stage 4's smoothing of the body's slide correction, seconds.
 pub const GLIDE_SMOOTH_SECONDS: f64 = 0.1;
 /// Weight of a frame with a foot in contact, against 1 for a frame without, when stage 4 hands
@@ -67,7 +72,8 @@ pub const GLIDE_CONTACT_WEIGHT: f64 = 0.1;
 pub struct FeetCleanup {
     /// Stage 1: make the generated frames continue the keyframes' velocities.
     pub boundaries: bool,
-    /// Stage 2: raise the trajectory joint where a foot joint is below the floor.
+    /// Stage 2: raise the trajectory joint where a foot joint is below the floor, lower it onto a
+    /// slow foot a little above the floor.
     pub lift: bool,
     /// Stage 4: move the trajectory joint against the common slide of the feet in contact.
     pub glide: bool,
@@ -77,8 +83,11 @@ pub struct FeetCleanup {
     pub contact_height_cm: f64,
     /// Horizontal speed under which a low foot joint is in contact, cm/s.
     pub contact_speed_cm_s: f64,
-    /// Time over which stage 2's lift fades in from the keyframes, seconds.
+    /// Time over which stage 2's height change fades in from the keyframes, seconds.
     pub fade_seconds: f64,
+    /// Stage 2 lowers the body onto a slow lowest foot joint at most this far above the floor,
+    /// cm (0: it only raises). A hop lower than this with slow feet is flattened.
+    pub settle_cm: f64,
 }
 
 impl Default for FeetCleanup {
@@ -91,6 +100,7 @@ impl Default for FeetCleanup {
             contact_height_cm: 4.0,
             contact_speed_cm_s: 150.0,
             fade_seconds: 1.0 / 6.0,
+            settle_cm: 6.0,
         }
     }
 }
@@ -179,7 +189,9 @@ pub fn clean_feet(
     if !(opts.contact_height_cm.is_finite()
         && opts.contact_speed_cm_s.is_finite()
         && opts.fade_seconds.is_finite()
-        && opts.fade_seconds >= 0.0)
+        && opts.fade_seconds >= 0.0
+        && opts.settle_cm.is_finite()
+        && opts.settle_cm >= 0.0)
     {
         return Err(Error::InvalidArgument(format!(
             "clean-up settings {opts:?}"
@@ -207,7 +219,9 @@ pub fn clean_feet(
         continue_boundaries(motion, known, &shares);
     }
     if opts.lift {
-        lift_root(skeleton, map, &legs, ground, motion, known, floor, fade);
+        lift_root(
+            skeleton, map, &legs, ground, motion, known, floor, fade, opts,
+        );
     }
     if opts.glide {
         glide_root(skeleton, map, &feet, ground, motion, known, floor, opts);
@@ -438,8 +452,10 @@ fn trajectory_carrier(skeleton: &Skeleton, map: &HumanoidMap) -> Option<usize> {
 }
 
 /// Stage 2: raise the trajectory where a foot joint is below the floor, until the lowest one
-/// reaches it: dilated and averaged over `fade` frames, and faded in over as many from the
-/// keyframes on either side.
+/// reaches it, and lower it where the lowest foot joint is slow (under
+/// [`FeetCleanup::contact_speed_cm_s`]) and at most [`FeetCleanup::settle_cm`] above the floor,
+/// onto it: raises dilated over [`LIFT_DILATE_SECONDS`], then averaged over `fade` frames, and
+/// faded in over as many from the keyframes on either side.
 #[allow(clippy::too_many_arguments)]
 fn lift_root(
     skeleton: &Skeleton,
@@ -450,6 +466,7 @@ fn lift_root(
     known: &KnownFrames,
     floor: f64,
     fade: usize,
+    opts: &FeetCleanup,
 ) {
     let Some(carrier) = trajectory_carrier(skeleton, map) else {
         return;
@@ -459,30 +476,52 @@ fn lift_root(
     };
     let frames = motion.frames();
     let nj = motion.joints();
-    let lowest = |f: usize, leg: &Leg| {
-        let p = poses.frame_positions(f);
-        let mut h = ground.height(p[leg.foot]);
-        if let Some(t) = leg.toe {
-            h = h.min(ground.height(p[t]));
-        }
-        h
-    };
     let r = fade.max(1);
+    let dt = motion.frame_time();
+    let dilate = (LIFT_DILATE_SECONDS / dt).round() as usize;
+    let cm = ground.units_per_cm;
+    // Signed height change a frame needs: up until the lowest foot joint is on the floor, or
+    // down onto it when it is slow and at most `settle_cm` above the floor.
+    let need = |f: usize| -> f64 {
+        let p = poses.frame_positions(f);
+        let (mut low, mut joint) = (f64::INFINITY, legs[0].foot);
+        for leg in legs {
+            for j in std::iter::once(leg.foot).chain(leg.toe) {
+                let h = ground.height(p[j]);
+                if h < low {
+                    (low, joint) = (h, j);
+                }
+            }
+        }
+        let above = low - floor;
+        if above < 0.0 {
+            return -above;
+        }
+        if above == 0.0 || above > opts.settle_cm * cm || f == 0 || f + 1 >= frames {
+            return 0.0;
+        }
+        let (p0, p1) = (poses.frame_positions(f - 1), poses.frame_positions(f + 1));
+        let speed = ground.horizontal(p1[joint] - p0[joint]).length() / cm / (2.0 * dt);
+        if speed < opts.contact_speed_cm_s {
+            -above
+        } else {
+            0.0
+        }
+    };
     for gap in known.gaps() {
         let (a, b) = (gap.start, gap.end);
-        let need: Vec<f64> = (a..b)
-            .map(|f| (floor - lowest(f, &legs[0]).min(lowest(f, &legs[1]))).max(0.0))
-            .collect();
+        let need: Vec<f64> = (a..b).map(need).collect();
         if need.iter().all(|&n| n == 0.0) {
             continue;
         }
-        // Dilate then average over the same radius: at least the need, smooth in time.
+        // Raises dilated over `dilate` frames (a lowering stays as it is where no raise is near),
+        // then averaged over `r`: at least the raise, smooth in time.
         let n = need.len();
         let dilated: Vec<f64> = (0..n)
             .map(|i| {
-                need[i.saturating_sub(r)..(i + r + 1).min(n)]
+                need[i.saturating_sub(dilate)..(i + dilate + 1).min(n)]
                     .iter()
-                    .fold(0.0, |m: f64, &v| m.max(v))
+                    .fold(need[i].min(0.0), |m: f64, &v| m.max(v))
             })
             .collect();
         for (i, f) in (a..b).enumerate() {
@@ -496,7 +535,7 @@ fn lift_root(
                 let (h0, _) = hermite(edge as f64 / (r + 1) as f64);
                 lift *= 1.0 - h0;
             }
-            if lift <= 0.0 {
+            if lift == 0.0 {
                 continue;
             }
             let parent_rot = skeleton.parents()[carrier]
@@ -1014,6 +1053,41 @@ mod tests {
             assert_eq!(glided.frame_translations(f), raw.frame_translations(f));
         }
         assert_eq!(glided.rotations(), raw.rotations());
+    }
+
+    #[test]
+    fn a_floating_body_with_slow_feet_settles_and_a_hop_stays() {
+        let s = skeleton();
+        let map = HumanoidMap::detect(&s, None).expect("test data");
+        let nj = s.len();
+        let truth = rest(&s, 40, |_| DVec3::new(0.0, 90.0, 0.0));
+        let known = KnownFrames::from_gaps(40, &[12..28]).expect("test data");
+        let ground = Ground::default();
+        let feet = foot_joints(&map);
+        let lift_only = FeetCleanup {
+            boundaries: false,
+            lift: true,
+            glide: false,
+            pin: false,
+            ..FeetCleanup::default()
+        };
+        let fade = (lift_only.fade_seconds / truth.frame_time()).round() as usize;
+        // The standing body raised by `dy` over the gap; the lowest foot joint after the lift.
+        let lowest_after = |dy: f64| {
+            let mut m = truth.clone();
+            for f in 12..28 {
+                m.translations_mut()[f * nj].y += dy;
+            }
+            clean_feet(&s, &map, &ground, &mut m, &known, &lift_only).expect("test data");
+            let poses = forward_kinematics(&s, &m).expect("test data");
+            let floor = floor_height(&poses, &feet, &ground, 0..12).expect("test data");
+            (12 + fade + 1..28 - fade - 1)
+                .map(|f| floor_height(&poses, &feet, &ground, [f]).expect("test data") - floor)
+                .fold(0.0f64, |a, b| a.max(b.abs()))
+        };
+        // 4 cm up with feet still: back on the floor. 10 cm up (over settle_cm): a hop, kept.
+        assert!(lowest_after(4.0) < 1e-9);
+        assert!((lowest_after(10.0) - 10.0).abs() < 1e-9);
     }
 
     #[test]
