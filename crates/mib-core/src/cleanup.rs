@@ -451,6 +451,23 @@ fn trajectory_carrier(skeleton: &Skeleton, map: &HumanoidMap) -> Option<usize> {
     None
 }
 
+/// Moves the trajectory joint `carrier` of frame `f` by `world` (a world-space displacement),
+/// through its parent's rotation in `poses`.
+fn shift_carrier(
+    skeleton: &Skeleton,
+    poses: &crate::fk::GlobalPoses,
+    motion: &mut Motion,
+    carrier: usize,
+    f: usize,
+    world: DVec3,
+) {
+    let parent_rot = skeleton.parents()[carrier]
+        .map(|p| poses.frame_rotations(f)[p])
+        .unwrap_or(DQuat::IDENTITY);
+    let nj = motion.joints();
+    motion.translations_mut()[f * nj + carrier] += parent_rot.inverse() * world;
+}
+
 /// Stage 2: raise the trajectory where a foot joint is below the floor, until the lowest one
 /// reaches it, and lower it where the lowest foot joint is slow (under
 /// [`FeetCleanup::contact_speed_cm_s`]) and at most [`FeetCleanup::settle_cm`] above the floor,
@@ -475,7 +492,6 @@ fn lift_root(
         return;
     };
     let frames = motion.frames();
-    let nj = motion.joints();
     let r = fade.max(1);
     let dt = motion.frame_time();
     let dilate = (LIFT_DILATE_SECONDS / dt).round() as usize;
@@ -538,10 +554,7 @@ fn lift_root(
             if lift == 0.0 {
                 continue;
             }
-            let parent_rot = skeleton.parents()[carrier]
-                .map(|p| poses.frame_rotations(f)[p])
-                .unwrap_or(DQuat::IDENTITY);
-            motion.translations_mut()[f * nj + carrier] += parent_rot.inverse() * ground.up * lift;
+            shift_carrier(skeleton, &poses, motion, carrier, f, ground.up * lift);
         }
     }
 }
@@ -570,7 +583,6 @@ fn glide_root(
         return;
     };
     let frames = motion.frames();
-    let nj = motion.joints();
     let nf = feet.len();
     let dt = motion.frame_time();
     let radius = (GLIDE_SMOOTH_SECONDS / dt).round() as usize;
@@ -636,10 +648,7 @@ fn glide_root(
             if !open_end && back_total > 0.0 {
                 offset -= moved * (back[i] / back_total);
             }
-            let parent_rot = skeleton.parents()[carrier]
-                .map(|p| poses.frame_rotations(f)[p])
-                .unwrap_or(DQuat::IDENTITY);
-            motion.translations_mut()[f * nj + carrier] += parent_rot.inverse() * offset;
+            shift_carrier(skeleton, &poses, motion, carrier, f, offset);
         }
     }
 }
