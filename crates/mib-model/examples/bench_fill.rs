@@ -5,6 +5,12 @@
 //! ([`Bundle::unet_forward`], [`Bundle::lstm_forward`], [`sampler::sample`],
 //! [`Inbetweener::fill`]).
 //!
+//! `--check PATH` instead runs the UNet (`forward_b1`, `forward_b16`) and the LSTM (`lstm_b1`) on
+//! the inputs stored by `bench_torch.py --dump PATH` on `--backend` with `--kernels` (the LSTM
+//! too, unlike `lstm_b1`'s timing), and prints one JSON object per case with the largest
+//! absolute difference from PyTorch's output (`vs_torch`) and from ONNX Runtime's (`vs_ort`,
+//! null when the file has none), and the largest |PyTorch output| (`max_abs_torch`).
+//!
 //! `--profile` instead times the phases of the network part of a DDIM-50 fill that the public API
 //! separates — the LSTM forward, input assembly, the UNet forwards, the sampler's arithmetic and
 //! write-back, the host copy of the result — on each of [`Kernels::ALL`], and the largest
@@ -15,6 +21,7 @@
 //! ```text
 //! bench_fill [--bundle PATH] [--backend flex|ndarray] [--kernels mib|burn] [--reps N] [--warmup N]
 //!            [--cases forward_b1,forward_b16,lstm_b1,ddim50,fill_ddim50,fill_ddpm1000] [--profile]
+//!            [--check PATH]
 //! ```
 //! Threads: flex and ndarray run on rayon's global pool (`RAYON_NUM_THREADS`); ndarray's
 //! matrixmultiply reads `MATMUL_NUM_THREADS`. The caller sets both.
@@ -28,7 +35,7 @@ use mib_model::burn::tensor::{Bool, Device, Tensor, TensorData};
 use mib_model::rng::Rng;
 use mib_model::sampler::{self, Ddim, Noise};
 use mib_model::unet::assemble_input;
-use mib_model::weights::to_host;
+use mib_model::weights::{HostTensor, Weights, to_host};
 use mib_model::{Backend, Bundle, FillOptions, Inbetweener, Kernels, SamplerKind};
 
 /// Window length, gap and gap start of every benchmark input (a centred 15-frame gap).
@@ -46,6 +53,7 @@ struct Args {
     warmup: usize,
     cases: Vec<String>,
     profile: bool,
+    check: Option<String>,
 }
 
 fn parse_args() -> Result<Args, String> {
@@ -65,6 +73,7 @@ fn parse_args() -> Result<Args, String> {
         .map(String::from)
         .to_vec(),
         profile: false,
+        check: None,
     };
     let mut it = std::env::args().skip(1);
     while let Some(flag) = it.next() {
@@ -77,6 +86,7 @@ fn parse_args() -> Result<Args, String> {
             "--warmup" => a.warmup = value()?.parse().map_err(|e| format!("--warmup: {e}"))?,
             "--cases" => a.cases = value()?.split(',').map(String::from).collect(),
             "--profile" => a.profile = true,
+            "--check" => a.check = Some(value()?),
             other => return Err(format!("unknown argument {other:?}")),
         }
     }
@@ -107,6 +117,9 @@ fn run(args: &Args) -> Result<(), Box<dyn std::error::Error>> {
     let bundle = Bundle::from_bytes(&bytes, &device)?;
     if args.profile {
         return profile(&bundle, &device, args.reps.max(1));
+    }
+    if let Some(path) = &args.check {
+        return check(&bundle, &device, path, &name, args);
     }
     let model = Inbetweener::from_bytes(bytes)?;
     let inputs = Inputs::new(&bundle, &device);
@@ -315,6 +328,73 @@ fn window_motion(model: &Inbetweener) -> Result<(Motion, KnownFrames), Box<dyn s
     let motion = Motion::new(j, 1.0 / 30.0, rot, tr)?;
     let known = KnownFrames::from_gaps(WINDOW, &[GAP_START..GAP_START + GAP])?;
     Ok((motion, known))
+}
+
+/// `--check`: mib's outputs on the inputs of a `bench_torch.py --dump` file against the PyTorch
+/// (`CASE.torch`) and ONNX Runtime (`CASE.ort`, optional) outputs stored beside them. Prints one
+/// JSON object per case; shapes are checked against the bundle's config (a dump of another
+/// bundle fails, naming the tensor).
+fn check(
+    bundle: &Bundle,
+    device: &Device,
+    path: &str,
+    name: &str,
+    args: &Args,
+) -> Result<(), Box<dyn std::error::Error>> {
+    let bytes = std::fs::read(path).map_err(|e| format!("{path}: {e}"))?;
+    let mut file = Weights::from_bytes(&bytes, device)?;
+    let cfg = bundle.unet.config();
+    let (c_in, c6, c3) = (cfg.in_channels(), cfg.x_channels(), 3 * cfg.n_joints);
+    let mut cases: Vec<(&str, HostTensor, [usize; 3])> = Vec::new();
+    for (case, b) in [("forward_b1", 1), ("forward_b16", 16)] {
+        let x = file.tensor(&format!("{case}.x"), [b, c_in, WINDOW])?;
+        let t = file.take(&format!("{case}.t"), &[b])?.data.clone();
+        cases.push((
+            case,
+            to_host(bundle.unet_forward(x, &t, args.kernels))?,
+            [b, c6, WINDOW],
+        ));
+    }
+    if bundle.lstm.is_some() && file.names().any(|n| n == "lstm_b1.x") {
+        let x = file.tensor("lstm_b1.x", [1, c3, WINDOW])?;
+        cases.push((
+            "lstm_b1",
+            to_host(bundle.lstm_forward(x, args.kernels)?)?,
+            [1, c3, WINDOW],
+        ));
+    }
+    for (case, mib, shape) in cases {
+        if mib.shape != shape {
+            return Err(format!(
+                "{case}: mib's output is {:?}, expected {shape:?}",
+                mib.shape
+            )
+            .into());
+        }
+        let torch = file.take(&format!("{case}.torch"), &shape)?.data.clone();
+        let ort_key = format!("{case}.ort");
+        let ort = if file.names().any(|n| n == ort_key) {
+            Some(max_abs_diff(&mib.data, &file.take(&ort_key, &shape)?.data))
+        } else {
+            None
+        };
+        let out = serde_json::json!({
+            "check": "mib", "case": case, "backend": args.backend.name(),
+            "kernels": args.kernels.name(), "bundle": name,
+            "vs_torch": max_abs_diff(&mib.data, &torch), "vs_ort": ort,
+            "max_abs_torch": torch.iter().map(|v| f64::from(v.abs())).fold(0.0, f64::max),
+        });
+        println!("{out}");
+    }
+    Ok(())
+}
+
+/// The largest `|a - b|` over two equally long slices, in f64.
+fn max_abs_diff(a: &[f32], b: &[f32]) -> f64 {
+    a.iter()
+        .zip(b)
+        .map(|(x, y)| (f64::from(*x) - f64::from(*y)).abs())
+        .fold(0.0, f64::max)
 }
 
 /// Accumulated wall time per phase name, in milliseconds.

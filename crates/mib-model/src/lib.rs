@@ -89,6 +89,7 @@ mod kernels;
 pub mod lstm;
 mod lstm_packed;
 mod networks;
+mod panel;
 mod plan;
 pub mod rng;
 pub mod sampler;

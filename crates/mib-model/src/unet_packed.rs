@@ -1,10 +1,11 @@
 //! mib's fast path for the rotation UNet ([`Kernels::Mib`](crate::Kernels::Mib)): the weights of a
-//! loaded [`SimpleUnet`] packed once for the CPU kernels of `kernels.rs`, and the same forward pass
-//! on them — every convolution one GEMM with bias, Mish, BatchNorm and the block's time term fused
-//! into one pass over its output, the 1×1 head and the per-frame Linear folded into one
-//! convolution, the time conditioning of each diffusion step computed once and cached. The
-//! reference on burn's ops is `unet.rs`; the choice between the two is made in
-//! [`Bundle::unet_forward`](crate::Bundle::unet_forward) and
+//! loaded [`SimpleUnet`] packed once for the panel convolutions of `panel.rs`, and the same
+//! forward pass on them — activations channels-last (`[B, L, C]`) from the first convolution to
+//! the head, every convolution a direct panel product with bias, Mish, BatchNorm and the block's
+//! time term applied in registers, every transposed convolution split into its stride phases,
+//! the 1×1 head and the per-frame Linear folded into one convolution, the time conditioning of
+//! each diffusion step computed once and cached. The reference on burn's ops is `unet.rs`; the
+//! choice between the two is made in [`Bundle::unet_forward`](crate::Bundle::unet_forward) and
 //! [`Bundle::unet_trace`](crate::Bundle::unet_trace).
 
 use std::collections::HashMap;
@@ -16,27 +17,29 @@ use burn::nn::{Linear, PaddingConfig1d};
 use burn::tensor::{Device, Tensor, TensorData};
 
 use crate::error::{Error, Result};
-use crate::kernels::{Conv1dPacked, ConvTranspose1dPacked, Epilogue, host_f32};
+use crate::kernels::host_f32;
+use crate::panel::{Finish, Geometry, PanelConv1d, PanelConvTranspose1d};
 use crate::time_embedding::TimeEmbedding;
 use crate::unet::{BatchNorm1d, Block, SimpleUnet, TimeConditioning, UnetTrace, time_term};
-use crate::weights::{to_host, transpose};
+use crate::weights::to_host;
 
 /// A [`SimpleUnet`]'s weights packed for mib's CPU kernels ([`Kernels::Mib`](crate::Kernels::Mib)):
-/// convolution weights as `[C_out, C_in·K]` (PyTorch's own layout), transposed convolutions as
-/// `[C_out·K, C_in]`, each BatchNorm reduced to its per-channel `(scale, shift)`, the per-frame
-/// Linear as a 1×1 convolution. Built once by [`PackedUnet::pack`] when a bundle loads; the time
-/// MLPs stay burn modules, clones of the reference's (they run once per step on `[B, 32]`).
+/// every convolution and transposed convolution as output-channel panels for this CPU's
+/// register tile ([`Geometry`]), each BatchNorm reduced to its per-channel `(scale, shift)`, the
+/// per-frame Linear as a 1×1 convolution. Built once by [`PackedUnet::pack`] when a bundle
+/// loads; the time MLPs stay burn modules, clones of the reference's (they run once per step on
+/// `[B, 32]`).
 pub(crate) struct PackedUnet {
     /// The reference's `time_mlp`.
     time_mlp: TimeEmbedding,
-    conv0: Conv1dPacked,
+    conv0: PanelConv1d,
     downs: Vec<PackedBlock>,
     ups: Vec<PackedBlock>,
-    output: Conv1dPacked,
-    output_linear: Conv1dPacked,
+    output: PanelConv1d,
+    output_linear: PanelConv1d,
     /// `output_linear ∘ output` folded into one 1×1 convolution (both are linear per frame):
     /// `W = W_lin·W_out`, `b = W_lin·b_out + b_lin`, computed in f64 at load.
-    head: Conv1dPacked,
+    head: PanelConv1d,
     /// Time terms per diffusion step (by the step's f32 bits): a sampler visits the same steps
     /// in every fill, so each is computed once per model.
     time_cache: Mutex<HashMap<u32, Arc<Vec<Vec<f32>>>>>,
@@ -58,14 +61,14 @@ impl fmt::Debug for PackedUnet {
 struct PackedBlock {
     /// The reference block's `time_mlp`.
     time_mlp: Linear,
-    conv1: Conv1dPacked,
-    conv2: Conv1dPacked,
+    conv1: PanelConv1d,
+    conv2: PanelConv1d,
     bn1: (Vec<f32>, Vec<f32>),
     bn2: (Vec<f32>, Vec<f32>),
-    transform: Option<ConvTranspose1dPacked>,
+    transform: Option<PanelConvTranspose1d>,
 }
 
-/// One activation on the host: data `[b, c, l]`.
+/// One activation on the host, channels-last: data `[b, l, c]`.
 struct Act {
     data: Vec<f32>,
     b: usize,
@@ -74,53 +77,101 @@ struct Act {
 }
 
 impl Act {
+    /// As a burn tensor in the reference's `[b, c, l]` layout (the trace).
     fn tensor(&self, device: &Device) -> Tensor<3> {
         Tensor::from_data(
-            TensorData::new(self.data.clone(), [self.b, self.c, self.l]),
+            TensorData::new(
+                transpose_frames(&self.data, self.b, self.l, self.c),
+                [self.b, self.c, self.l],
+            ),
             device,
         )
     }
+}
+
+/// `[b, rows, cols]` → `[b, cols, rows]`: channels-first ↔ channels-last.
+fn transpose_frames(x: &[f32], b: usize, rows: usize, cols: usize) -> Vec<f32> {
+    let mut out = vec![0f32; x.len()];
+    for (src, dst) in x
+        .chunks_exact(rows * cols)
+        .zip(out.chunks_exact_mut(rows * cols))
+        .take(b)
+    {
+        for r in 0..rows {
+            for c in 0..cols {
+                dst[c * rows + r] = src[r * cols + c];
+            }
+        }
+    }
+    out
 }
 
 fn host(t: Tensor<1>) -> Result<Vec<f32>> {
     Ok(to_host(t)?.data)
 }
 
-fn pack_conv(conv: &Conv1d) -> Result<Conv1dPacked> {
-    let [c_out, c_in, kernel] = conv.weight.val().dims();
-    let padding = match conv.padding {
-        PaddingConfig1d::Explicit(a, b) if a == b => a,
-        PaddingConfig1d::Valid => 0,
-        ref other => {
+/// A convolution's weights as PyTorch stores them, before packing.
+struct ConvWeights {
+    /// `[C_out, C_in, k]`.
+    weight: Vec<f32>,
+    bias: Vec<f32>,
+    shape: [usize; 3],
+    stride: usize,
+    padding: usize,
+}
+
+impl ConvWeights {
+    fn of(conv: &Conv1d) -> Result<Self> {
+        let [c_out, c_in, kernel] = conv.weight.val().dims();
+        let padding = match conv.padding {
+            PaddingConfig1d::Explicit(a, b) if a == b => a,
+            PaddingConfig1d::Valid => 0,
+            ref other => {
+                return Err(Error::Config {
+                    what: "unet",
+                    message: format!(
+                        "mib's kernels need symmetric explicit padding, got {other:?}"
+                    ),
+                });
+            }
+        };
+        if conv.groups != 1 || conv.dilation != 1 {
             return Err(Error::Config {
                 what: "unet",
-                message: format!("mib's kernels need symmetric explicit padding, got {other:?}"),
+                message: "mib's kernels need groups 1 and dilation 1".into(),
             });
         }
-    };
-    if conv.groups != 1 || conv.dilation != 1 {
-        return Err(Error::Config {
-            what: "unet",
-            message: "mib's kernels need groups 1 and dilation 1".into(),
-        });
+        let bias = match &conv.bias {
+            Some(b) => host(b.val())?,
+            None => vec![0.0; c_out],
+        };
+        Ok(Self {
+            weight: to_host(conv.weight.val())?.data,
+            bias,
+            shape: [c_out, c_in, kernel],
+            stride: conv.stride,
+            padding,
+        })
     }
-    let bias = match &conv.bias {
-        Some(b) => host(b.val())?,
-        None => vec![0.0; c_out],
-    };
-    Ok(Conv1dPacked {
-        c_in,
-        c_out,
-        kernel,
-        stride: conv.stride,
-        padding,
-        weight: to_host(conv.weight.val())?.data,
-        bias,
-    })
+
+    fn pack(&self, g: Geometry) -> PanelConv1d {
+        PanelConv1d::from_pytorch(
+            &self.weight,
+            &self.bias,
+            self.shape,
+            self.stride,
+            self.padding,
+            g,
+        )
+    }
+}
+
+fn pack_conv(conv: &Conv1d, g: Geometry) -> Result<PanelConv1d> {
+    Ok(ConvWeights::of(conv)?.pack(g))
 }
 
 impl PackedBlock {
-    fn pack(block: &Block) -> Result<Self> {
+    fn pack(block: &Block, g: Geometry) -> Result<Self> {
         let affine = |bn: &BatchNorm1d| -> Result<(Vec<f32>, Vec<f32>)> {
             let (scale, shift) = bn.affine();
             Ok((host(scale)?, host(shift)?))
@@ -132,20 +183,29 @@ impl PackedBlock {
                     Some(b) => host(b.val())?,
                     None => vec![0.0; c_out],
                 };
-                Some(ConvTranspose1dPacked::from_pytorch(
+                if t.groups != 1 || t.dilation != 1 || t.padding_out != 0 {
+                    return Err(Error::Config {
+                        what: "unet",
+                        message: "mib's kernels need transposed convolutions with groups 1, \
+                                  dilation 1 and no output padding"
+                            .into(),
+                    });
+                }
+                Some(PanelConvTranspose1d::from_pytorch(
                     &to_host(t.weight.val())?.data,
-                    bias,
+                    &bias,
                     [c_in, c_out, kernel],
                     t.stride,
                     t.padding,
+                    g,
                 ))
             }
             None => None,
         };
         Ok(Self {
             time_mlp: block.time_mlp.clone(),
-            conv1: pack_conv(&block.conv1)?,
-            conv2: pack_conv(&block.conv2)?,
+            conv1: pack_conv(&block.conv1, g)?,
+            conv2: pack_conv(&block.conv2, g)?,
             bn1: affine(&block.bnorm1)?,
             bn2: affine(&block.bnorm2)?,
             transform,
@@ -159,7 +219,7 @@ impl PackedBlock {
             &x.data,
             x.b,
             x.l,
-            Epilogue::MishAffine {
+            Finish::MishAffine {
                 scale: &self.bn1.0,
                 shift: &self.bn1.1,
                 shift_b: Some(time),
@@ -169,7 +229,7 @@ impl PackedBlock {
             &h,
             x.b,
             l1,
-            Epilogue::MishAffine {
+            Finish::MishAffine {
                 scale: &self.bn2.0,
                 shift: &self.bn2.1,
                 shift_b: None,
@@ -194,44 +254,51 @@ impl PackedBlock {
 }
 
 impl PackedUnet {
-    /// Packs the weights of `unet`.
+    /// Packs the weights of `unet` for this CPU's register tile.
     pub(crate) fn pack(unet: &SimpleUnet) -> Result<Self> {
-        // output_linear is stored as burn's `[in, out]`; the kernel wants PyTorch's `[out, in]`
+        Self::pack_for(unet, Geometry::detect())
+    }
+
+    /// Packs the weights of `unet` for register tile `g`.
+    fn pack_for(unet: &SimpleUnet, g: Geometry) -> Result<Self> {
+        // output_linear is stored as burn's `[in, out]`; PyTorch's `[out, in]` is its transpose
         // (the layout surgery of `weights.rs`, undone).
         let lw = to_host(unet.output_linear.weight.val())?;
         let (d_in, d_out) = (lw.shape[0], lw.shape[1]);
-        let weight = transpose(&lw.data, d_in, d_out);
-        let bias = match &unet.output_linear.bias {
-            Some(b) => host(b.val())?,
-            None => vec![0.0; d_out],
-        };
-        let output = pack_conv(&unet.output)?;
-        let output_linear = Conv1dPacked {
-            c_in: d_in,
-            c_out: d_out,
-            kernel: 1,
+        let linear = ConvWeights {
+            weight: crate::weights::transpose(&lw.data, d_in, d_out),
+            bias: match &unet.output_linear.bias {
+                Some(b) => host(b.val())?,
+                None => vec![0.0; d_out],
+            },
+            shape: [d_out, d_in, 1],
             stride: 1,
             padding: 0,
-            weight,
-            bias,
         };
-        let head = fold_1x1(&output_linear, &output);
+        let output = ConvWeights::of(&unet.output)?;
+        if output.shape[2] != 1 || output.stride != 1 || output.padding != 0 {
+            return Err(Error::Config {
+                what: "unet",
+                message: "mib's kernels need a 1×1 output convolution".into(),
+            });
+        }
+        let head = fold_1x1(&linear, &output);
         Ok(Self {
             time_mlp: unet.time_mlp.clone(),
-            conv0: pack_conv(&unet.conv0)?,
+            conv0: pack_conv(&unet.conv0, g)?,
             downs: unet
                 .downs
                 .iter()
-                .map(PackedBlock::pack)
+                .map(|b| PackedBlock::pack(b, g))
                 .collect::<Result<_>>()?,
             ups: unet
                 .ups
                 .iter()
-                .map(PackedBlock::pack)
+                .map(|b| PackedBlock::pack(b, g))
                 .collect::<Result<_>>()?,
-            output,
-            output_linear,
-            head,
+            output: output.pack(g),
+            output_linear: linear.pack(g),
+            head: head.pack(g),
             time_cache: Mutex::new(HashMap::new()),
         })
     }
@@ -327,11 +394,11 @@ impl PackedUnet {
     /// [`PackedUnet::time_terms`].
     fn run(&self, x: Tensor<3>, time: &[Vec<f32>], mut trace: Option<&mut UnetTrace>) -> Tensor<3> {
         let device = x.device();
-        let [b, _, l] = x.dims();
-        let input = &host_f32(x);
+        let [b, c_in, l] = x.dims();
+        let input = transpose_frames(&host_f32(x), b, c_in, l);
         let (time_downs, time_ups) = time.split_at(self.downs.len());
         let mut h = Act {
-            data: self.conv0.forward(input, b, l, Epilogue::Bias),
+            data: self.conv0.forward(&input, b, l, Finish::Bias),
             b,
             c: self.conv0.c_out,
             l: self.conv0.out_len(l),
@@ -355,12 +422,12 @@ impl PackedUnet {
             let skip = skips.pop();
             let skip = skip.as_ref().unwrap_or(&h);
             let n = h.l.min(skip.l);
+            // Channels-last, the concatenation along channels joins each frame's two rows.
             let mut joined = Vec::with_capacity(b * (h.c + skip.c) * n);
             for bi in 0..b {
-                for (a, ch) in [(&h, h.c), (skip, skip.c)] {
-                    for ci in 0..ch {
-                        joined.extend_from_slice(&a.data[(bi * ch + ci) * a.l..][..n]);
-                    }
+                for f in 0..n {
+                    joined.extend_from_slice(&h.data[(bi * h.l + f) * h.c..][..h.c]);
+                    joined.extend_from_slice(&skip.data[(bi * skip.l + f) * skip.c..][..skip.c]);
                 }
             }
             let joined = Act {
@@ -377,25 +444,28 @@ impl PackedUnet {
         let y = match trace {
             Some(tr) => {
                 // Unfolded, to record the 1×1 convolution's output.
-                let out = self.output.forward(&h.data, b, h.l, Epilogue::Bias);
-                tr.output_conv = Tensor::from_data(
-                    TensorData::new(out.clone(), [b, self.output.c_out, h.l]),
-                    &device,
-                );
-                self.output_linear.forward(&out, b, h.l, Epilogue::Bias)
+                let out = Act {
+                    data: self.output.forward(&h.data, b, h.l, Finish::Bias),
+                    b,
+                    c: self.output.c_out,
+                    l: h.l,
+                };
+                tr.output_conv = out.tensor(&device);
+                self.output_linear.forward(&out.data, b, h.l, Finish::Bias)
             }
-            None => self.head.forward(&h.data, b, h.l, Epilogue::Bias),
+            None => self.head.forward(&h.data, b, h.l, Finish::Bias),
         };
+        let c_out = self.output_linear.c_out;
         Tensor::from_data(
-            TensorData::new(y, [b, self.output_linear.c_out, h.l]),
+            TensorData::new(transpose_frames(&y, b, h.l, c_out), [b, c_out, h.l]),
             &device,
         )
     }
 }
 
 /// The 1×1 convolution `second ∘ first`, in f64.
-fn fold_1x1(second: &Conv1dPacked, first: &Conv1dPacked) -> Conv1dPacked {
-    let (ci, cm, co) = (first.c_in, first.c_out, second.c_out);
+fn fold_1x1(second: &ConvWeights, first: &ConvWeights) -> ConvWeights {
+    let ([cm, ci, _], [co, _, _]) = (first.shape, second.shape);
     let mut weight = vec![0f32; co * ci];
     let mut bias = vec![0f32; co];
     for o in 0..co {
@@ -409,14 +479,12 @@ fn fold_1x1(second: &Conv1dPacked, first: &Conv1dPacked) -> Conv1dPacked {
             .sum::<f64>()
             + second.bias[o] as f64) as f32;
     }
-    Conv1dPacked {
-        c_in: ci,
-        c_out: co,
-        kernel: 1,
-        stride: 1,
-        padding: 0,
+    ConvWeights {
         weight,
         bias,
+        shape: [co, ci, 1],
+        stride: 1,
+        padding: 0,
     }
 }
 
@@ -456,7 +524,6 @@ mod tests {
                 let cfg = small(variant, residual);
                 let mut w = weights_for(&cfg, &device);
                 let net = cfg.load(&mut w, "unet.").expect("synthetic weights fit");
-                let packed = PackedUnet::pack(&net).expect("packs");
                 let x = Tensor::<3>::from_data(
                     TensorData::new(
                         crate::rng::Rng::new(4).normals_f32(3 * cfg.in_channels() * 50),
@@ -467,19 +534,23 @@ mod tests {
                 let t = [3.0, 700.0, 3.0];
                 let burn = to_host(net.forward(x.clone(), &t)).expect("f32");
                 let time = PackedUnet::time_terms(&net.condition(&t), 3);
-                let fused = to_host(packed.run(x.clone(), &time, None)).expect("f32");
-                // Twice through the step cache: the second call reads the cached terms.
-                for _ in 0..2 {
-                    let cached = to_host(packed.forward(x.clone(), &t)).expect("f32");
-                    let d = crate::kernels::max_abs_diff(&cached.data, &fused.data);
-                    assert!(d < 1e-5, "{backend}: cached vs uncached {d}");
+                // Both register tiles, whichever this CPU uses.
+                for g in [Geometry::detect(), Geometry { mr: 32, nr: 12 }] {
+                    let packed = PackedUnet::pack_for(&net, g).expect("packs");
+                    let fused = to_host(packed.run(x.clone(), &time, None)).expect("f32");
+                    // Twice through the step cache: the second call reads the cached terms.
+                    for _ in 0..2 {
+                        let cached = to_host(packed.forward(x.clone(), &t)).expect("f32");
+                        let d = crate::kernels::max_abs_diff(&cached.data, &fused.data);
+                        assert!(d < 1e-5, "{backend}: cached vs uncached {d}");
+                    }
+                    let d = crate::kernels::max_abs_diff(&burn.data, &fused.data);
+                    assert!(d < 1e-4, "{backend} {variant:?}: mib vs burn kernels {d}");
+                    assert!(
+                        burn.data.iter().any(|v| v.abs() > 1e-2),
+                        "a non-trivial output"
+                    );
                 }
-                let d = crate::kernels::max_abs_diff(&burn.data, &fused.data);
-                assert!(d < 1e-4, "{backend} {variant:?}: mib vs burn kernels {d}");
-                assert!(
-                    burn.data.iter().any(|v| v.abs() > 1e-2),
-                    "a non-trivial output"
-                );
             }
         }
     }
