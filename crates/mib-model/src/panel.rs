@@ -38,18 +38,17 @@ use crate::kernels::{self, mish};
 /// Batched convolutions of at least this many multiply-adds are split across rayon's threads.
 const PARALLEL_MACS: usize = 1 << 20;
 
-/// The register tile of this CPU: `mr` output channels (two vectors) by up to `nr` frames.
+/// The panel width of this CPU: two vectors of output channels (`mr` = twice its f32 lanes:
+/// 16 with AVX2, 32 with AVX-512, 8 with NEON). A register tile covers a whole panel or one of
+/// its two vector halves ([`run_panels`]).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub(crate) struct Geometry {
     /// Output channels per panel.
     pub mr: usize,
-    /// Most frames per tile.
-    pub nr: usize,
 }
 
 impl Geometry {
-    /// This CPU's tile, from macerator's run-time dispatch: two vectors of channels (AVX-512:
-    /// 32, AVX2 and NEON: 16 / 8) by 12 frames with 32 vector registers (AVX-512), 6 with 16.
+    /// This CPU's panel width, from macerator's run-time dispatch.
     pub(crate) fn detect() -> Self {
         struct Lanes;
         impl WithSimd for Lanes {
@@ -59,10 +58,8 @@ impl Geometry {
                 <f32 as Scalar>::lanes::<S>()
             }
         }
-        let lanes = kernels::vectorized(Lanes);
         Self {
-            mr: 2 * lanes,
-            nr: if lanes >= 16 { 12 } else { 6 },
+            mr: 2 * kernels::vectorized(Lanes),
         }
     }
 }
@@ -97,8 +94,9 @@ impl Panels {
         self.m.div_ceil(self.mr)
     }
 
-    fn panel(&self, p: usize) -> &[f32] {
-        &self.data[p * self.k * self.mr..][..self.k * self.mr]
+    /// Panel `p` and every panel after it (what a tile may prefetch).
+    fn from_panel(&self, p: usize) -> &[f32] {
+        &self.data[p * self.k * self.mr..]
     }
 }
 
@@ -194,9 +192,9 @@ impl PanelConv1d {
         let ep = Epilogue::new(&self.bias, self.c_out, self.geometry.mr, finish, b);
         let x_len = l_in * self.c_in;
         let y_len = l_out * self.c_out;
-        let one = |bi: usize, xs: &[f32], ys: &mut [f32]| {
+        let part = |b0: usize, xs: &[f32], ys: &mut [f32]| {
             with_scratch(|scratch| {
-                kernels::vectorized(ConvOne {
+                kernels::vectorized(ConvPart {
                     scratch,
                     conv: self,
                     x: xs,
@@ -204,20 +202,21 @@ impl PanelConv1d {
                     l_out,
                     out: ys,
                     epilogue: &ep,
-                    b: bi,
+                    b0,
                 })
             })
         };
+        let threads = rayon::current_num_threads();
         let macs = b * l_out * self.c_out * self.c_in * self.kernel;
-        if b > 1 && rayon::current_num_threads() > 1 && macs >= PARALLEL_MACS {
-            out.par_chunks_mut(y_len)
-                .zip(x.par_chunks(x_len))
+        if b > 1 && threads > 1 && macs >= PARALLEL_MACS {
+            // Batch elements split over the threads; each part streams the weights once.
+            let per = b.div_ceil(threads);
+            out.par_chunks_mut(per * y_len)
+                .zip(x.par_chunks(per * x_len))
                 .enumerate()
-                .for_each(|(bi, (ys, xs))| one(bi, xs, ys));
+                .for_each(|(i, (ys, xs))| part(i * per, xs, ys));
         } else {
-            for (bi, (ys, xs)) in out.chunks_mut(y_len).zip(x.chunks(x_len)).enumerate() {
-                one(bi, xs, ys);
-            }
+            part(0, x, &mut out);
         }
         out
     }
@@ -322,9 +321,9 @@ impl PanelConvTranspose1d {
         let ep = Epilogue::new(&self.bias, self.c_out, self.geometry.mr, Finish::Bias, b);
         let x_len = l_in * self.c_in;
         let y_len = l_out * self.c_out;
-        let one = |bi: usize, xs: &[f32], ys: &mut [f32]| {
+        let part = |b0: usize, xs: &[f32], ys: &mut [f32]| {
             with_scratch(|scratch| {
-                kernels::vectorized(ConvTransposeOne {
+                kernels::vectorized(ConvTransposePart {
                     scratch,
                     conv: self,
                     x: xs,
@@ -332,20 +331,20 @@ impl PanelConvTranspose1d {
                     l_out,
                     out: ys,
                     epilogue: &ep,
-                    b: bi,
+                    b0,
                 })
             })
         };
+        let threads = rayon::current_num_threads();
         let macs = b * l_in * self.c_out * self.c_in * self.kernel;
-        if b > 1 && rayon::current_num_threads() > 1 && macs >= PARALLEL_MACS {
-            out.par_chunks_mut(y_len)
-                .zip(x.par_chunks(x_len))
+        if b > 1 && threads > 1 && macs >= PARALLEL_MACS {
+            let per = b.div_ceil(threads);
+            out.par_chunks_mut(per * y_len)
+                .zip(x.par_chunks(per * x_len))
                 .enumerate()
-                .for_each(|(bi, (ys, xs))| one(bi, xs, ys));
+                .for_each(|(i, (ys, xs))| part(i * per, xs, ys));
         } else {
-            for (bi, (ys, xs)) in out.chunks_mut(y_len).zip(x.chunks(x_len)).enumerate() {
-                one(bi, xs, ys);
-            }
+            part(0, x, &mut out);
         }
         out
     }
@@ -396,8 +395,8 @@ impl Epilogue {
     }
 }
 
-/// One batch element of a [`PanelConv1d`], as one dispatched op.
-struct ConvOne<'a> {
+/// Batch elements `b0 ..` of a [`PanelConv1d`] (as many as `x` holds), as one dispatched op.
+struct ConvPart<'a> {
     /// This thread's scratch buffer ([`with_scratch`]).
     scratch: &'a mut Vec<f32>,
     conv: &'a PanelConv1d,
@@ -406,30 +405,52 @@ struct ConvOne<'a> {
     l_out: usize,
     out: &'a mut [f32],
     epilogue: &'a Epilogue,
-    b: usize,
+    b0: usize,
 }
 
-impl WithSimd for ConvOne<'_> {
+impl WithSimd for ConvPart<'_> {
     type Output = ();
 
     #[inline(always)]
     fn with_simd<S: Simd>(self) {
         let c = self.conv;
         let ci = c.c_in;
-        // The zero-padded input, unless there is no padding.
+        let bs = self.x.len() / (self.l_in * ci);
+        // The zero-padded input of every batch element, unless there is no padding.
+        let lp = self.l_in + 2 * c.padding;
         let padded_x;
         let xp: &[f32] = if c.padding == 0 {
             self.x
         } else {
-            let mut v = vec![0f32; (self.l_in + 2 * c.padding) * ci];
-            v[c.padding * ci..][..self.l_in * ci].copy_from_slice(self.x);
+            let mut v = vec![0f32; bs * lp * ci];
+            for (dst, src) in v
+                .chunks_exact_mut(lp * ci)
+                .zip(self.x.chunks_exact(self.l_in * ci))
+            {
+                dst[c.padding * ci..][..self.l_in * ci].copy_from_slice(src);
+            }
             padded_x = v;
             &padded_x
         };
+        let segments: Vec<Segment<'_>> = (0..bs)
+            .map(|bi| Segment {
+                x: &xp[bi * lp * ci..],
+                rows: self.l_out,
+                out: bi * self.l_out * c.c_out,
+                b: self.b0 + bi,
+            })
+            .collect();
+        // Stride 1: one row per tap (the taps of neighbouring outputs overlap); else the whole
+        // im2col row as one tap.
+        let (taps, cin) = if c.stride == 1 {
+            (c.kernel, ci)
+        } else {
+            (1, c.kernel * ci)
+        };
         let job = Job {
-            x: xp,
             row_stride: c.stride * ci,
-            k: c.kernel * ci,
+            taps,
+            cin,
             out_row_stride: c.c_out,
             c_out: c.c_out,
         };
@@ -437,17 +458,16 @@ impl WithSimd for ConvOne<'_> {
             &c.panels,
             c.geometry,
             &job,
-            self.l_out,
+            &segments,
             self.out,
             self.epilogue,
-            self.b,
             self.scratch,
         );
     }
 }
 
-/// One batch element of a [`PanelConvTranspose1d`], as one dispatched op.
-struct ConvTransposeOne<'a> {
+/// Batch elements `b0 ..` of a [`PanelConvTranspose1d`], as one dispatched op.
+struct ConvTransposePart<'a> {
     /// This thread's scratch buffer ([`with_scratch`]).
     scratch: &'a mut Vec<f32>,
     conv: &'a PanelConvTranspose1d,
@@ -456,16 +476,17 @@ struct ConvTransposeOne<'a> {
     l_out: usize,
     out: &'a mut [f32],
     epilogue: &'a Epilogue,
-    b: usize,
+    b0: usize,
 }
 
-impl WithSimd for ConvTransposeOne<'_> {
+impl WithSimd for ConvTransposePart<'_> {
     type Output = ();
 
     #[inline(always)]
     fn with_simd<S: Simd>(self) {
         let c = self.conv;
         let ci = c.c_in;
+        let bs = self.x.len() / (self.l_in * ci);
         // Input frame u − (taps − 1) + j for every phase's u range, zero outside [0, l_in).
         let ranges: Vec<(usize, usize)> = c
             .phases
@@ -484,27 +505,43 @@ impl WithSimd for ConvTransposeOne<'_> {
             .map(|&(_, hi)| hi.saturating_sub(self.l_in))
             .max()
             .unwrap_or(0);
-        let mut xp = vec![0f32; (front + self.l_in + back) * ci];
-        xp[front * ci..][..self.l_in * ci].copy_from_slice(self.x);
+        let lp = front + self.l_in + back;
+        let mut xp = vec![0f32; bs * lp * ci];
+        for (dst, src) in xp
+            .chunks_exact_mut(lp * ci)
+            .zip(self.x.chunks_exact(self.l_in * ci))
+        {
+            dst[front * ci..][..self.l_in * ci].copy_from_slice(src);
+        }
+        let y_len = self.l_out * c.c_out;
         for (ph, &(lo, hi)) in c.phases.iter().zip(&ranges) {
             if hi <= lo {
                 continue;
             }
             let o0 = c.stride * lo + ph.r - c.padding;
-            let out = &mut self.out[o0 * c.c_out..];
             if ph.taps == 0 {
                 // No tap lands on these outputs: the bias alone.
-                for u in 0..hi - lo {
-                    let row = &mut out[u * c.stride * c.c_out..][..c.c_out];
-                    row.copy_from_slice(&self.epilogue.bias[..c.c_out]);
+                for bi in 0..bs {
+                    for u in 0..hi - lo {
+                        let at = bi * y_len + (o0 + u * c.stride) * c.c_out;
+                        self.out[at..][..c.c_out].copy_from_slice(&self.epilogue.bias[..c.c_out]);
+                    }
                 }
                 continue;
             }
             let first = front + lo + 1 - ph.taps;
+            let segments: Vec<Segment<'_>> = (0..bs)
+                .map(|bi| Segment {
+                    x: &xp[(bi * lp + first) * ci..],
+                    rows: hi - lo,
+                    out: bi * y_len + o0 * c.c_out,
+                    b: self.b0 + bi,
+                })
+                .collect();
             let job = Job {
-                x: &xp[first * ci..],
                 row_stride: ci,
-                k: ph.taps * ci,
+                taps: ph.taps,
+                cin: ci,
                 out_row_stride: c.stride * c.c_out,
                 c_out: c.c_out,
             };
@@ -512,108 +549,249 @@ impl WithSimd for ConvTransposeOne<'_> {
                 &ph.panels,
                 c.geometry,
                 &job,
-                hi - lo,
-                out,
+                &segments,
+                self.out,
                 self.epilogue,
-                self.b,
                 self.scratch,
             );
         }
     }
 }
 
-/// Where a panel product reads and writes: output row `n` is `Σ_k x[n·row_stride + k]·W[m, k]`,
-/// stored at `out[n·out_row_stride + m]`.
-struct Job<'a> {
+/// Output rows `0 .. rows` of one batch element: row `n` reads `x[n·row_stride ..][.. k]` and is
+/// stored at `out[out + n·out_row_stride ..]`.
+struct Segment<'a> {
     x: &'a [f32],
+    rows: usize,
+    out: usize,
+    /// The batch element (its time term).
+    b: usize,
+}
+
+/// The shape of a panel product: output row `n` of a segment is `Σ_{tap, c} x[(n + tap)·row_stride
+/// + c]·W[m, tap·cin + c]` (`k = taps·cin` weights per output channel), stored at
+/// `out[n·out_row_stride + m]`. A stride-1 convolution has `taps` = its kernel and `cin` = its
+/// input channels (`row_stride = cin`); a strided one is read as one tap over its whole im2col
+/// row (`taps = 1`, `cin = k`, `row_stride = stride·C_in`).
+struct Job {
     row_stride: usize,
-    k: usize,
+    taps: usize,
+    cin: usize,
     out_row_stride: usize,
     c_out: usize,
 }
 
-/// All panels × all frame tiles of output rows `0 .. rows`. The input rows of every tile are
-/// first interleaved into this thread's scratch buffer (`[k][w]` per tile, so that the tile loop
-/// reads one contiguous stream per operand), then each panel runs over every tile while it is
-/// in cache.
+/// All panels × all frame tiles of every segment. The input rows of every tile are first
+/// interleaved into this thread's scratch buffer (`[k][w]` per tile, so that the tile loop reads
+/// one contiguous stream per operand), then each panel runs over every tile of every segment
+/// while it is in cache: the weights are streamed once per call, whatever the batch.
 #[inline(always)]
-#[allow(clippy::too_many_arguments)]
 fn run_panels<S: Simd>(
     panels: &Panels,
     g: Geometry,
-    job: &Job<'_>,
-    rows: usize,
+    job: &Job,
+    segments: &[Segment<'_>],
     out: &mut [f32],
     ep: &Epilogue,
-    b: usize,
     bt: &mut Vec<f32>,
 ) {
-    if rows == 0 {
-        return;
-    }
+    let lanes = <f32 as Scalar>::lanes::<S>();
     // Weights packed for another vector width (only in tests, which pack for every geometry):
     // the portable tile.
-    let vector = g.mr == 2 * <f32 as Scalar>::lanes::<S>() && g.nr <= 12;
-    let tiles = rows.div_ceil(g.nr);
-    // Tiles of near-equal width: the first `rows % tiles` one frame wider.
-    let width = |t: usize| rows / tiles + usize::from(t < rows % tiles);
-    let k = job.k;
-    {
-        bt.clear();
-        bt.resize(rows * k, 0.0);
+    let vector = g.mr == 2 * lanes;
+    // One window: tiles of one vector of channels × up to 13 frames (13 accumulators), so that
+    // every weight loaded serves as many frames as the registers hold — at batch 1 the weights
+    // stream from L3 or memory once per forward and their bandwidth bounds the layer; the
+    // panel's second half is then read from L2. Several windows: both halves × 6 frames with 16
+    // registers (12 with 32): more use of each broadcast input, the weights staying in cache
+    // across the batch.
+    let (halves, nr) = if !vector || segments.len() == 1 {
+        (true, 13)
+    } else if lanes >= 16 {
+        (false, 12)
+    } else {
+        (false, 6)
+    };
+    // One window: the whole im2col row as one tap (one input stream per tile; with the taps
+    // apart, the 13-accumulator tile runs out of registers). Several windows: one input row per
+    // tap, packed once for all taps (`taps`× less to pack).
+    let (taps, cin) = if segments.len() == 1 {
+        (1, job.taps * job.cin)
+    } else {
+        (job.taps, job.cin)
+    };
+    // Every tile: (segment, first row, width, offset of its inputs in `bt`), near-equal widths
+    // per segment. A tile's inputs are `T[c][f] = x[(n + f)·row_stride + c]` for the
+    // `w + taps − 1` rows `f` its outputs read: output `j`'s tap `tap` is `T[c][tap + j]`.
+    let mut tiles = Vec::new();
+    let mut total = 0;
+    for (si, seg) in segments.iter().enumerate() {
+        let count = seg.rows.div_ceil(nr);
         let mut n = 0;
-        for t in 0..tiles {
-            let w = width(t);
-            let dst = &mut bt[n * k..][..w * k];
-            for j in 0..w {
-                let src = &job.x[(n + j) * job.row_stride..][..k];
-                for (d, &v) in dst[j..].iter_mut().step_by(w).zip(src) {
-                    *d = v;
-                }
-            }
+        for t in 0..count {
+            let w = seg.rows / count + usize::from(t < seg.rows % count);
+            tiles.push((si, n, w, total));
+            total += cin * (w + taps - 1);
             n += w;
         }
-        for p in 0..panels.count() {
-            let panel = panels.panel(p);
-            let m0 = p * g.mr;
-            let fin = TileFinish {
-                bias: &ep.bias[m0..],
-                scale: if ep.mish { &ep.scale[m0..] } else { &[] },
-                shift: if ep.mish {
-                    &ep.shift[b * ep.c_pad + m0..]
-                } else {
-                    &[]
-                },
-                valid: g.mr.min(job.c_out - m0),
-                out_row_stride: job.out_row_stride,
-            };
-            let mut n = 0;
-            for t in 0..tiles {
-                let w = width(t);
-                let x = &bt[n * k..][..w * k];
-                let o = &mut out[n * job.out_row_stride + m0..];
-                if !vector {
-                    tile_portable(panel, g.mr, w, k, x, o, &fin);
-                    n += w;
-                    continue;
+    }
+    bt.clear();
+    bt.resize(total, 0.0);
+    for &(si, n, w, at) in &tiles {
+        let seg = &segments[si];
+        let wp = w + taps - 1;
+        let rows = |f: usize| &seg.x[(n + f) * job.row_stride..][..cin];
+        let dst = &mut bt[at..][..cin * wp];
+        match wp {
+            1 => pack::<1>(dst, rows),
+            2 => pack::<2>(dst, rows),
+            3 => pack::<3>(dst, rows),
+            4 => pack::<4>(dst, rows),
+            5 => pack::<5>(dst, rows),
+            6 => pack::<6>(dst, rows),
+            7 => pack::<7>(dst, rows),
+            8 => pack::<8>(dst, rows),
+            9 => pack::<9>(dst, rows),
+            10 => pack::<10>(dst, rows),
+            11 => pack::<11>(dst, rows),
+            12 => pack::<12>(dst, rows),
+            13 => pack::<13>(dst, rows),
+            _ => {
+                // Wide kernels (taps > 8 with six-frame tiles): the general loop.
+                for (c, d) in dst.chunks_exact_mut(wp).enumerate() {
+                    for (f, df) in d.iter_mut().enumerate() {
+                        *df = rows(f)[c];
+                    }
                 }
-                match w {
-                    1 => tile::<S, 1>(panel, k, x, o, &fin),
-                    2 => tile::<S, 2>(panel, k, x, o, &fin),
-                    3 => tile::<S, 3>(panel, k, x, o, &fin),
-                    4 => tile::<S, 4>(panel, k, x, o, &fin),
-                    5 => tile::<S, 5>(panel, k, x, o, &fin),
-                    6 => tile::<S, 6>(panel, k, x, o, &fin),
-                    7 => tile::<S, 7>(panel, k, x, o, &fin),
-                    8 => tile::<S, 8>(panel, k, x, o, &fin),
-                    9 => tile::<S, 9>(panel, k, x, o, &fin),
-                    10 => tile::<S, 10>(panel, k, x, o, &fin),
-                    11 => tile::<S, 11>(panel, k, x, o, &fin),
-                    12 => tile::<S, 12>(panel, k, x, o, &fin),
-                    _ => unreachable!("geometry {g:?} has no tile of width {w}"),
-                }
-                n += w;
             }
+        }
+    }
+    // Several windows: the sum over input channels in blocks, so that one block of every
+    // tile's inputs stays in L2 while all panels pass over it; one window's inputs fit whole.
+    let cb = if vector && segments.len() > 1 {
+        (KC / taps).max(1)
+    } else {
+        cin
+    };
+    let mut c0 = 0;
+    while c0 < cin {
+        let nc = cb.min(cin - c0);
+        for p in 0..panels.count() {
+            let panel = &panels.from_panel(p)[c0 * g.mr..];
+            // (first channel, channels, half): the whole panel, or each half that exists.
+            let m0 = p * g.mr;
+            let parts: &[(usize, usize)] = if !halves {
+                &[(0, 2)]
+            } else if m0 + lanes < job.c_out {
+                &[(0, 1), (1, 1)]
+            } else {
+                &[(0, 1)]
+            };
+            for &(half, v) in parts {
+                let ch = m0 + half * lanes;
+                for (ti, &(si, n, w, at)) in tiles.iter().enumerate() {
+                    let seg = &segments[si];
+                    let fin = TileFinish {
+                        bias: &ep.bias[ch..],
+                        scale: if ep.mish { &ep.scale[ch..] } else { &[] },
+                        shift: if ep.mish {
+                            &ep.shift[seg.b * ep.c_pad + ch..]
+                        } else {
+                            &[]
+                        },
+                        valid: (v * lanes).min(job.c_out - ch),
+                        out_row_stride: job.out_row_stride,
+                    };
+                    let wp = w + taps - 1;
+                    let x = &bt[at + c0 * wp..][..nc * wp];
+                    let o = &mut out[seg.out + n * job.out_row_stride + ch..];
+                    if !vector {
+                        let fin = TileFinish {
+                            valid: g.mr.min(job.c_out - m0),
+                            ..fin
+                        };
+                        tile_portable(panel, g.mr, w, (taps, cin), x, o, &fin);
+                        continue;
+                    }
+                    let part = Part {
+                        taps,
+                        tap_stride: cin * g.mr,
+                        nc,
+                        // The first tile of a panel reads it from L3 or memory; the others
+                        // from L1/L2.
+                        far: ti == 0 && half == 0,
+                        first: c0 == 0,
+                        last: c0 + nc == cin,
+                    };
+                    match (v, w) {
+                        (1, 1) => tile::<S, 1>(panel, half, part, x, o, &fin),
+                        (1, 2) => tile::<S, 2>(panel, half, part, x, o, &fin),
+                        (1, 3) => tile::<S, 3>(panel, half, part, x, o, &fin),
+                        (1, 4) => tile::<S, 4>(panel, half, part, x, o, &fin),
+                        (1, 5) => tile::<S, 5>(panel, half, part, x, o, &fin),
+                        (1, 6) => tile::<S, 6>(panel, half, part, x, o, &fin),
+                        (1, 7) => tile::<S, 7>(panel, half, part, x, o, &fin),
+                        (1, 8) => tile::<S, 8>(panel, half, part, x, o, &fin),
+                        (1, 9) => tile::<S, 9>(panel, half, part, x, o, &fin),
+                        (1, 10) => tile::<S, 10>(panel, half, part, x, o, &fin),
+                        (1, 11) => tile::<S, 11>(panel, half, part, x, o, &fin),
+                        (1, 12) => tile::<S, 12>(panel, half, part, x, o, &fin),
+                        (1, 13) => tile::<S, 13>(panel, half, part, x, o, &fin),
+                        (2, 1) => tile_taps::<S, 1>(panel, part, x, o, &fin),
+                        (2, 2) => tile_taps::<S, 2>(panel, part, x, o, &fin),
+                        (2, 3) => tile_taps::<S, 3>(panel, part, x, o, &fin),
+                        (2, 4) => tile_taps::<S, 4>(panel, part, x, o, &fin),
+                        (2, 5) => tile_taps::<S, 5>(panel, part, x, o, &fin),
+                        (2, 6) => tile_taps::<S, 6>(panel, part, x, o, &fin),
+                        (2, 7) => tile_taps::<S, 7>(panel, part, x, o, &fin),
+                        (2, 8) => tile_taps::<S, 8>(panel, part, x, o, &fin),
+                        (2, 9) => tile_taps::<S, 9>(panel, part, x, o, &fin),
+                        (2, 10) => tile_taps::<S, 10>(panel, part, x, o, &fin),
+                        (2, 11) => tile_taps::<S, 11>(panel, part, x, o, &fin),
+                        (2, 12) => tile_taps::<S, 12>(panel, part, x, o, &fin),
+                        _ => unreachable!("no tile of {v} vectors × {w} frames"),
+                    }
+                }
+                if !vector {
+                    break;
+                }
+            }
+        }
+        c0 += nc;
+    }
+}
+
+/// The block of the sums over a layer's `k` for several windows ([`run_panels`]), in weights
+/// per output channel: 256 inputs × 208 rows (16 windows of 13 frames) is 208 KiB.
+const KC: usize = 256;
+
+/// Which part of a tile's sum one call computes: input channels `c0 .. c0 + nc` of every tap.
+#[derive(Clone, Copy)]
+struct Part {
+    taps: usize,
+    /// Distance between taps in the panel (`cin·mr`).
+    tap_stride: usize,
+    /// Input channels summed in this call.
+    nc: usize,
+    /// Prefetch the weights ahead ([`PREFETCH_AHEAD`]).
+    far: bool,
+    /// The sums start at zero (else at the partial sums stored in the output).
+    first: bool,
+    /// The sums are complete: finish and store them (else store the partial sums).
+    last: bool,
+}
+
+/// `dst[c][f] = rows(f)[c]` for the `F` rows of a tile: written in order, read from `F`
+/// sequential streams.
+#[inline(always)]
+fn pack<'a, const F: usize>(dst: &mut [f32], rows: impl Fn(usize) -> &'a [f32]) {
+    let rows: [&[f32]; F] = std::array::from_fn(rows);
+    let (dst, _) = dst.as_chunks_mut::<F>();
+    let cin = dst.len();
+    let rows = rows.map(|r| &r[..cin]);
+    for (c, d) in dst.iter_mut().enumerate() {
+        for f in 0..F {
+            d[f] = rows[f][c];
         }
     }
 }
@@ -642,73 +820,158 @@ struct TileFinish<'a> {
     out_row_stride: usize,
 }
 
-/// One register tile: `MR = 2·lanes` output channels × `W` frames, the sums over the job's `k`
-/// kept in `2·W` vector registers, then finished and stored.
+/// One register tile of one window: one vector of output channels (`half` of the panel) × `W`
+/// frames, the sums over the whole im2col row (one tap, `x` as `[k][W]`) kept in `W` vector
+/// registers, then finished and stored.
 #[inline(always)]
 fn tile<S: Simd, const W: usize>(
     panel: &[f32],
-    k: usize,
+    half: usize,
+    part: Part,
     x: &[f32],
     out: &mut [f32],
     fin: &TileFinish<'_>,
 ) {
     let lanes = <f32 as Scalar>::lanes::<S>();
     let mr = 2 * lanes;
-    let panel = &panel[..k * mr];
-    let x = &x[..k * W];
-    let zero = 0f32.splat::<S>();
-    let mut acc = [[zero; 2]; W];
-    for (a, xk) in panel.chunks_exact(mr).zip(x.chunks_exact(W)) {
-        let a0 = load::<S>(a);
-        let a1 = load::<S>(&a[lanes..]);
+    let pa = &panel[..part.nc * mr];
+    let x = &x[..part.nc * W];
+    let mut acc = [0f32.splat::<S>(); W];
+    for (c, (a, xk)) in pa.chunks_exact(mr).zip(x.chunks_exact(W)).enumerate() {
+        if part.far {
+            prefetch(panel, c * mr + PREFETCH_AHEAD);
+        }
+        let a = load::<S>(&a[half * lanes..]);
         for j in 0..W {
-            let xb = xk[j].splat::<S>();
-            acc[j][0] = a0.mul_add(xb, acc[j][0]);
-            acc[j][1] = a1.mul_add(xb, acc[j][1]);
+            acc[j] = a.mul_add(xk[j].splat::<S>(), acc[j]);
         }
     }
-    let b0 = load::<S>(fin.bias);
-    let b1 = load::<S>(&fin.bias[lanes..]);
-    // Room for the widest tile's row (AVX-512: 32 channels).
-    let mut row = [0f32; 64];
-    for (j, a) in acc.iter().enumerate() {
-        store::<S>(&mut row, a[0] + b0);
-        store::<S>(&mut row[lanes..], a[1] + b1);
-        let row = &mut row[..fin.valid];
-        if !fin.scale.is_empty() {
-            for ((v, &sc), &sh) in row.iter_mut().zip(fin.scale).zip(fin.shift) {
-                *v = mish(*v) * sc + sh;
-            }
-        }
-        out[j * fin.out_row_stride..][..fin.valid].copy_from_slice(row);
-    }
+    finish::<S, 1, W>(acc.map(|a| [a]), part, out, fin);
 }
 
-/// [`tile`] in plain scalar code, for any panel width (weights packed for another CPU).
-fn tile_portable(
+/// One register tile of several windows: both vectors of a panel × `W` frames, the sums over
+/// input channels `c0 .. c0 + nc` of every tap (`x` as `[c][W + taps − 1]`) kept in `2·W`
+/// vector registers, then finished and stored (or kept as partial sums in `out`).
+#[inline(always)]
+fn tile_taps<S: Simd, const W: usize>(
     panel: &[f32],
-    mr: usize,
-    w: usize,
-    k: usize,
+    part: Part,
     x: &[f32],
     out: &mut [f32],
     fin: &TileFinish<'_>,
 ) {
+    let lanes = <f32 as Scalar>::lanes::<S>();
+    let mr = 2 * lanes;
+    let wp = W + part.taps - 1;
+    let zero = 0f32.splat::<S>();
+    let mut acc = [[zero; 2]; W];
+    for tap in 0..part.taps {
+        let at = tap * part.tap_stride;
+        let pa = &panel[at..][..part.nc * mr];
+        let xa = &x[tap..];
+        for (c, a) in pa.chunks_exact(mr).enumerate() {
+            if part.far {
+                prefetch(panel, at + c * mr + PREFETCH_AHEAD);
+            }
+            let xk: &[f32] = &xa[c * wp..][..W];
+            let (a0, a1) = (load::<S>(a), load::<S>(&a[lanes..]));
+            for j in 0..W {
+                let xb = xk[j].splat::<S>();
+                acc[j][0] = a0.mul_add(xb, acc[j][0]);
+                acc[j][1] = a1.mul_add(xb, acc[j][1]);
+            }
+        }
+    }
+    finish::<S, 2, W>(acc, part, out, fin);
+}
+
+/// A tile's epilogue: bias, the partial sums of earlier blocks, Mish and the affine map, one
+/// store per row (only the channels that exist).
+#[inline(always)]
+fn finish<S: Simd, const V: usize, const W: usize>(
+    acc: [[Vector<S, f32>; V]; W],
+    part: Part,
+    out: &mut [f32],
+    fin: &TileFinish<'_>,
+) {
+    let lanes = <f32 as Scalar>::lanes::<S>();
+    // Room for the widest tile's row (AVX-512: 32 channels).
+    let mut row = [0f32; 64];
+    let bias: [Vector<S, f32>; V] = std::array::from_fn(|v| load::<S>(&fin.bias[v * lanes..]));
+    for (j, a) in acc.iter().enumerate() {
+        for v in 0..V {
+            let value = if part.last { a[v] + bias[v] } else { a[v] };
+            store::<S>(&mut row[v * lanes..], value);
+        }
+        let row = &mut row[..fin.valid];
+        let dst = &mut out[j * fin.out_row_stride..][..fin.valid];
+        if !part.first {
+            // The partial sums of the blocks before.
+            for (r, &d) in row.iter_mut().zip(dst.iter()) {
+                *r += d;
+            }
+        }
+        if part.last && !fin.scale.is_empty() {
+            for ((v, &sc), &sh) in row.iter_mut().zip(fin.scale).zip(fin.shift) {
+                *v = mish(*v) * sc + sh;
+            }
+        }
+        dst.copy_from_slice(row);
+    }
+}
+
+/// [`tile`] in plain scalar code, for any panel width (weights packed for another CPU), over
+/// the whole sum (`x` from input channel 0).
+fn tile_portable(
+    panel: &[f32],
+    mr: usize,
+    w: usize,
+    (taps, cin): (usize, usize),
+    x: &[f32],
+    out: &mut [f32],
+    fin: &TileFinish<'_>,
+) {
+    let wp = w + taps - 1;
     for j in 0..w {
         for i in 0..fin.valid {
-            let mut v = x[..k * w]
-                .iter()
-                .skip(j)
-                .step_by(w)
-                .zip(panel.iter().skip(i).step_by(mr))
-                .fold(0f32, |s, (&xv, &wv)| wv.mul_add(xv, s))
-                + fin.bias[i];
+            let mut v = 0f32;
+            for tap in 0..taps {
+                for c in 0..cin {
+                    let wt = panel[(tap * cin + c) * mr + i];
+                    v = wt.mul_add(x[c * wp + tap + j], v);
+                }
+            }
+            v += fin.bias[i];
             if !fin.scale.is_empty() {
                 v = mish(v) * fin.scale[i] + fin.shift[i];
             }
             out[j * fin.out_row_stride + i] = v;
         }
     }
+}
+
+/// How far ahead of the weights being read a tile prefetches them, in f32 (8 KiB). At batch 1
+/// the weights are read once per forward from L3 or memory; the hardware prefetcher alone kept
+/// the tile loop waiting on them (measured on a 2-core Zen 3 VM: ≈ 1.3–1.6× the streaming rate
+/// of a 13-frame tile with it).
+const PREFETCH_AHEAD: usize = 2048;
+
+/// Hints the CPU to fetch `v[at]` into the cache; nothing if `at` is past the end.
+#[inline(always)]
+#[allow(unsafe_code)]
+fn prefetch(v: &[f32], at: usize) {
+    #[cfg(target_arch = "x86_64")]
+    if let Some(p) = v.get(at) {
+        // SAFETY: a prefetch is a hint: it reads nothing architecturally and cannot fault; the
+        // address is an element of `v` anyway. SSE is part of every x86-64 CPU.
+        unsafe {
+            core::arch::x86_64::_mm_prefetch::<{ core::arch::x86_64::_MM_HINT_T0 }>(
+                (p as *const f32).cast(),
+            )
+        }
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    let _ = (v, at);
 }
 
 /// One vector from the first `lanes` elements of `v`.
@@ -773,13 +1036,10 @@ mod tests {
         out
     }
 
-    /// This CPU's tile and two others (run by the portable tile when they are not this CPU's).
+    /// This CPU's panel width and two others (run by the portable tile when they are not this
+    /// CPU's).
     fn geometries() -> [Geometry; 3] {
-        [
-            Geometry::detect(),
-            Geometry { mr: 16, nr: 6 },
-            Geometry { mr: 32, nr: 12 },
-        ]
+        [Geometry::detect(), Geometry { mr: 8 }, Geometry { mr: 32 }]
     }
 
     #[test]

@@ -535,7 +535,7 @@ mod tests {
                 let burn = to_host(net.forward(x.clone(), &t)).expect("f32");
                 let time = PackedUnet::time_terms(&net.condition(&t), 3);
                 // Both register tiles, whichever this CPU uses.
-                for g in [Geometry::detect(), Geometry { mr: 32, nr: 12 }] {
+                for g in [Geometry::detect(), Geometry { mr: 32 }] {
                     let packed = PackedUnet::pack_for(&net, g).expect("packs");
                     let fused = to_host(packed.run(x.clone(), &time, None)).expect("f32");
                     // Twice through the step cache: the second call reads the cached terms.
