@@ -95,7 +95,7 @@ impl Panels {
     }
 
     /// Panel `p` and every panel after it (what a tile may prefetch).
-    fn from_panel(&self, p: usize) -> &[f32] {
+    fn starting_at(&self, p: usize) -> &[f32] {
         &self.data[p * self.k * self.mr..]
     }
 }
@@ -677,7 +677,7 @@ fn run_panels<S: Simd>(
     while c0 < cin {
         let nc = cb.min(cin - c0);
         for p in 0..panels.count() {
-            let panel = &panels.from_panel(p)[c0 * g.mr..];
+            let panel = &panels.starting_at(p)[c0 * g.mr..];
             // (first channel, channels, half): the whole panel, or each half that exists.
             let m0 = p * g.mr;
             let parts: &[(usize, usize)] = if !halves {
