@@ -203,6 +203,7 @@ impl PanelConv1d {
                     out: ys,
                     epilogue: &ep,
                     b0,
+                    batched: b > 1,
                 })
             })
         };
@@ -332,6 +333,7 @@ impl PanelConvTranspose1d {
                     out: ys,
                     epilogue: &ep,
                     b0,
+                    batched: b > 1,
                 })
             })
         };
@@ -406,6 +408,9 @@ struct ConvPart<'a> {
     out: &'a mut [f32],
     epilogue: &'a Epilogue,
     b0: usize,
+    /// Part of a batch of several windows: the tile shape and the order of the sums follow the
+    /// whole batch, not the part, so that results do not depend on the threads.
+    batched: bool,
 }
 
 impl WithSimd for ConvPart<'_> {
@@ -461,6 +466,7 @@ impl WithSimd for ConvPart<'_> {
             &segments,
             self.out,
             self.epilogue,
+            self.batched,
             self.scratch,
         );
     }
@@ -477,6 +483,9 @@ struct ConvTransposePart<'a> {
     out: &'a mut [f32],
     epilogue: &'a Epilogue,
     b0: usize,
+    /// Part of a batch of several windows: the tile shape and the order of the sums follow the
+    /// whole batch, not the part, so that results do not depend on the threads.
+    batched: bool,
 }
 
 impl WithSimd for ConvTransposePart<'_> {
@@ -552,6 +561,7 @@ impl WithSimd for ConvTransposePart<'_> {
                 &segments,
                 self.out,
                 self.epilogue,
+                self.batched,
                 self.scratch,
             );
         }
@@ -593,6 +603,7 @@ fn run_panels<S: Simd>(
     segments: &[Segment<'_>],
     out: &mut [f32],
     ep: &Epilogue,
+    batched: bool,
     bt: &mut Vec<f32>,
 ) {
     let lanes = <f32 as Scalar>::lanes::<S>();
@@ -605,7 +616,7 @@ fn run_panels<S: Simd>(
     // panel's second half is then read from L2. Several windows: both halves × 6 frames with 16
     // registers (12 with 32): more use of each broadcast input, the weights staying in cache
     // across the batch.
-    let (halves, nr) = if !vector || segments.len() == 1 {
+    let (halves, nr) = if !vector || !batched {
         (true, 13)
     } else if lanes >= 16 {
         (false, 12)
@@ -615,7 +626,7 @@ fn run_panels<S: Simd>(
     // One window: the whole im2col row as one tap (one input stream per tile; with the taps
     // apart, the 13-accumulator tile runs out of registers). Several windows: one input row per
     // tap, packed once for all taps (`taps`× less to pack).
-    let (taps, cin) = if segments.len() == 1 {
+    let (taps, cin) = if !batched {
         (1, job.taps * job.cin)
     } else {
         (job.taps, job.cin)
@@ -668,7 +679,7 @@ fn run_panels<S: Simd>(
     }
     // Several windows: the sum over input channels in blocks, so that one block of every
     // tile's inputs stays in L2 while all panels pass over it; one window's inputs fit whole.
-    let cb = if vector && segments.len() > 1 {
+    let cb = if vector && batched {
         (KC / taps).max(1)
     } else {
         cin
@@ -1023,6 +1034,15 @@ mod tests {
         ))
     }
 
+    /// `f` on a rayon pool of `threads` threads.
+    fn in_pool<R: Send>(threads: usize, f: impl FnOnce() -> R + Send) -> R {
+        rayon::ThreadPoolBuilder::new()
+            .num_threads(threads)
+            .build()
+            .expect("a rayon pool")
+            .install(f)
+    }
+
     /// `[b, c, l]` → `[b, l, c]`.
     fn channels_last(x: &[f32], b: usize, c: usize, l: usize) -> Vec<f32> {
         let mut out = vec![0f32; x.len()];
@@ -1081,6 +1101,11 @@ mod tests {
                 assert_eq!(packed.out_len(l), lo);
                 let got = packed.forward(&xl, b, l, Finish::Bias);
                 let d = max_abs_diff(&got, &want);
+                // The same bits on one thread and on two (the batch split).
+                for threads in [1, 2] {
+                    let again = in_pool(threads, || packed.forward(&xl, b, l, Finish::Bias));
+                    assert!(again == got, "{threads} thread(s)");
+                }
                 assert!(
                     d < 1e-4,
                     "conv {c_in}->{c_out} k{k} s{stride} l{l} {g:?}: {d}"
@@ -1155,6 +1180,10 @@ mod tests {
                 assert_eq!(packed.out_len(l), lo, "convT k{k} s{stride} p{pad}");
                 let got = packed.forward(&xl, b, l);
                 let d = max_abs_diff(&got, &want);
+                for threads in [1, 2] {
+                    let again = in_pool(threads, || packed.forward(&xl, b, l));
+                    assert!(again == got, "{threads} thread(s)");
+                }
                 assert!(
                     d < 1e-4,
                     "convT {c_in}->{c_out} k{k} s{stride} p{pad} b{b} {g:?}: {d}"
