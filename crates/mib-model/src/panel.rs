@@ -596,6 +596,7 @@ struct Job {
 /// one contiguous stream per operand), then each panel runs over every tile of every segment
 /// while it is in cache: the weights are streamed once per call, whatever the batch.
 #[inline(always)]
+#[allow(clippy::too_many_arguments)]
 fn run_panels<S: Simd>(
     panels: &Panels,
     g: Geometry,
