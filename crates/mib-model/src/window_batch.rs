@@ -57,8 +57,30 @@ impl BatchContext<'_> {
         progress: &mut dyn FnMut(usize, usize),
     ) -> Result<Vec<Motion>> {
         let windows = self.windows(base, known, jobs)?;
-        let xs = self.translations(&windows)?;
-        let (out, qi6) = self.sample_rotations(&windows, &xs, noise, progress)?;
+        // A UNet that does not read the translations (every variant but `cond`) samples while
+        // the position LSTM runs on a second core, when the rayon pool has one and this fill is
+        // not already one of the pool's parallel tasks (`fill_many`); otherwise one after the
+        // other. Either way the same bits.
+        let independent = self.bundle.unet.config().variant != UnetVariant::Cond;
+        let spare_core =
+            rayon::current_num_threads() > 1 && rayon::current_thread_index().is_none();
+        let (xs, (out, qi6)) = if independent && spare_core {
+            std::thread::scope(|s| {
+                let (bundle, opts) = (self.bundle, self.opts);
+                let traj = self.canonical.trajectory_joint;
+                let windows = &windows;
+                let lstm = s.spawn(move || translations(bundle, opts, traj, windows));
+                let sampled = self.sample_rotations(windows, &[], noise, progress);
+                let xs = lstm
+                    .join()
+                    .unwrap_or_else(|panic| std::panic::resume_unwind(panic));
+                Ok::<_, crate::error::Error>((xs?, sampled?))
+            })?
+        } else {
+            let xs = self.translations(&windows)?;
+            let sampled = self.sample_rotations(&windows, &xs, noise, progress)?;
+            (xs, sampled)
+        };
         Ok(self.decode(windows, &xs, &out, &qi6))
     }
 
@@ -90,21 +112,33 @@ impl BatchContext<'_> {
     /// Translations `[b][frame·J + joint]`: interpolated, with the trajectory joint's generated
     /// frames from the position LSTM when it is used.
     fn translations(&self, w: &Windows) -> Result<Vec<Vec<DVec3>>> {
+        translations(self.bundle, self.opts, self.canonical.trajectory_joint, w)
+    }
+}
+
+/// [`BatchContext::translations`], on what it reads of the context (so that it can run on
+/// another thread than the sampler).
+fn translations(
+    bundle: &Bundle,
+    opts: &FillOptions,
+    traj: usize,
+    w: &Windows,
+) -> Result<Vec<Vec<DVec3>>> {
+    {
         let mut xs: Vec<Vec<DVec3>> = w
             .interps
             .iter()
             .map(|m| m.translations().to_vec())
             .collect();
-        let use_lstm = match self.opts.root {
+        let use_lstm = match opts.root {
             RootSource::Interpolation => false,
-            RootSource::Lstm | RootSource::Auto => self.bundle.lstm.is_some(),
+            RootSource::Lstm | RootSource::Auto => bundle.lstm.is_some(),
         };
-        let Some(lstm) = self.bundle.lstm.as_ref().filter(|_| use_lstm) else {
+        let Some(lstm) = bundle.lstm.as_ref().filter(|_| use_lstm) else {
             return Ok(xs);
         };
-        let cfg = self.bundle.unet.config();
+        let cfg = bundle.unet.config();
         let (n, j, b) = (cfg.window, cfg.n_joints, w.wins.len());
-        let traj = self.canonical.trajectory_joint;
         let residual = lstm.config().residual;
         let mut input = vec![0f32; b * 3 * j * n];
         for (bi, (win, qi)) in w.wins.iter().zip(&w.interps).enumerate() {
@@ -124,9 +158,9 @@ impl BatchContext<'_> {
                 }
             }
         }
-        let device = self.opts.backend.device();
+        let device = opts.backend.device();
         let input = Tensor::<3>::from_data(TensorData::new(input, [b, 3 * j, n]), &device);
-        let out = to_host(self.bundle.lstm_forward(input.clone(), self.opts.kernels)?)?;
+        let out = to_host(bundle.lstm_forward(input.clone(), opts.kernels)?)?;
         let base_in = to_host(input)?;
         for (bi, x) in xs.iter_mut().enumerate() {
             for f in 0..n {
@@ -144,7 +178,9 @@ impl BatchContext<'_> {
         }
         Ok(xs)
     }
+}
 
+impl BatchContext<'_> {
     /// Runs the sampler on the UNet; returns its final state `[B, J·6, N]` on the host and the
     /// interpolated rotations as ortho6D in the same layout.
     fn sample_rotations(
