@@ -639,6 +639,15 @@ mod tests {
             check_fill(&m, &known, &a);
             let b = inb.fill(&m, &known, &opts).expect("fills");
             assert_eq!(a, b, "same seed, same result");
+            // Inside a one-thread pool the LSTM runs before the sampler, not beside it: the
+            // same bits.
+            let one = rayon::ThreadPoolBuilder::new()
+                .num_threads(1)
+                .build()
+                .expect("a rayon pool")
+                .install(|| inb.fill(&m, &known, &opts))
+                .expect("fills");
+            assert_eq!(a, one, "the LSTM beside the sampler or before it");
             let c = inb
                 .fill(
                     &m,
