@@ -1,11 +1,25 @@
-//! mib's CPU kernels for the networks' hot path: [`Kernels`], the choice between them and burn's
-//! own ops; the branch-free elementwise functions ([`exp`], [`mish`], [`sigmoid`], [`tanh`])
-//! the fused passes use; [`vectorized`], macerator's run-time SIMD dispatch; and [`matmul`], the
-//! GEMM the LSTM's input projections use.
+//! mib's CPU kernels for the networks' hot path, and [`Kernels`], the choice between them and
+//! burn's own ops:
 //!
-//! The packed networks built on these are `unet_packed.rs` (on the panel convolutions of
-//! `panel.rs`) and `lstm_packed.rs`. Their loops run through [`vectorized`], so plain Rust on
-//! slices and fixed-size arrays compiles to the CPU's widest vectors.
+//! - the GEMM convolutions of the UNet's batch path (`unet_gemm.rs`), on plain `f32` slices in
+//!   burn's `[B, C, L]` row-major layout: a convolution is one im2col copy and **one** GEMM
+//!   (`gemm` 0.19, the same crate burn-flex uses) against the PyTorch weight as it is stored,
+//!   `[C_out, C_in·K]`, followed by one pass that adds the bias and applies the layer's
+//!   activation and the inference BatchNorm's affine map (and, for a block's first norm, its
+//!   time term); a transposed convolution is one GEMM against the weight packed once as
+//!   `[C_out·K, C_in]` and a col2im pass. (burn-flex 0.22 runs a 1-D convolution as a 3-D one,
+//!   im2col tiles plus a channels-last transpose per call, several times the arithmetic at the
+//!   UNet's shapes.) One window takes the panel convolutions of `panel.rs` instead;
+//! - the branch-free elementwise functions ([`exp`], [`mish`], [`sigmoid`], [`tanh`]);
+//! - [`vectorized`], macerator's run-time SIMD dispatch, and [`matmul`], the GEMM the LSTM's
+//!   input projections use.
+//!
+//! A batch of several windows is split over rayon's current pool (the pool burn-flex uses;
+//! `RAYON_NUM_THREADS` sets its size); each part is a single-threaded GEMM.
+//!
+//! The LSTM's recurrence (`lstm_packed.rs`) and the elementwise passes here run through
+//! macerator's run-time SIMD dispatch ([`vectorized`]), so plain loops compile to the CPU's
+//! widest vectors.
 //!
 //! Numerically these kernels differ from burn's and PyTorch's only by summation order and by
 //! [`exp`]'s polynomial (≤ 2 ulp); the golden tests hold them to the same tolerances as burn's
@@ -14,7 +28,8 @@
 use std::fmt;
 use std::str::FromStr;
 
-use macerator::{AutoArch, WithSimd};
+use macerator::{AutoArch, Simd, WithSimd};
+use rayon::prelude::*;
 
 /// Which implementation runs the networks' layers (UNet and LSTM). Both compute the same
 /// networks; they differ by summation order only (within the golden tolerances, `tests/golden.rs`).
@@ -69,6 +84,9 @@ impl FromStr for Kernels {
         }
     }
 }
+
+/// Batched convolutions of at least this many multiply-adds are split across rayon's threads.
+const PARALLEL_MACS: usize = 1 << 20;
 
 /// `x·tanh(softplus(x))`, PyTorch's `mish`, with one exponential:
 /// `tanh(ln(1+eˣ)) = n/(n+2)` where `n = eˣ(eˣ+2)`. Above 20 the factor is 1 in f32 (PyTorch's
@@ -127,6 +145,208 @@ pub fn tanh(x: f32) -> f32 {
     2.0 * sigmoid(2.0 * x) - 1.0
 }
 
+/// What happens to each output element `acc` (the convolution's sum) of output channel `c` and
+/// batch element `b`, in one pass.
+#[derive(Debug, Clone, Copy)]
+pub enum Epilogue<'a> {
+    /// `acc + bias[c]`.
+    Bias,
+    /// `mish(acc + bias[c])·scale[c] + shift[c] (+ shift_b[b·C + c])` — a UNet block's
+    /// `bnorm(mish(conv(x)))`, with the block's time term as `shift_b` after the first norm.
+    MishAffine {
+        /// Per-channel scale, `[C]`.
+        scale: &'a [f32],
+        /// Per-channel shift, `[C]`.
+        shift: &'a [f32],
+        /// Per batch element and channel, `[B, C]`, added after the affine map.
+        shift_b: Option<&'a [f32]>,
+    },
+}
+
+/// A `Conv1d` (groups 1, dilation 1, symmetric zero padding) with its weight as PyTorch stores
+/// it, `[C_out, C_in, K]` = row-major `[C_out, C_in·K]`.
+#[derive(Debug, Clone)]
+pub struct Conv1dPacked {
+    /// Input channels.
+    pub c_in: usize,
+    /// Output channels.
+    pub c_out: usize,
+    /// Kernel size.
+    pub kernel: usize,
+    /// Stride.
+    pub stride: usize,
+    /// Zero padding on each side.
+    pub padding: usize,
+    /// `[C_out, C_in·K]`.
+    pub weight: Vec<f32>,
+    /// `[C_out]`.
+    pub bias: Vec<f32>,
+}
+
+impl Conv1dPacked {
+    /// Output length for an input of `l_in` frames (`0` if the kernel does not fit).
+    pub fn out_len(&self, l_in: usize) -> usize {
+        (l_in + 2 * self.padding)
+            .checked_sub(self.kernel)
+            .map_or(0, |v| v / self.stride + 1)
+    }
+
+    /// The convolution of `x` (`[b, C_in, l_in]`) with `epi` applied, as `[b, C_out, l_out]`.
+    ///
+    /// # Panics
+    /// If `x.len() != b·C_in·l_in` or `epi`'s slices are shorter than `C_out` (`b·C_out`).
+    pub fn forward(&self, x: &[f32], b: usize, l_in: usize, epi: Epilogue<'_>) -> Vec<f32> {
+        assert_eq!(x.len(), b * self.c_in * l_in, "conv1d input size");
+        let l_out = self.out_len(l_in);
+        let threads = rayon::current_num_threads();
+        let macs = b * l_out * self.c_out * self.c_in * self.kernel;
+        if threads > 1 && b > 1 && macs >= PARALLEL_MACS {
+            // Batch elements split over the threads, each part a serial convolution.
+            let per = b.div_ceil(threads);
+            let parts: Vec<Vec<f32>> = x
+                .par_chunks(per * self.c_in * l_in)
+                .enumerate()
+                .map(|(i, xs)| {
+                    let bs = xs.len() / (self.c_in * l_in);
+                    let mut o = Vec::with_capacity(bs * self.c_out * l_out);
+                    self.forward_into(xs, bs, l_in, epi, i * per, &mut o);
+                    o
+                })
+                .collect();
+            parts.concat()
+        } else {
+            let mut out = Vec::with_capacity(b * self.c_out * l_out);
+            self.forward_into(x, b, l_in, epi, 0, &mut out);
+            out
+        }
+    }
+
+    /// The convolution of batch elements `b0 .. b0 + b`, appended to `out`, on the calling
+    /// thread.
+    fn forward_into(
+        &self,
+        x: &[f32],
+        b: usize,
+        l_in: usize,
+        epi: Epilogue<'_>,
+        b0: usize,
+        out: &mut Vec<f32>,
+    ) {
+        let l_out = self.out_len(l_in);
+        let nn = b * l_out;
+        let kd = self.c_in * self.kernel;
+        with_scratch(|scratch| {
+            let Scratch { col, acc } = scratch;
+            let rhs = if self.kernel == 1 && self.stride == 1 && self.padding == 0 && b == 1 {
+                x
+            } else {
+                col.resize(kd * nn, 0.0);
+                self.im2col(x, b, l_in, l_out, &mut col[..kd * nn]);
+                &col[..kd * nn]
+            };
+            acc.resize(self.c_out * nn, 0.0);
+            let acc = &mut acc[..self.c_out * nn];
+            matmul(acc, &self.weight, rhs, self.c_out, kd, nn);
+            vectorized(FinishRows {
+                conv: self,
+                acc,
+                out,
+                b,
+                b0,
+                l_out,
+                epi,
+            });
+        });
+    }
+
+    /// `col[(ci·K + k), (bi·l_out + o)] = x[bi, ci, o·stride + k − pad]`, 0 outside the input.
+    fn im2col(&self, x: &[f32], b: usize, l_in: usize, l_out: usize, col: &mut [f32]) {
+        let (s, p) = (self.stride, self.padding);
+        let nn = b * l_out;
+        for k in 0..self.kernel {
+            // Outputs o whose input index o·s + k − p lies in [0, l_in).
+            let lo = if k >= p { 0 } else { (p - k).div_ceil(s) };
+            let hi = if l_in + p > k {
+                ((l_in + p - k - 1) / s + 1).min(l_out)
+            } else {
+                0
+            };
+            let lo = lo.min(hi);
+            for ci in 0..self.c_in {
+                let row = &mut col[(ci * self.kernel + k) * nn..][..nn];
+                for bi in 0..b {
+                    let src = &x[(bi * self.c_in + ci) * l_in..][..l_in];
+                    let dst = &mut row[bi * l_out..][..l_out];
+                    dst[..lo].fill(0.0);
+                    dst[hi..].fill(0.0);
+                    let first = lo * s + k - p;
+                    if s == 1 {
+                        dst[lo..hi].copy_from_slice(&src[first..first + (hi - lo)]);
+                    } else {
+                        for (d, v) in dst[lo..hi].iter_mut().zip(src[first..].iter().step_by(s)) {
+                            *d = *v;
+                        }
+                    }
+                }
+            }
+        }
+    }
+}
+
+/// The epilogue of [`Conv1dPacked::forward_into`] over all rows, as one [`vectorized`] op.
+struct FinishRows<'a> {
+    conv: &'a Conv1dPacked,
+    acc: &'a mut [f32],
+    out: &'a mut Vec<f32>,
+    b: usize,
+    b0: usize,
+    l_out: usize,
+    epi: Epilogue<'a>,
+}
+
+impl WithSimd for FinishRows<'_> {
+    type Output = ();
+
+    #[inline(always)]
+    fn with_simd<S: Simd>(self) {
+        let (nn, l_out, c_out) = (self.b * self.l_out, self.l_out, self.conv.c_out);
+        // Three passes, so that the one with the exponential runs over the whole contiguous
+        // buffer at full vector width instead of over rows of 13–50 values.
+        for (row, &bias) in self.acc.chunks_exact_mut(nn).zip(&self.conv.bias) {
+            for v in row.iter_mut() {
+                *v += bias;
+            }
+        }
+        if let Epilogue::MishAffine {
+            scale,
+            shift,
+            shift_b,
+        } = self.epi
+        {
+            for v in self.acc.iter_mut() {
+                *v = mish(*v);
+            }
+            for c in 0..c_out {
+                for bi in 0..self.b {
+                    let sc = scale[c];
+                    let sh = shift[c] + shift_b.map_or(0.0, |t| t[(self.b0 + bi) * c_out + c]);
+                    for v in self.acc[c * nn + bi * l_out..][..l_out].iter_mut() {
+                        *v = *v * sc + sh;
+                    }
+                }
+            }
+        }
+        // The sums were [C_out, (bi, o)]; the output is [bi, C_out, o]. Appending (rather than
+        // writing into a zeroed buffer) spares a memset of every activation.
+        for bi in 0..self.b {
+            for c in 0..c_out {
+                self.out
+                    .extend_from_slice(&self.acc[c * nn + bi * l_out..][..l_out]);
+            }
+        }
+    }
+}
+
 /// A tensor's elements as f32 on the host, row-major: the kernels' input. Zero-copy on flex
 /// when `t` is contiguous and not shared; other dtypes are converted.
 pub(crate) fn host_f32<const D: usize>(t: burn::tensor::Tensor<D>) -> Vec<f32> {
@@ -143,6 +363,155 @@ pub(crate) fn host_f32<const D: usize>(t: burn::tensor::Tensor<D>) -> Vec<f32> {
 #[inline]
 pub(crate) fn vectorized<Op: WithSimd>(op: Op) -> Op::Output {
     AutoArch::new().dispatch(op)
+}
+
+/// Per-thread buffers reused across calls (im2col columns, GEMM sums), so that the sampler loop
+/// does not allocate and fault in fresh pages for them at every layer.
+#[derive(Default)]
+struct Scratch {
+    col: Vec<f32>,
+    acc: Vec<f32>,
+}
+
+thread_local! {
+    static SCRATCH: std::cell::RefCell<Scratch> = std::cell::RefCell::new(Scratch::default());
+}
+
+/// Runs `f` with this thread's scratch buffers, or fresh ones if they are in use (a rayon
+/// thread waiting inside one kernel may run another caller's kernel).
+fn with_scratch<R>(f: impl FnOnce(&mut Scratch) -> R) -> R {
+    SCRATCH.with(|cell| match cell.try_borrow_mut() {
+        Ok(mut s) => f(&mut s),
+        Err(_) => f(&mut Scratch::default()),
+    })
+}
+
+/// A `ConvTranspose1d` (groups 1, dilation 1, no output padding), its PyTorch weight
+/// `[C_in, C_out, K]` packed once as row-major `[C_out·K, C_in]`.
+#[derive(Debug, Clone)]
+pub struct ConvTranspose1dPacked {
+    /// Input channels.
+    pub c_in: usize,
+    /// Output channels.
+    pub c_out: usize,
+    /// Kernel size.
+    pub kernel: usize,
+    /// Stride.
+    pub stride: usize,
+    /// Padding removed from each side of the full output.
+    pub padding: usize,
+    /// `[C_out·K, C_in]`.
+    pub weight: Vec<f32>,
+    /// `[C_out]`.
+    pub bias: Vec<f32>,
+}
+
+impl ConvTranspose1dPacked {
+    /// Packs PyTorch's `[C_in, C_out, K]` weight.
+    ///
+    /// # Panics
+    /// If `weight.len() != c_in·c_out·kernel` or `bias.len() != c_out`.
+    pub fn from_pytorch(
+        weight: &[f32],
+        bias: Vec<f32>,
+        [c_in, c_out, kernel]: [usize; 3],
+        stride: usize,
+        padding: usize,
+    ) -> Self {
+        assert_eq!(
+            weight.len(),
+            c_in * c_out * kernel,
+            "conv_transpose1d weight"
+        );
+        assert_eq!(bias.len(), c_out, "conv_transpose1d bias");
+        let mut packed = vec![0f32; weight.len()];
+        for ci in 0..c_in {
+            for co in 0..c_out {
+                for k in 0..kernel {
+                    packed[(co * kernel + k) * c_in + ci] = weight[(ci * c_out + co) * kernel + k];
+                }
+            }
+        }
+        Self {
+            c_in,
+            c_out,
+            kernel,
+            stride,
+            padding,
+            weight: packed,
+            bias,
+        }
+    }
+
+    /// Output length for an input of `l_in` frames.
+    pub fn out_len(&self, l_in: usize) -> usize {
+        ((l_in.max(1) - 1) * self.stride + self.kernel).saturating_sub(2 * self.padding)
+    }
+
+    /// The transposed convolution of `x` (`[b, C_in, l_in]`) plus bias, as `[b, C_out, l_out]`.
+    ///
+    /// # Panics
+    /// If `x.len() != b·C_in·l_in`.
+    pub fn forward(&self, x: &[f32], b: usize, l_in: usize) -> Vec<f32> {
+        assert_eq!(x.len(), b * self.c_in * l_in, "conv_transpose1d input size");
+        let l_out = self.out_len(l_in);
+        let mut out = vec![0f32; b * self.c_out * l_out];
+        let threads = rayon::current_num_threads();
+        let macs = b * l_in * self.c_out * self.kernel * self.c_in;
+        if threads > 1 && b > 1 && macs >= PARALLEL_MACS {
+            let per = b.div_ceil(threads);
+            out.par_chunks_mut(per * self.c_out * l_out)
+                .zip(x.par_chunks(per * self.c_in * l_in))
+                .for_each(|(o, xs)| self.forward_into(xs, xs.len() / (self.c_in * l_in), l_in, o));
+        } else {
+            self.forward_into(x, b, l_in, &mut out);
+        }
+        out
+    }
+
+    fn forward_into(&self, x: &[f32], b: usize, l_in: usize, out: &mut [f32]) {
+        let l_out = self.out_len(l_in);
+        let nn = b * l_in;
+        let rows = self.c_out * self.kernel;
+        with_scratch(|scratch| {
+            let Scratch {
+                col: gathered,
+                acc: cols,
+            } = scratch;
+            // Channels first over the whole batch: xc[ci, (bi·l_in + i)].
+            let xc = if b == 1 {
+                x
+            } else {
+                gathered.resize(self.c_in * nn, 0.0);
+                for bi in 0..b {
+                    for ci in 0..self.c_in {
+                        gathered[ci * nn + bi * l_in..][..l_in]
+                            .copy_from_slice(&x[(bi * self.c_in + ci) * l_in..][..l_in]);
+                    }
+                }
+                &gathered[..self.c_in * nn]
+            };
+            cols.resize(rows * nn, 0.0);
+            let cols = &mut cols[..rows * nn];
+            matmul(cols, &self.weight, xc, rows, self.c_in, nn);
+            // col2im: out[bi, co, i·stride + k − pad] += cols[(co·K + k), (bi·l_in + i)].
+            for bi in 0..b {
+                for co in 0..self.c_out {
+                    let dst = &mut out[(bi * self.c_out + co) * l_out..][..l_out];
+                    dst.fill(self.bias[co]);
+                    for k in 0..self.kernel {
+                        let src = &cols[(co * self.kernel + k) * nn + bi * l_in..][..l_in];
+                        for (i, &v) in src.iter().enumerate() {
+                            let j = (i * self.stride + k) as isize - self.padding as isize;
+                            if j >= 0 && (j as usize) < l_out {
+                                dst[j as usize] += v;
+                            }
+                        }
+                    }
+                }
+            }
+        });
+    }
 }
 
 /// `dst[m, n] = lhs[m, k] · rhs[k, n]`, all row-major and contiguous, on the calling thread.
@@ -207,6 +576,25 @@ pub(crate) fn max_abs_diff(a: &[f32], b: &[f32]) -> f32 {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::backend::Backend;
+    use crate::rng::Rng;
+    use crate::weights::to_host;
+    use burn::module::Param;
+    use burn::nn::PaddingConfig1d;
+    use burn::nn::conv::{Conv1d, ConvTranspose1d};
+    use burn::tensor::{Tensor, TensorData};
+
+    fn random(rng: &mut Rng, n: usize, scale: f32) -> Vec<f32> {
+        (0..n).map(|_| rng.normal() as f32 * scale).collect()
+    }
+
+    fn param<const D: usize>(data: &[f32], shape: [usize; D]) -> Param<Tensor<D>> {
+        let device = Backend::Flex.device();
+        Param::from_tensor(Tensor::from_data(
+            TensorData::new(data.to_vec(), shape),
+            &device,
+        ))
+    }
 
     #[test]
     fn exp_and_mish_match_the_standard_library() {
@@ -245,5 +633,115 @@ mod tests {
         assert_eq!(sigmoid(1e30), 1.0);
         assert_eq!(tanh(1e30), 1.0);
         assert_eq!(tanh(-1e30), -1.0);
+    }
+
+    #[test]
+    fn conv1d_matches_burn_for_strides_batches_and_threads() {
+        let device = Backend::Flex.device();
+        let mut rng = Rng::new(3);
+        // (c_in, c_out, k, stride, pad, l, b): the UNet's shapes in miniature, a 1×1 head, and
+        // one large enough for the batch-parallel path (with more than one rayon thread).
+        for (c_in, c_out, k, stride, pad, l, b) in [
+            (7, 5, 5, 1, 2, 11, 1),
+            (7, 5, 5, 2, 2, 11, 3),
+            (9, 4, 1, 1, 0, 6, 1),
+            (9, 4, 1, 1, 0, 6, 2),
+            (64, 128, 5, 1, 2, 50, 2),
+        ] {
+            let w = random(&mut rng, c_out * c_in * k, 0.3);
+            let bias = random(&mut rng, c_out, 0.3);
+            let x = random(&mut rng, b * c_in * l, 1.0);
+            let conv = Conv1d {
+                weight: param(&w, [c_out, c_in, k]),
+                bias: Some(param(&bias, [c_out])),
+                stride,
+                kernel_size: k,
+                dilation: 1,
+                groups: 1,
+                padding: PaddingConfig1d::Explicit(pad, pad),
+            };
+            let xt = Tensor::<3>::from_data(TensorData::new(x.clone(), [b, c_in, l]), &device);
+            let want = to_host(conv.forward(xt)).expect("f32");
+            let packed = Conv1dPacked {
+                c_in,
+                c_out,
+                kernel: k,
+                stride,
+                padding: pad,
+                weight: w,
+                bias,
+            };
+            assert_eq!(want.shape, vec![b, c_out, packed.out_len(l)]);
+            let got = packed.forward(&x, b, l, Epilogue::Bias);
+            assert!(
+                max_abs_diff(&got, &want.data) < 1e-4,
+                "conv {c_in}->{c_out} k{k} s{stride}"
+            );
+
+            // The fused epilogue equals the unfused arithmetic.
+            let scale = random(&mut rng, c_out, 1.0);
+            let shift = random(&mut rng, c_out, 1.0);
+            let shift_b = random(&mut rng, b * c_out, 1.0);
+            let fused = packed.forward(
+                &x,
+                b,
+                l,
+                Epilogue::MishAffine {
+                    scale: &scale,
+                    shift: &shift,
+                    shift_b: Some(&shift_b),
+                },
+            );
+            let lo = packed.out_len(l);
+            let mut expected = got.clone();
+            for bi in 0..b {
+                for c in 0..c_out {
+                    for o in 0..lo {
+                        let v = &mut expected[(bi * c_out + c) * lo + o];
+                        *v = mish(*v) * scale[c] + shift[c] + shift_b[bi * c_out + c];
+                    }
+                }
+            }
+            assert!(max_abs_diff(&fused, &expected) < 1e-5);
+        }
+    }
+
+    #[test]
+    fn conv_transpose1d_matches_burn() {
+        let device = Backend::Flex.device();
+        let mut rng = Rng::new(5);
+        for (c_in, c_out, k, stride, pad, l, b) in [
+            (6, 4, 4, 2, 1, 7, 1),
+            (6, 4, 4, 2, 1, 7, 3),
+            (5, 3, 3, 1, 0, 4, 2),
+            (96, 96, 4, 2, 1, 25, 1),
+            // Large enough for the batch-parallel path (with more than one rayon thread).
+            (96, 96, 4, 2, 1, 25, 2),
+        ] {
+            let w = random(&mut rng, c_in * c_out * k, 0.3);
+            let bias = random(&mut rng, c_out, 0.3);
+            let x = random(&mut rng, b * c_in * l, 1.0);
+            let conv = ConvTranspose1d {
+                weight: param(&w, [c_in, c_out, k]),
+                bias: Some(param(&bias, [c_out])),
+                stride,
+                kernel_size: k,
+                dilation: 1,
+                groups: 1,
+                padding: pad,
+                padding_out: 0,
+                channels: [c_in, c_out],
+            };
+            let xt = Tensor::<3>::from_data(TensorData::new(x.clone(), [b, c_in, l]), &device);
+            let want = to_host(conv.forward(xt)).expect("f32");
+            let packed =
+                ConvTranspose1dPacked::from_pytorch(&w, bias, [c_in, c_out, k], stride, pad);
+            assert_eq!(want.shape, vec![b, c_out, packed.out_len(l)]);
+            let got = packed.forward(&x, b, l);
+            assert!(
+                max_abs_diff(&got, &want.data) < 1e-4,
+                "convT {c_in}->{c_out} b{b}"
+            );
+        }
     }
 }

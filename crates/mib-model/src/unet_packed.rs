@@ -1,11 +1,19 @@
 //! mib's fast path for the rotation UNet ([`Kernels::Mib`](crate::Kernels::Mib)): the weights of a
-//! loaded [`SimpleUnet`] packed once for the panel convolutions of `panel.rs`, and the same
-//! forward pass on them — activations channels-last (`[B, L, C]`) from the first convolution to
-//! the head, every convolution a direct panel product with bias, Mish, BatchNorm and the block's
-//! time term applied in registers, every transposed convolution split into its stride phases,
-//! the 1×1 head and the per-frame Linear folded into one convolution, the time conditioning of
-//! each diffusion step computed once and cached. The reference on burn's ops is `unet.rs`; the
-//! choice between the two is made in [`Bundle::unet_forward`](crate::Bundle::unet_forward) and
+//! loaded [`SimpleUnet`] packed once, the time conditioning of each diffusion step computed once
+//! and cached, and two forward passes on them:
+//!
+//! - **one window** (what a fill or a transition runs 5–50 times in a row): the panel
+//!   convolutions of `panel.rs` — activations channels-last (`[1, L, C]`) from the first
+//!   convolution to the head, every convolution a direct product on weights packed into
+//!   output-channel panels (each weight streamed once per forward, prefetched, into register
+//!   tiles over channels), bias, Mish, BatchNorm and the block's time term applied before the
+//!   store, every transposed convolution split into its stride phases;
+//! - **several windows** (`mib eval`, `fill_many`, long clips): `unet_gemm.rs`, one GEMM per
+//!   layer over the whole batch.
+//!
+//! Both fold the 1×1 head and the per-frame Linear into one convolution. The reference on
+//! burn's ops is `unet.rs`; the choice between the two is made in
+//! [`Bundle::unet_forward`](crate::Bundle::unet_forward) and
 //! [`Bundle::unet_trace`](crate::Bundle::unet_trace).
 
 use std::collections::HashMap;
@@ -21,6 +29,7 @@ use crate::kernels::host_f32;
 use crate::panel::{Finish, Geometry, PanelConv1d, PanelConvTranspose1d};
 use crate::time_embedding::TimeEmbedding;
 use crate::unet::{BatchNorm1d, Block, SimpleUnet, TimeConditioning, UnetTrace, time_term};
+use crate::unet_gemm::GemmUnet;
 use crate::weights::to_host;
 
 /// A [`SimpleUnet`]'s weights packed for mib's CPU kernels ([`Kernels::Mib`](crate::Kernels::Mib)):
@@ -40,6 +49,8 @@ pub(crate) struct PackedUnet {
     /// `output_linear ∘ output` folded into one 1×1 convolution (both are linear per frame):
     /// `W = W_lin·W_out`, `b = W_lin·b_out + b_lin`, computed in f64 at load.
     head: PanelConv1d,
+    /// The same convolutions for batches of several windows (GEMMs over the whole batch).
+    batch: GemmUnet,
     /// Time terms per diffusion step (by the step's f32 bits): a sampler visits the same steps
     /// in every fill, so each is computed once per model.
     time_cache: Mutex<HashMap<u32, Arc<Vec<Vec<f32>>>>>,
@@ -299,6 +310,7 @@ impl PackedUnet {
             output: output.pack(g),
             output_linear: linear.pack(g),
             head: head.pack(g),
+            batch: GemmUnet::pack(unet)?,
             time_cache: Mutex::new(HashMap::new()),
         })
     }
@@ -391,8 +403,24 @@ impl PackedUnet {
     }
 
     /// The forward pass of the reference's `SimpleUnet::run` on mib's kernels; `time` from
-    /// [`PackedUnet::time_terms`].
-    fn run(&self, x: Tensor<3>, time: &[Vec<f32>], mut trace: Option<&mut UnetTrace>) -> Tensor<3> {
+    /// [`PackedUnet::time_terms`]. One window: the panel convolutions (each weight streamed once
+    /// per forward, into register tiles over channels); several: one GEMM per layer over the
+    /// whole batch ([`GemmUnet`]), faster there (BENCHMARKS.md, issue 16).
+    fn run(&self, x: Tensor<3>, time: &[Vec<f32>], trace: Option<&mut UnetTrace>) -> Tensor<3> {
+        if x.dims()[0] > 1 {
+            self.batch.run(x, time, trace)
+        } else {
+            self.run_panel(x, time, trace)
+        }
+    }
+
+    /// [`PackedUnet::run`] on the panel convolutions, channels-last.
+    fn run_panel(
+        &self,
+        x: Tensor<3>,
+        time: &[Vec<f32>],
+        mut trace: Option<&mut UnetTrace>,
+    ) -> Tensor<3> {
         let device = x.device();
         let [b, c_in, l] = x.dims();
         let input = transpose_frames(&host_f32(x), b, c_in, l);
@@ -532,6 +560,16 @@ mod tests {
                     &device,
                 );
                 let t = [3.0, 700.0, 3.0];
+                // One window (the panel path) as well as three (the GEMM path).
+                let x1 = x.clone().slice([0..1]);
+                let burn1 = to_host(net.forward(x1.clone(), &t[..1])).expect("f32");
+                let time1 = PackedUnet::time_terms(&net.condition(&t[..1]), 1);
+                for g in [Geometry::detect(), Geometry { mr: 32 }] {
+                    let packed = PackedUnet::pack_for(&net, g).expect("packs");
+                    let one = to_host(packed.run(x1.clone(), &time1, None)).expect("f32");
+                    let d = crate::kernels::max_abs_diff(&burn1.data, &one.data);
+                    assert!(d < 1e-4, "{backend} {variant:?} {g:?}: one window {d}");
+                }
                 let burn = to_host(net.forward(x.clone(), &t)).expect("f32");
                 let time = PackedUnet::time_terms(&net.condition(&t), 3);
                 // Both register tiles, whichever this CPU uses.
