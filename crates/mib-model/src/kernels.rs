@@ -40,10 +40,11 @@ use rayon::prelude::*;
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Default)]
 #[non_exhaustive]
 pub enum Kernels {
-    /// mib's CPU kernels: each convolution is one GEMM with the bias, Mish, BatchNorm and time
-    /// term fused into one pass over its output, on weights packed when the bundle loads; the
-    /// LSTM's recurrence on the host. The default; several times faster than `Burn` on the CPU
-    /// backends.
+    /// mib's CPU kernels, on weights packed when the bundle loads: for one window, direct
+    /// convolutions on output-channel panels (`panel.rs`); for batches, one GEMM per
+    /// convolution; the bias, Mish, BatchNorm and time term fused into the pass that stores
+    /// the output; the LSTM's recurrence on the host. The default; several times faster than
+    /// `Burn` on the CPU backends.
     #[default]
     Mib,
     /// burn's own tensor operations (`Conv1d`, `mish`, …), layer by layer as the module tree

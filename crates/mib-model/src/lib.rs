@@ -23,10 +23,11 @@
 //! The networks run on one of two implementations, [`Kernels`]: the reference modules
 //! ([`SimpleUnet`], [`PositionLstm`]) on burn's own tensor ops, layer by layer as the module tree
 //! describes them ([`Kernels::Burn`]), or mib's CPU kernels ([`Kernels::Mib`], the default):
-//! copies of the same weights packed when a bundle loads, every convolution one im2col copy and
-//! one GEMM with bias, Mish, BatchNorm and the block's time term fused into one pass over its
-//! output; the time conditioning cached per diffusion step; the LSTM's recurrence on the host at
-//! the CPU's SIMD width. The choice is made in one place, [`Bundle::unet_forward`],
+//! copies of the same weights packed when a bundle loads — for one window, direct convolutions
+//! on weights packed into output-channel panels, for batches one im2col copy and one GEMM per
+//! convolution, both with bias, Mish, BatchNorm and the block's time term fused into the pass
+//! that stores the output; the time conditioning cached per diffusion step; the LSTM's
+//! recurrence on the host at the CPU's SIMD width. The choice is made in one place, [`Bundle::unet_forward`],
 //! [`Bundle::unet_trace`] and [`Bundle::lstm_forward`] (the [`Inbetweener`] passes
 //! [`FillOptions::kernels`] to them); the packed networks are internal. Both are held to the same
 //! golden tolerances against PyTorch; on the default model mib's kernels make a DDIM-50 fill
