@@ -138,7 +138,15 @@ pub(crate) struct PanelConv1d {
     panels: Panels,
     /// `[C_out]`, padded to whole panels.
     bias: Vec<f32>,
+    /// The same convolution as two halves of the output channels (split at a panel), for one
+    /// window on two threads; only for convolutions large enough to pay for the split.
+    halves: Option<Box<[PanelConv1d; 2]>>,
 }
+
+/// Convolutions with at least this many weights are also packed as two halves
+/// ([`PanelConv1d::halves`]): at 13 frames, about 1 M multiply-adds, 100–300 µs of work per half
+/// against a few µs to hand one half to the other thread.
+const SPLIT_WEIGHTS: usize = 1 << 16;
 
 impl PanelConv1d {
     /// Packs PyTorch's `[C_out, C_in, k]` weight and `[C_out]` bias.
@@ -159,6 +167,23 @@ impl PanelConv1d {
             let (tap, ci) = (k / c_in, k % c_in);
             weight[(m * c_in + ci) * kernel + tap]
         });
+        let count = c_out.div_ceil(geometry.mr);
+        let halves = (weight.len() >= SPLIT_WEIGHTS && count >= 2).then(|| {
+            let mid = count / 2 * geometry.mr;
+            let row = c_in * kernel;
+            let half = |r: std::ops::Range<usize>| {
+                Self::from_pytorch(
+                    &weight[r.start * row..r.end * row],
+                    &bias[r.clone()],
+                    [r.len(), c_in, kernel],
+                    stride,
+                    padding,
+                    geometry,
+                )
+                .without_halves()
+            };
+            Box::new([half(0..mid), half(mid..c_out)])
+        });
         Self {
             c_in,
             c_out,
@@ -168,7 +193,13 @@ impl PanelConv1d {
             geometry,
             panels,
             bias: padded(bias, c_out, geometry.mr),
+            halves,
         }
+    }
+
+    fn without_halves(mut self) -> Self {
+        self.halves = None;
+        self
     }
 
     /// Output length for an input of `l_in` frames (`0` if the kernel does not fit).
@@ -188,6 +219,12 @@ impl PanelConv1d {
         let mut out = vec![0f32; b * l_out * self.c_out];
         if l_out == 0 || self.c_out == 0 {
             return out;
+        }
+        if let Some(halves) = &self.halves
+            && b == 1
+            && rayon::current_num_threads() > 1
+        {
+            return self.forward_split(halves, x, l_in, finish);
         }
         let ep = Epilogue::new(&self.bias, self.c_out, self.geometry.mr, finish, b);
         let x_len = l_in * self.c_in;
@@ -218,6 +255,41 @@ impl PanelConv1d {
                 .for_each(|(i, (ys, xs))| part(i * per, xs, ys));
         } else {
             part(0, x, &mut out);
+        }
+        out
+    }
+
+    /// One window on two threads: each half of the output channels on its own, then the rows
+    /// joined. The same bits as the whole (each output channel's sum is the same loop).
+    fn forward_split(
+        &self,
+        halves: &[PanelConv1d; 2],
+        x: &[f32],
+        l_in: usize,
+        finish: Finish<'_>,
+    ) -> Vec<f32> {
+        let mid = halves[0].c_out;
+        let part = |r: std::ops::Range<usize>| match finish {
+            Finish::Bias => Finish::Bias,
+            Finish::MishAffine {
+                scale,
+                shift,
+                shift_b,
+            } => Finish::MishAffine {
+                scale: &scale[r.clone()],
+                shift: &shift[r.clone()],
+                shift_b: shift_b.map(|t| &t[r]),
+            },
+        };
+        let (a, b) = rayon::join(
+            || halves[0].forward(x, 1, l_in, part(0..mid)),
+            || halves[1].forward(x, 1, l_in, part(mid..self.c_out)),
+        );
+        let l_out = self.out_len(l_in);
+        let mut out = Vec::with_capacity(l_out * self.c_out);
+        for (ra, rb) in a.chunks_exact(mid).zip(b.chunks_exact(self.c_out - mid)) {
+            out.extend_from_slice(ra);
+            out.extend_from_slice(rb);
         }
         out
     }
@@ -1079,6 +1151,8 @@ mod tests {
             (24, 33, 3, 1, 1, 50, 1),
             (3, 17, 5, 1, 2, 1, 1),
             (64, 128, 5, 1, 2, 50, 2),
+            // One window large enough to split its channels over two threads.
+            (64, 240, 5, 1, 2, 26, 1),
         ] {
             let w = random(&mut rng, c_out * c_in * k, 0.3);
             let bias = random(&mut rng, c_out, 0.3);

@@ -409,6 +409,10 @@ impl PackedUnet {
     fn run(&self, x: Tensor<3>, time: &[Vec<f32>], trace: Option<&mut UnetTrace>) -> Tensor<3> {
         if x.dims()[0] > 1 {
             self.batch.run(x, time, trace)
+        } else if rayon::current_num_threads() > 1 && rayon::current_thread_index().is_none() {
+            // On one of the pool's threads, so that the large convolutions hand half their
+            // channels to the other one cheaply (`PanelConv1d::forward_split`).
+            rayon::scope(|_| self.run_panel(x, time, trace))
         } else {
             self.run_panel(x, time, trace)
         }
