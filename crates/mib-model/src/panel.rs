@@ -1,5 +1,7 @@
 //! Channels-last direct convolutions for the UNet's fast path ([`Kernels::Mib`](crate::Kernels::Mib)),
-//! on weights packed once into output-channel panels.
+//! on weights packed once into output-channel panels. The UNet uses them for one window
+//! (`unet_packed.rs`); they take batches too (tested), but the GEMM path of `unet_gemm.rs` is
+//! faster there and the UNet uses that instead.
 //!
 //! At batch 1 the UNet's products are small and thin: 96–384 output channels, K = C_in·k =
 //! 480–3,840, but only N = 13–50 frames. A general GEMM tiles the frames with 16–64-wide register
@@ -8,27 +10,34 @@
 //!
 //! - Activations are **channels-last**, `[B, L, C]`. The im2col row of output frame `n` of a
 //!   convolution (stride `s`, kernel `k`, input zero-padded) is then the contiguous slice
-//!   `x[n·s·C_in ..][.. k·C_in]` of the padded input: no im2col copy at all.
-//! - Weights are packed once at load into panels of [`Geometry::mr`] output channels,
-//!   `[k·C_in][MR]`, so that one register tile (MR channels × up to [`Geometry::nr`] frames)
-//!   streams its panel contiguously and broadcasts one input value per frame and step.
+//!   `x[n·s·C_in ..][.. k·C_in]` of the padded input.
+//! - Weights are packed once at load into panels of [`Geometry::mr`] output channels (two
+//!   vectors), `[k·C_in][mr]`. For one window a register tile is one vector of channels × up to
+//!   13 frames: each weight streamed from L3 or memory serves
+//!   every frame of the UNet's smallest level, the panel's other half then comes from L2, and
+//!   the first tile of a panel prefetches the weights ahead. For several windows a tile is both
+//!   vectors × 6 frames (12 with 32 registers), summed over blocks of input channels.
 //! - The vectors run over **output channels** (multiples of 16 in the UNet), not frames, so no
-//!   lane is wasted on a 13-frame row. Frames are split into tiles of near-equal width.
+//!   lane is wasted on a 13-frame row. Frames are split into tiles of near-equal width, and each
+//!   tile's input rows are interleaved once (`[k][w]`) so that the loop reads two streams.
 //! - Bias, Mish, the inference BatchNorm's affine map and the block's time term are applied to
-//!   the tile in registers before the one store.
+//!   the tile before the one store.
 //! - A transposed convolution is split into its `stride` phases: the outputs `o ≡ r − pad
 //!   (mod stride)` are a plain stride-1 convolution of the input with the taps `r, r + stride,
 //!   …` — again contiguous rows, no col2im, no zeroed output.
+//! - Large convolutions are also packed as two halves of their output channels, so that one
+//!   window can use two threads ([`PanelConv1d::forward`]).
 //!
-//! The tile loops are plain Rust on fixed-size arrays (`[[f32; MR]; W]`), compiled inside
-//! macerator's run-time dispatch ([`kernels::vectorized`]) so that LLVM maps them to the
-//! widest vectors and FMAs of the CPU (AVX-512: MR = 32 in two registers, 12 frames; AVX2 + FMA:
-//! MR = 16, 6 frames; NEON and others: MR = 16, 6 frames). There is no `unsafe` here. On a CPU
-//! without FMA, `f32::mul_add` is a library call: correct, slow.
+//! The tile loops are plain Rust on arrays of macerator vectors, compiled inside macerator's
+//! run-time dispatch ([`kernels::vectorized`]) for the widest vectors and FMAs of the CPU
+//! (AVX-512, AVX2 + FMA, NEON, scalar), with a portable scalar tile for weights packed for
+//! another width. The only `unsafe` are the vector load, store and prefetch helpers at the
+//! bottom, each on a slice whose length it checks. The speed of the 13-frame loop depends on
+//! LLVM keeping its accumulators in registers (BENCHMARKS.md, issue 16: "Tried and rejected").
 //!
-//! Numerically a panel convolution differs from burn's and PyTorch's by summation order only
-//! (each output is one fused multiply-add chain over `k·C_in`); the golden tests hold it to the
-//! same tolerances (`tests/golden.rs`).
+//! Numerically a panel convolution differs from burn's and PyTorch's by summation order only;
+//! the golden tests hold it to the same tolerances (`tests/golden.rs`), and the order depends on
+//! the batch, not on the threads, so results are the same bits at any thread count.
 
 use macerator::{Scalar, Simd, Vector, WithSimd, vload_unaligned, vstore_unaligned};
 use rayon::prelude::*;
