@@ -27,6 +27,7 @@ import torch
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 
+from mib_ref.augment import Augment, Mirror  # noqa: E402
 from mib_ref.bundle import make_meta, write_bundle  # noqa: E402
 from mib_ref.data import (ReportCurriculum, centred_mask, load_export, lstm_terms, ortho6d_to_matrix,  # noqa: E402
                           ortho6d_to_quat, matrix_to_ortho6d, random_masks, unet_terms, unflat_cf)
@@ -69,6 +70,16 @@ def parse_args(argv=None):
                     help="random: gap 1..max-gap anywhere (ours); report: centred, growing to 15")
     ap.add_argument("--curriculum-increment", type=int, default=4000,
                     help="report curriculum threshold growth (report: 4000 UNet, 2000 LSTM)")
+    ap.add_argument("--mirror", type=float, default=0.0, metavar="P",
+                    help="UNet: mirror a window left/right with probability P (mib_ref/augment.py)")
+    ap.add_argument("--slow", type=float, default=0.0, metavar="P",
+                    help="UNet: time-warp a window to --min-speed..1x speed with probability P")
+    ap.add_argument("--min-speed", type=float, default=0.5)
+    ap.add_argument("--hold", type=float, default=0.0, metavar="P",
+                    help="UNet: freeze a window before or after a random frame with probability P")
+    ap.add_argument("--exclude", default="",
+                    help="comma-separated substrings: training windows of clips whose name contains one are dropped "
+                         "(leave-actions-out validation)")
     ap.add_argument("--bf16", action="store_true", help="bfloat16 autocast")
     ap.add_argument("--device", default="cuda" if torch.cuda.is_available() else "cpu")
     ap.add_argument("--threads", type=int, default=2)
@@ -134,6 +145,13 @@ class Trainer:
         self.quat = (torch.cat([ortho6d_to_quat(c) for c in ex_train.Q.split(1024)]).float().to(self.dev)
                      if args.net == "unet" and args.residual else None)
         self.last_val = {}
+        self.augment = None
+        if args.net == "unet" and (args.mirror > 0 or args.slow > 0 or args.hold > 0):
+            sk = ex_train.meta["skeleton"]
+            mirror = Mirror(sk["names"], sk["parents"], sk["offsets"], ex_train.Q) if args.mirror > 0 else None
+            self.augment = Augment(mirror, args.mirror, args.slow, args.hold, args.min_speed)
+            if mirror is not None:
+                self.mirror_fk_error = mirror.fk_error(ex_train.Q[:256], ex_train.X[:256])
 
     # -- one optimisation step
     def masks(self, b: int) -> torch.Tensor:
@@ -176,8 +194,11 @@ class Trainer:
         self.model.train()
         for g in self.opt.param_groups:
             g["lr"] = self.lr_at()
-        loss = self.loss_on(self.model, self.Q[idx], self.X[idx], known,
-                            quat=self.quat[idx] if self.quat is not None else None)
+        Q, quat = self.Q[idx], self.quat[idx] if self.quat is not None else None
+        if self.augment is not None:
+            Q = self.augment(self.rng, Q)
+            quat = ortho6d_to_quat(Q).float() if self.quat is not None else None
+        loss = self.loss_on(self.model, Q, self.X[idx], known, quat=quat)
         self.opt.zero_grad(set_to_none=True)
         loss.backward()
         torch.nn.utils.clip_grad_norm_(self.model.parameters(), 1.0)
@@ -382,6 +403,19 @@ def write_run_bundle(run_dir: str, info: dict, f16: bool) -> str | None:
 # ---------------------------------------------------------------------------------------------
 
 
+def exclude_clips(ex, words: list[str]):
+    """The export without the windows of clips whose name contains one of ``words``."""
+    clips = ex.meta.get("clips", [])
+    drop = torch.tensor([any(w in c for w in words) for c in clips], dtype=torch.bool)
+    keep = ~drop[ex.window_clip]
+    if not keep.any():
+        raise SystemExit(f"--exclude {','.join(words)} leaves no training window")
+    meta = dict(ex.meta)
+    meta["excluded_clips"] = [c for c, d in zip(clips, drop.tolist()) if d]
+    return type(ex)(ex.Q[keep], ex.X[keep], ex.window_clip[keep], ex.window_start[keep], ex.pos_mean, ex.pos_std,
+                    meta, ex.path)
+
+
 def log(path: str, rec: dict) -> None:
     with open(path, "a") as f:
         f.write(json.dumps(rec) + "\n")
@@ -391,6 +425,8 @@ def main(argv=None) -> None:
     args = parse_args(argv)
     torch.set_num_threads(args.threads)
     ex = load_export(args.train)
+    if args.exclude:
+        ex = exclude_clips(ex, [w for w in args.exclude.split(",") if w])
     val = load_export(args.val) if args.val else None
     if val is not None and (val.meta["skeleton"]["names"] != ex.meta["skeleton"]["names"]
                             or val.Q.shape[1:] != ex.Q.shape[1:]):
@@ -422,7 +458,8 @@ def main(argv=None) -> None:
     }
     info = export_info(ex)
     log(logp, {"kind": "start", "resumed": resumed, "step": tr.step, "elapsed": tr.elapsed, "args": vars(args),
-               "params": sum(p.numel() for p in tr.model.parameters()), "time": time.time()})
+               "params": sum(p.numel() for p in tr.model.parameters()), "time": time.time(),
+               "mirror_fk_error": getattr(tr, "mirror_fk_error", None)})
     budget = args.time_budget_min * 60
     last_ckpt = time.perf_counter()
     t_prev = time.perf_counter()

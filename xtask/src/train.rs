@@ -1,14 +1,25 @@
-//! `cargo xtask train`: the default model from the BVH archive to the embedded bundle, in one
-//! command. Steps: unpack the archive (`xtask data`), `mib export` the train and val splits,
-//! train the position LSTM then the rotation UNet with `weights_convert/train.py` (the recipe of
-//! the shipped model, MODEL_CARD.md), measure the humanoid calibration (`mib calibrate`) and with
-//! `--install` copy the bundle to
-//! `crates/mib-model/assets/default.mib.safetensors`. Re-running resumes from the checkpoints in
-//! the run directory.
+//! `cargo xtask train`: a model from the BVH archive to a bundle, in one command. Steps: unpack
+//! the archive (`xtask data`), `mib export` the train and val splits, train the position LSTM then
+//! the rotation UNet with `weights_convert/train.py` (the recipes of MODEL_CARD.md: `v1`, the
+//! embedded default model, or `v2`, 128-frame windows for gaps up to 90 frames with mirroring,
+//! time warping and holds), measure the humanoid calibration (`mib calibrate`) and with
+//! `--install` copy the bundle to `crates/mib-model/assets/default.mib.safetensors`.
+//! `--leave-out` drops the clips of some actions from training, for the leave-actions-out
+//! evaluation. Re-running resumes from the checkpoints in the run directory.
 
 use anyhow::{Context, Result, bail};
 use std::path::{Path, PathBuf};
 use std::process::Command;
+
+/// The training recipes of MODEL_CARD.md.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum Recipe {
+    /// The embedded default model: 50-frame windows, gaps 1–30, UNet 96/192/384.
+    V1,
+    /// Long gaps: 128-frame windows (short clips padded), gaps 1–90, UNet 64/128/256/256 (its
+    /// receptive field covers the window), mirroring, time warping and holds.
+    V2,
+}
 
 /// Options of the training task.
 #[derive(Debug, clap::Args)]
@@ -16,12 +27,19 @@ pub struct TrainArgs {
     /// Run directory (checkpoints, logs, the bundle).
     #[arg(long, default_value = "runs/default")]
     pub run_dir: PathBuf,
-    /// Minutes of UNet training (the shipped model: 44).
-    #[arg(long, default_value_t = 44.0)]
-    pub unet_minutes: f64,
-    /// Minutes of LSTM training (the shipped model: 6).
-    #[arg(long, default_value_t = 6.0)]
-    pub lstm_minutes: f64,
+    /// Recipe.
+    #[arg(long, value_enum, default_value_t = Recipe::V1)]
+    pub recipe: Recipe,
+    /// Minutes of UNet training [default: v1 44, v2 90].
+    #[arg(long)]
+    pub unet_minutes: Option<f64>,
+    /// Minutes of LSTM training [default: v1 6, v2 10].
+    #[arg(long)]
+    pub lstm_minutes: Option<f64>,
+    /// Leave the clips whose names contain one of these words (comma-separated, e.g.
+    /// `wave-,raise-up-both-hands`) out of training, to evaluate on actions never seen.
+    #[arg(long, value_name = "WORDS")]
+    pub leave_out: Option<String>,
     /// Torch device (cpu, cuda).
     #[arg(long, default_value = "cpu")]
     pub device: String,
@@ -56,18 +74,26 @@ pub fn train(args: &TrainArgs) -> Result<()> {
         Path::new("data/bandai2"),
     )?;
     run(Command::new("cargo").args(["build", "--release", "-p", "mib-cli"]))?;
+    let v2 = args.recipe == Recipe::V2;
     let exports = Path::new("target/train-data");
     std::fs::create_dir_all(exports)?;
+    let suffix = if v2 { "-128" } else { "" };
+    let export = |split: &str| exports.join(format!("{split}{suffix}.safetensors"));
     for split in ["train", "val"] {
-        let out = exports.join(format!("{split}.safetensors"));
+        let out = export(split);
         if !out.exists() {
-            run(Command::new("target/release/mib")
-                .arg("export")
+            let mut c = Command::new("target/release/mib");
+            c.arg("export")
                 .arg(format!("data/bandai2/{split}"))
                 .arg("-o")
-                .arg(&out))?;
+                .arg(&out);
+            if v2 {
+                c.args(["--window", "128", "--pad-short"]);
+            }
+            run(&mut c)?;
         }
     }
+    let max_gap = if v2 { "90" } else { "30" };
     std::fs::create_dir_all(&args.run_dir)?;
     let abs = |p: &Path| std::fs::canonicalize(p).unwrap_or_else(|_| p.to_path_buf());
     let common = |net: &str| -> Command {
@@ -75,20 +101,26 @@ pub fn train(args: &TrainArgs) -> Result<()> {
         c.current_dir("weights_convert")
             .arg("train.py")
             .args(["--net", net]);
-        c.arg("--train")
-            .arg(abs(&exports.join("train.safetensors")));
-        c.arg("--val").arg(abs(&exports.join("val.safetensors")));
+        c.arg("--train").arg(abs(&export("train")));
+        c.arg("--val").arg(abs(&export("val")));
         c.arg("--run-dir").arg(abs(&args.run_dir));
         c.args([
             "--residual",
             "--max-gap",
-            "30",
+            max_gap,
             "--batch",
             "192",
-            "--bf16",
             "--ckpt-every-min",
-            "4",
         ]);
+        // v1 was trained with bf16 autocast on AMX; v2 in f32 (no bf16 units on its CPU).
+        c.args(if v2 {
+            ["10"].as_slice()
+        } else {
+            ["4", "--bf16"].as_slice()
+        });
+        if let Some(words) = &args.leave_out {
+            c.args(["--exclude", words]);
+        }
         c.args([
             "--threads",
             &args.threads.to_string(),
@@ -97,10 +129,24 @@ pub fn train(args: &TrainArgs) -> Result<()> {
         ]);
         c
     };
-    run(common("lstm")
+    let lstm_minutes = args.lstm_minutes.unwrap_or(if v2 { 10.0 } else { 6.0 });
+    let unet_minutes = args.unet_minutes.unwrap_or(if v2 { 90.0 } else { 44.0 });
+    let mut lstm = common("lstm");
+    if v2 {
+        // f32 on one core gives the LSTM a few hundred steps: a short warm-up
+        lstm.args(["--warmup", "30"]);
+    }
+    run(lstm
         .args(["--lstm-hidden", "256", "--lstm-layers", "3", "--lr", "1e-3"])
-        .args(["--time-budget-min", &args.lstm_minutes.to_string()]))?;
-    run(common("unet")
+        .args(["--time-budget-min", &lstm_minutes.to_string()]))?;
+    let mut unet = common("unet");
+    if v2 {
+        unet.args(["--down-channels", "64,128,256,256"])
+            .args(["--mirror", "0.5", "--slow", "0.3", "--hold", "0.1"]);
+    } else {
+        unet.args(["--down-channels", "96,192,384"]);
+    }
+    run(unet
         .args([
             "--variant",
             "angles",
@@ -109,16 +155,9 @@ pub fn train(args: &TrainArgs) -> Result<()> {
             "--residual-scale",
             "32",
         ])
-        .args([
-            "--down-channels",
-            "96,192,384",
-            "--kernel-size",
-            "5",
-            "--time-emb-dim",
-            "32",
-        ])
+        .args(["--kernel-size", "5", "--time-emb-dim", "32"])
         .args(["--lr", "5e-4", "--ema", "0.999"])
-        .args(["--time-budget-min", &args.unet_minutes.to_string()]))?;
+        .args(["--time-budget-min", &unet_minutes.to_string()]))?;
     let trained = args.run_dir.join("model.mib.safetensors");
     // The humanoid calibration of the model's skeleton, measured on the train split, lets the
     // bundle fill other skeletons.

@@ -124,6 +124,10 @@ pub struct ExportArgs {
     /// Frames between window starts.
     #[arg(long, default_value_t = 20)]
     pub offset: usize,
+    /// Give each clip too short for one window one window, padded by holding its first and last
+    /// frames as `mib fill` pads a short clip [default: such clips are skipped].
+    #[arg(long)]
+    pub pad_short: bool,
     /// Frame of each window at which the character is turned to face +X.
     #[arg(long, default_value_t = 9)]
     pub facing_frame: usize,
@@ -144,10 +148,12 @@ pub struct EvalArgs {
     /// BVH files, or directories searched recursively for *.bvh (for example the val split).
     #[arg(required = true, value_name = "DIR_OR_FILES")]
     pub inputs: Vec<PathBuf>,
-    /// Evaluation protocol: seed (50/20, centred gaps) or lafan1 (65/40, 10 context frames).
+    /// Evaluation protocol: seed (50/20, centred gaps), lafan1 (65/40, 10 context frames) or long
+    /// (120/40, centred gaps up to 90 frames).
     #[arg(long, default_value_t = ProtocolKind::Seed)]
     pub protocol: ProtocolKind,
-    /// Gap (transition) lengths, comma-separated [default: 5,10,15 for seed; 5,15,30,45 for lafan1].
+    /// Gap (transition) lengths, comma-separated [default: 5,10,15 for seed; 5,15,30,45 for lafan1;
+    /// 30,45,60,90 for long].
     #[arg(long, value_delimiter = ',')]
     pub gaps: Option<Vec<usize>>,
     /// Methods, comma-separated: capture (the captured motion: the reference of the physical

@@ -61,6 +61,39 @@ fn export_writes_tensors_whose_fk_matches_the_source() {
     // Refuses to overwrite without --force.
     let out = run_in(dir.path(), &["export", "clips", "-o", "out.safetensors"]);
     assert_refused(&out, "already exists");
+    // --pad-short: the short clip gives one window, centred, its edge frames held.
+    let out = run_in(
+        dir.path(),
+        &[
+            "export",
+            "clips",
+            "-o",
+            "out.safetensors",
+            "--force",
+            "--pad-short",
+        ],
+    );
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{err}");
+    assert!(err.contains("padded 1 clip(s)"), "{err}");
+    let bytes = std::fs::read(dir.path().join("out.safetensors")).expect("output");
+    let st = safetensors::SafeTensors::deserialize(&bytes).expect("safetensors");
+    let meta = export_meta(&bytes);
+    let (qshape, q) = read_f32(&st, "Q");
+    let windows = window_starts(455, 50, 20).len();
+    assert_eq!(qshape, vec![windows + 1, 50, 19, 6]);
+    assert_eq!(meta["padded"][0], "short.bvh");
+    assert!(meta["skipped"].as_array().expect("array").is_empty());
+    let frame = |f: usize| &q[(windows * 50 + f) * 19 * 6..(windows * 50 + f + 1) * 19 * 6];
+    // 20 frames of padding: frames 0..=10 hold the clip's first frame, 39..50 its last.
+    for f in 1..=10 {
+        assert_eq!(frame(f), frame(0), "frame {f}");
+    }
+    for f in 40..50 {
+        assert_eq!(frame(f), frame(39), "frame {f}");
+    }
+    assert_ne!(frame(11), frame(10));
+    assert_ne!(frame(38), frame(39));
 }
 
 fn bad_inputs() -> Vec<(&'static str, String, &'static str)> {

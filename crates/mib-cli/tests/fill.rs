@@ -196,6 +196,11 @@ fn fill_refusals_write_nothing() {
             "gap 10..40 is 31 frames long",
         ),
         (
+            // ... and says what to do about it.
+            vec!["fill", "in.bvh", "-o", "o.bvh", "--gap", "10..40"],
+            "--any-gap fills it in overlapping pieces",
+        ),
+        (
             vec!["fill", "in.bvh", "-o", "o.bvh", "--gap", "10:20"],
             "both ends included",
         ),

@@ -165,5 +165,9 @@ fn a_gap_over_the_limit_is_refused_in_seconds() {
     assert_eq!(out.status.code(), Some(2));
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(err.contains("1.033 s, 30 frames"), "{err}");
+    assert!(
+        err.contains("--any-gap fills it in overlapping pieces"),
+        "{err}"
+    );
     assert!(!dir.path().join("x.bvh").exists());
 }

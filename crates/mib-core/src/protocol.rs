@@ -15,6 +15,9 @@ pub enum ProtocolKind {
     /// The LaFAN1 benchmark: 65-frame windows every 40 frames, 10 context frames, a target at
     /// frame `10 + n`, transitions of n = 5, 15, 30, 45.
     Lafan1,
+    /// Long gaps: the seed protocol's centred gap in 120-frame windows every 40 frames, so that
+    /// gaps up to 90 frames (3 s at 30 fps) keep at least 15 known frames on each side.
+    Long,
 }
 
 impl ProtocolKind {
@@ -23,6 +26,7 @@ impl ProtocolKind {
         match self {
             ProtocolKind::Seed => "seed",
             ProtocolKind::Lafan1 => "lafan1",
+            ProtocolKind::Long => "long",
         }
     }
 
@@ -31,6 +35,7 @@ impl ProtocolKind {
         match self {
             ProtocolKind::Seed => &[5, 10, 15],
             ProtocolKind::Lafan1 => &[5, 15, 30, 45],
+            ProtocolKind::Long => &[30, 45, 60, 90],
         }
     }
 }
@@ -47,8 +52,9 @@ impl std::str::FromStr for ProtocolKind {
         match s {
             "seed" => Ok(ProtocolKind::Seed),
             "lafan1" => Ok(ProtocolKind::Lafan1),
+            "long" => Ok(ProtocolKind::Long),
             _ => Err(Error::InvalidArgument(format!(
-                "unknown protocol '{s}' (seed, lafan1)"
+                "unknown protocol '{s}' (seed, lafan1, long)"
             ))),
         }
     }
@@ -87,11 +93,12 @@ impl Protocol {
         let (window, offset) = match kind {
             ProtocolKind::Seed => (50, 20),
             ProtocolKind::Lafan1 => (65, 40),
+            ProtocolKind::Long => (120, 40),
         };
         let cases = gaps
             .iter()
             .map(|&gap| match kind {
-                ProtocolKind::Seed => {
+                ProtocolKind::Seed | ProtocolKind::Long => {
                     // The gap must leave known frames on both sides.
                     if gap == 0 || gap + 2 > window {
                         return Err(Error::InvalidArgument(format!(
@@ -138,6 +145,10 @@ mod tests {
         assert_eq!(p.cases[2].known.gaps(), vec![17..32]);
         let l = Protocol::new(ProtocolKind::Lafan1, None).expect("valid");
         assert_eq!(l.cases[3].known.gaps(), vec![10..55]);
+        let long = Protocol::new(ProtocolKind::Long, None).expect("valid");
+        assert_eq!(long.window, 120);
+        assert_eq!(long.cases[3].known.gaps(), vec![15..105]);
+        assert!(Protocol::new(ProtocolKind::Long, Some(&[119])).is_err());
         assert_eq!(l.cases[3].frames, 56);
         assert!(Protocol::new(ProtocolKind::Seed, Some(&[49])).is_err());
     }

@@ -310,15 +310,18 @@ impl Inbetweener {
                     )));
                 }
                 if g.len() > limit.frames {
-                    return Err(Error::Fill(format!(
-                        "gap {g} is {} frames ({:.3} s between its known frames); the model \
-                         supports at most {:.3} s, {} frames at {:.4} fps",
-                        g.len(),
-                        (g.len() + 1) as f64 * dt,
-                        limit.seconds,
-                        limit.frames,
-                        1.0 / dt
-                    )));
+                    return Err(Error::GapTooLong {
+                        message: format!(
+                            "gap {g} is {} frames ({:.3} s between its known frames); the model \
+                             supports at most {:.3} s, {} frames at {:.4} fps",
+                            g.len(),
+                            (g.len() + 1) as f64 * dt,
+                            limit.seconds,
+                            limit.frames,
+                            1.0 / dt
+                        ),
+                        max_frames: limit.frames,
+                    });
                 }
             }
         }

@@ -106,6 +106,15 @@ pub enum Error {
     /// The known-frame mask or the fill options cannot be used with this motion.
     #[error("cannot fill: {0}")]
     Fill(String),
+    /// A gap is longer than the model was trained for (under the default
+    /// [`crate::GapPolicy::Trained`]; [`crate::GapPolicy::Any`] fills it in overlapping pieces).
+    #[error("cannot fill: {message}")]
+    GapTooLong {
+        /// Which gap, how long, and the model's limit.
+        message: String,
+        /// The longest gap the model accepts, in the clip's frames.
+        max_frames: usize,
+    },
     /// Supplied noise ran out before the sampler finished.
     #[error("supplied noise has {available} step tensor(s), the sampler needs more")]
     NoiseExhausted {

@@ -3,15 +3,17 @@
 //! statistics, and the `mib_export` metadata) for `weights_convert/train.py`. `mib export` is
 //! this module plus file discovery and printing.
 
+use std::borrow::Cow;
 use std::collections::HashMap;
 
 use mib_core::rotation::quat_to_ortho6d;
 use mib_core::window::{canonical_windows, detect_trajectory_joint, window_starts};
-use mib_core::{BvhClip, Canonical, PosStatsBuilder, ResolvedCanonical, Skeleton};
+use mib_core::{BvhClip, Canonical, KnownFrames, PosStatsBuilder, ResolvedCanonical, Skeleton};
 use safetensors::{Dtype, tensor::TensorView};
 use serde::Serialize;
 
 use crate::error::{Error, Result};
+use crate::plan::pad_to_window;
 
 /// How clips are cut into windows.
 #[derive(Debug, Clone, PartialEq)]
@@ -23,6 +25,10 @@ pub struct ExportSettings {
     /// Canonicalisation (its `facing_frame` inside the window); automatic choices are resolved
     /// on the first clip and used for every clip.
     pub canonical: Canonical,
+    /// Clips too short for one window give one window padded by holding their first and last
+    /// frames (half the padding on each side), as a fill pads a short clip; otherwise they are
+    /// skipped.
+    pub pad_short: bool,
 }
 
 /// A clip too short for one window.
@@ -48,6 +54,7 @@ pub struct TrainingExport {
     window_start: Vec<i64>,
     clips: Vec<String>,
     skipped: Vec<SkippedClip>,
+    padded: Vec<String>,
     trajectory_disagreements: usize,
 }
 
@@ -62,6 +69,8 @@ pub struct ExportSummary {
     pub clips: usize,
     /// Clips too short for one window.
     pub skipped: Vec<SkippedClip>,
+    /// Clips too short for one window that gave one padded window ([`ExportSettings::pad_short`]).
+    pub padded: usize,
     /// The skeleton of every clip.
     pub skeleton: Skeleton,
     /// The canonicalisation used.
@@ -99,6 +108,7 @@ impl TrainingExport {
             window_start: Vec::new(),
             clips: Vec::new(),
             skipped: Vec::new(),
+            padded: Vec::new(),
             trajectory_disagreements: 0,
         })
     }
@@ -131,7 +141,14 @@ impl TrainingExport {
             self.trajectory_disagreements += 1;
         }
         let (window, offset) = (self.settings.window, self.settings.offset);
-        let starts = window_starts(clip.motion.frames(), window, offset);
+        let mut starts = window_starts(clip.motion.frames(), window, offset);
+        let mut motion = Cow::Borrowed(&clip.motion);
+        if starts.is_empty() && self.settings.pad_short && clip.motion.frames() > 0 {
+            let all = KnownFrames::all(clip.motion.frames());
+            motion = Cow::Owned(pad_to_window(&clip.motion, &all, window)?.motion);
+            starts = vec![0];
+            self.padded.push(name.to_string());
+        }
         if starts.is_empty() {
             self.skipped.push(SkippedClip {
                 path: name.to_string(),
@@ -143,7 +160,7 @@ impl TrainingExport {
             });
             return Ok(());
         }
-        let windows = canonical_windows(&clip.skeleton, &clip.motion, &starts, window, resolved)?;
+        let windows = canonical_windows(&clip.skeleton, &motion, &starts, window, resolved)?;
         let clip_index = self.clips.len() as i64;
         self.clips.push(name.to_string());
         for (w, s) in windows.iter().zip(&starts) {
@@ -195,6 +212,7 @@ impl TrainingExport {
             },
             "clips": self.clips,
             "skipped": self.skipped,
+            "padded": self.padded,
             "ortho6d": "columns01",
         });
         /// Little-endian bytes of `v`, as safetensors stores them.
@@ -229,6 +247,7 @@ impl TrainingExport {
             windows: n_windows,
             clips: self.clips.len(),
             skipped: self.skipped,
+            padded: self.padded.len(),
             skeleton,
             canonical: resolved,
             trajectory_disagreements: self.trajectory_disagreements,

@@ -311,11 +311,14 @@ impl Inbetweener {
                     )));
                 }
                 if g.len() > max_gap {
-                    return Err(Error::Fill(format!(
-                        "gap {g} is {} frames long; the model supports gaps of at most \
-                         {max_gap} frames",
-                        g.len()
-                    )));
+                    return Err(Error::GapTooLong {
+                        message: format!(
+                            "gap {g} is {} frames long; the model supports gaps of at most \
+                             {max_gap} frames",
+                            g.len()
+                        ),
+                        max_frames: max_gap,
+                    });
                 }
             }
         }
@@ -719,6 +722,12 @@ mod tests {
             ..FillOptions::default()
         };
         assert!(matches!(inb.fill(&m, &known, &lstm), Err(Error::Fill(_))));
+        // The small model's longest gap is 15 frames.
+        let long = KnownFrames::from_gaps(60, &[20..36]).expect("valid");
+        assert!(matches!(
+            inb.fill(&m, &long, &opts),
+            Err(Error::GapTooLong { max_frames: 15, .. })
+        ));
         let two = Motion::new(
             2,
             1.0 / 30.0,

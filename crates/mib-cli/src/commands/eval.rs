@@ -274,7 +274,7 @@ fn run_humanoid(args: &EvalArgs, clips: &[BvhClip], paths: &[std::path::PathBuf]
             },
         ) {
             Ok(r) => r,
-            Err(e @ mib_model::Error::Fill(_)) => {
+            Err(e @ (mib_model::Error::Fill(_) | mib_model::Error::GapTooLong { .. })) => {
                 pb.finish_and_clear();
                 println!("{}: skipped: {e}", path.display());
                 continue;

@@ -35,6 +35,7 @@ pub fn run(args: ExportArgs) -> Result<()> {
         window: args.window,
         offset: args.offset,
         canonical,
+        pad_short: args.pad_short,
     })?;
     let pb = progress(paths.len(), "export");
     for path in &paths {
@@ -71,6 +72,12 @@ pub fn run(args: ExportArgs) -> Result<()> {
         summary.canonical.forward_axis.to_array(),
         summary.canonical.facing_frame
     );
+    if summary.padded > 0 {
+        eprintln!(
+            "padded {} clip(s) shorter than one window by holding their first and last frames",
+            summary.padded
+        );
+    }
     if !summary.skipped.is_empty() {
         eprintln!(
             "skipped {} clip(s) too short for one window:",

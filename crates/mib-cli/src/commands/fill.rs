@@ -86,7 +86,9 @@ pub fn run(args: FillArgs) -> Result<()> {
         model::character(&model, &clip, &known, &args.map).with_context(|| input_name.clone())?;
     // Every rule of the model, before anything runs or is written.
     if character.is_none() {
-        model.check(&clip.motion, &known, &opts)?;
+        model
+            .check(&clip.motion, &known, &opts)
+            .map_err(explain_gap)?;
     }
     let sampler = opts.sampler.name();
     let steps = model.sampler_steps(opts.sampler);
@@ -112,7 +114,9 @@ pub fn run(args: FillArgs) -> Result<()> {
     };
     let filled = match &character {
         None => model.fill_with_progress(&clip.motion, &known, &opts, &mut on_progress)?,
-        Some(ch) => model.fill_character(ch, &clip.motion, &known, &opts, &mut on_progress)?,
+        Some(ch) => model
+            .fill_character(ch, &clip.motion, &known, &opts, &mut on_progress)
+            .map_err(explain_gap)?,
     };
     if let Some(pb) = bar {
         pb.finish_and_clear();
@@ -204,3 +208,15 @@ pub fn run(args: FillArgs) -> Result<()> {
     );
     Ok(())
 }
+
+/// The refusal of a gap longer than the model's, with what the user can do about it.
+fn explain_gap(e: mib_model::Error) -> anyhow::Error {
+    match e {
+        mib_model::Error::GapTooLong { .. } => anyhow::anyhow!("{e}; {GAP_HINT}"),
+        e => e.into(),
+    }
+}
+
+/// What `mib fill` suggests for a gap too long (MODEL_CARD.md, "Long gaps", has the figures).
+const GAP_HINT: &str = "--any-gap fills it in overlapping pieces of the model's window \
+(measured at 45, 60 and 90 frames in MODEL_CARD.md, \"Long gaps\")";
