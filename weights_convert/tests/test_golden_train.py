@@ -5,6 +5,7 @@ import filecmp
 import json
 import os
 
+import pytest
 import torch
 from safetensors import safe_open
 from safetensors.torch import load_file
@@ -76,3 +77,19 @@ def test_report_curriculum_trains(tmp_path, exports):
                 "--down-channels", "8,16,32", "--batch", "4", "--max-steps", "3", "--ema", "0"])
     meta, _, lstm = read_bundle(str(tmp_path / "r" / "model.mib.safetensors"))
     assert meta["unet"]["variant"] == "cond" and not meta["unet"]["residual"] and lstm is None
+
+
+def test_augmented_four_level_training_and_exclude(tmp_path, exports):
+    tr, va = exports
+    common = ["--train", tr, "--val", va, "--net", "unet", "--down-channels", "8,16,32,32", "--batch", "8",
+              "--val-windows", "8", "--val-sample-windows", "4", "--val-sample-steps", "2", "--max-steps", "2",
+              "--mirror", "0.5", "--slow", "0.5", "--hold", "0.5", "--max-gap", "40"]
+    train.main(common + ["--run-dir", str(tmp_path / "a"), "--exclude", "no-such-clip"])
+    meta, _, _ = read_bundle(str(tmp_path / "a" / "model.mib.safetensors"))
+    assert meta["unet"]["down_channels"] == [8, 16, 32, 32] and meta["max_gap"] == 40
+    assert meta["provenance"]["unet_train_args"]["mirror"] == 0.5
+    start = json.loads(open(tmp_path / "a" / "unet_log.jsonl").readline())
+    assert start["mirror_fk_error"] is not None and start["mirror_fk_error"] < 1e-2
+    # leaving out every clip leaves nothing to train on
+    with pytest.raises(SystemExit, match="leaves no training window"):
+        train.main(common + ["--run-dir", str(tmp_path / "b"), "--exclude", "synthetic"])
