@@ -3,7 +3,8 @@
 Usage: ``python weights_convert/golden.py --out tests/golden`` (what ``cargo xtask golden`` runs;
 it needs torch). Every case is a bundle (small random networks in eval mode, BatchNorm given
 non-trivial running statistics and affine parameters) plus ``golden.*`` tensors: inputs,
-intermediate activations and outputs, or a sampler run with its noise. Reruns give identical bytes.
+intermediate activations and outputs, or a sampler run with its noise. Reruns on the same CPU give
+identical bytes (torch's kernels on another CPU, e.g. AVX2 instead of AVX-512, may differ in the last bits).
 """
 
 from __future__ import annotations
@@ -63,24 +64,24 @@ def make_unet(cfg: UnetConfig, seed: int) -> SimpleUnet:
     return m.eval()
 
 
-def motion(seed: int):
-    """Smooth random local rotations ``Q [B, N, J, 6]`` and translations ``X [B, N, J, 3]``."""
+def motion(seed: int, n: int = N):
+    """Smooth random local rotations ``Q [B, n, J, 6]`` and translations ``X [B, n, J, 3]``."""
     g = torch.Generator().manual_seed(seed)
-    t = torch.linspace(0, 1, N)[None, :, None, None]
+    t = torch.linspace(0, 1, n)[None, :, None, None]
     aa = (torch.rand(B, 1, J, 3, generator=g) * 0.8) * torch.sin(
         (torch.rand(B, 1, J, 3, generator=g) * 6 + 1) * t + torch.rand(B, 1, J, 3, generator=g) * 6)
     ang = aa.norm(dim=-1, keepdim=True).clamp(min=1e-8)
     quat = torch.cat([aa / ang * torch.sin(ang / 2), torch.cos(ang / 2)], -1)
     Q = matrix_to_ortho6d(quat_to_matrix(quat)).float()
-    X = (torch.randn(1, 1, J, 3, generator=g) * 10).expand(B, N, J, 3).clone()
+    X = (torch.randn(1, 1, J, 3, generator=g) * 10).expand(B, n, J, 3).clone()
     X[:, :, 1] = torch.randn(B, 1, 3, generator=g) * 30 + t[..., 0] * torch.randn(B, 1, 3, generator=g) * 50
     return Q, X
 
 
-def unet_case(out: str, name: str, cfg: UnetConfig, seed: int, desc: str) -> None:
+def unet_case(out: str, name: str, cfg: UnetConfig, seed: int, desc: str, gaps=(15, 7)) -> None:
     model = make_unet(cfg, seed)
-    Q, X = motion(seed + 2)
-    known = torch.stack([centred_mask(N, 15), centred_mask(N, 7)])
+    Q, X = motion(seed + 2, cfg.window)
+    known = torch.stack([centred_mask(cfg.window, g) for g in gaps])
     x0, pre, post, _ = unet_terms(cfg.variant, cfg.residual, Q, X, known, residual_scale=cfg.residual_scale)
     g = torch.Generator().manual_seed(seed + 3)
     t = torch.tensor([7, 613])
@@ -161,7 +162,9 @@ def sampler_case(out: str, name: str, cfg: UnetConfig, ddim: bool, seed: int, de
 README = """# Golden fixtures
 
 Written by `python weights_convert/golden.py --out tests/golden` (`cargo xtask golden`; needs torch,
-see `weights_convert/README.md`). Seeded and byte-reproducible. Format: `docs/FORMATS.md` §3. Each
+see `weights_convert/README.md`). Seeded and byte-reproducible on one CPU (another CPU's torch kernels
+may change the last bits; the files were written on the Intel AVX-512 machine, `unet_long` on an AMD
+AVX2 one). Format: `docs/FORMATS.md` §3. Each
 file is a complete model bundle (small random networks, BatchNorm with non-trivial running
 statistics, evaluated in eval mode) plus `golden.*` case tensors and a `mib_golden` metadata key.
 All tensors are F32 except `golden.ddim_steps` (I64 scalar). Shapes: B = 2, N = 50, J = 22;
@@ -172,6 +175,7 @@ UNet down_channels [16, 32, 64], kernel 5, time_emb 32.
 | `unet_angles.safetensors` | variant `angles`, residual false (C_in 132) | forward: `golden.input`, `golden.t` = [7, 613] → `time_emb`, `conv0`, `downs.{0,1}`, `ups.{0,1}`, `output_conv`, `output` |
 | `unet_cond.safetensors` | variant `cond`, residual false (C_in 198) | same, X channels first |
 | `unet_residual.safetensors` | variant `angles`, residual true, residual_scale 32 (C_in 265) | same, with `Q_interp` and mask channels |
+| `unet_long.safetensors` | as `unet_residual`, prediction `x0`, but **N = 128** and **4 levels**, down_channels [16, 32, 64, 64] (model v2's shape) | same, `downs.{0,1,2}`, `ups.{0,1,2}`; centred gaps of 90 and 30 frames |
 | `lstm.safetensors` | LSTM hidden 16, 2 layers, residual false (+ a small angles UNet) | `golden.input` [2, 66, 50] → `golden.output` |
 | `sampler_ddpm.safetensors` | variant `angles`, residual true, residual_scale 32, **prediction `x0`**; schedule 10 steps, betas 1e-3 → 0.3 | DDPM over all 10 steps with `z_init` and `z_steps` [9, 2, 132, 50]; `cond_post` present, `cond_pre` absent |
 | `sampler_ddim.safetensors` | variant `cond`, residual false, prediction `epsilon`; same schedule | DDIM η=0, 5 steps (t = 8, 6, 4, 2, 0); `cond_pre` present, `cond_post` absent, no `z_steps` |
@@ -195,6 +199,10 @@ def main(argv=None) -> None:
               "SimpleUnet 'cond' (X then Q) forward with intermediates")
     unet_case(args.out, "unet_residual", UnetConfig(variant="angles", residual=True, residual_scale=32.0, **SMALL), 300,
               "SimpleUnet 'angles' residual (x_t, Q_interp, mask) forward with intermediates")
+    unet_case(args.out, "unet_long", UnetConfig(variant="angles", residual=True, residual_scale=32.0,
+                                                prediction="x0", **{**SMALL, "window": 128,
+                                                                     "down_channels": [16, 32, 64, 64]}), 700,
+              "SimpleUnet 'angles' residual, 4 levels over a 128-frame window (model v2's shape)", gaps=(90, 30))
     lstm_case(args.out, 400)
     sampler_case(args.out, "sampler_ddpm", UnetConfig(variant="angles", residual=True, residual_scale=32.0,
                                                       prediction="x0", **SMALL), False, 500,

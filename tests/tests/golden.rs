@@ -1,7 +1,7 @@
 //! Golden tests: mib-model against tensors written by the seeded PyTorch reference
 //! (`weights_convert/golden.py`, FORMATS.md §3), on both burn backends.
 //!
-//! - UNet forward (`unet_angles`, `unet_cond`, `unet_residual`): the time embedding, every
+//! - UNet forward (`unet_angles`, `unet_cond`, `unet_residual`, `unet_long`): the time embedding, every
 //!   intermediate and the output within 1e-4 max abs, with mib's fused kernels and with burn's
 //!   own ops.
 //! - LSTM forward within 1e-4, and every wrong gate order detected.
@@ -71,6 +71,41 @@ fn unet_cond_forward_matches_pytorch() {
 #[test]
 fn unet_residual_forward_matches_pytorch() {
     unet_case("unet_residual");
+}
+
+/// Model v2's shape: four levels over a 128-frame window. Also each window alone, which mib's
+/// kernels run on their one-window (panel) path rather than the batch GEMM.
+#[test]
+fn unet_long_forward_matches_pytorch() {
+    unet_case("unet_long");
+    let g = Golden::open("unet_long");
+    let want = g.host("output");
+    let t = g.host("t").data;
+    let per_item = want.data.len() / want.shape[0];
+    for backend in Backend::ALL {
+        let device = backend.device();
+        let bundle = g.bundle(&device).expect("unet_long loads");
+        let input: Tensor<3> = g.tensor("input", &device);
+        for kernels in Kernels::ALL {
+            for b in 0..want.shape[0] {
+                let one = input.clone().slice([b..b + 1]);
+                let tr = bundle.unet_trace(one, &t[b..b + 1], kernels);
+                let item = mib_model::weights::HostTensor {
+                    shape: vec![1, want.shape[1], want.shape[2]],
+                    data: want.data[b * per_item..(b + 1) * per_item].to_vec(),
+                };
+                let d = assert_close(
+                    &format!("unet_long/{backend}/{kernels}/window {b} alone/output"),
+                    &host(tr.output),
+                    &item,
+                    FORWARD_ATOL,
+                );
+                eprintln!(
+                    "unet_long      {backend:<8} {kernels:<5} window {b} alone max abs diff {d:.3e}"
+                );
+            }
+        }
+    }
 }
 
 #[test]
@@ -241,6 +276,7 @@ fn golden_bundles_are_complete() {
         "unet_angles",
         "unet_cond",
         "unet_residual",
+        "unet_long",
         "lstm",
         "sampler_ddpm",
         "sampler_ddim",

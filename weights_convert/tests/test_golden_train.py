@@ -21,11 +21,11 @@ def test_golden_reproducible_and_consistent(tmp_path):
     golden.main(["--out", str(a)])
     golden.main(["--out", str(b)])
     names = sorted(os.listdir(a))
-    assert names == sorted(os.listdir(b)) and len(names) == 7
+    assert names == sorted(os.listdir(b)) and len(names) == 8
     for n in names:
         assert filecmp.cmp(a / n, b / n, shallow=False), n
-    assert sum(os.path.getsize(a / n) for n in names) < 5_000_000
-    for case in ("unet_angles", "unet_cond", "unet_residual"):
+    assert sum(os.path.getsize(a / n) for n in names) < 7_000_000
+    for case in ("unet_angles", "unet_cond", "unet_residual", "unet_long"):
         p = str(a / f"{case}.safetensors")
         t = load_file(p)
         _, unet, _ = read_bundle(p)
