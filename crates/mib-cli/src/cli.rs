@@ -228,6 +228,11 @@ pub struct ModelArgs {
     /// overlapping pieces) or touching the clip's first or last frame (extrapolated).
     #[arg(long)]
     pub any_gap: bool,
+    /// Share of the model's departure from interpolation that is kept, 0 to 1 (1: the model as
+    /// trained; lower guides the sampler toward interpolation, adding less motion than the
+    /// model would where the keyframes do not call for it).
+    #[arg(long, value_name = "G", default_value_t = FillOptions::default().residual_gain)]
+    pub residual_gain: f32,
     /// Clean-up after sampling: feet (pin feet in contact with leg IK, keep them above the
     /// floor, continue the keyframes' velocities) or none (the model's raw output).
     #[arg(long, value_enum, default_value_t = Cleanup::Feet)]

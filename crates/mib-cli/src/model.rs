@@ -40,6 +40,7 @@ pub fn options(args: &ModelArgs) -> FillOptions {
         } else {
             GapPolicy::Trained
         },
+        residual_gain: args.residual_gain,
         cleanup: match args.cleanup {
             crate::cli::Cleanup::Feet => Some(FeetCleanup::default()),
             crate::cli::Cleanup::None => None,

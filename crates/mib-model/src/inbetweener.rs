@@ -114,6 +114,12 @@ pub struct FillOptions {
     pub max_batch: usize,
     /// Which gaps are accepted (default: those the model was trained for).
     pub gaps: GapPolicy,
+    /// How far the generated rotations depart from interpolation, as a share of what the
+    /// network predicts (default 1: the model as trained; 0: interpolation). Below 1 it guides
+    /// every denoising step toward the interpolation residual of zero — less motion than the
+    /// model would add where the context does not call for it. Residual models only
+    /// (`residual: true` in the bundle, as the default model), 0 to 1.
+    pub residual_gain: f32,
     /// Clean-up of the generated frames after sampling (default: [`FeetCleanup::default`]);
     /// `None` gives the model's raw output. It runs on humanoid skeletons (the model's own, or a
     /// [`crate::Character`]'s) and leaves other skeletons as sampled.
@@ -130,6 +136,7 @@ impl Default for FillOptions {
             kernels: Kernels::default(),
             max_batch: 16,
             gaps: GapPolicy::default(),
+            residual_gain: 1.0,
             cleanup: Some(FeetCleanup::default()),
         }
     }
@@ -294,6 +301,23 @@ impl Inbetweener {
                 message: format!(
                     "DDIM needs 1 to {total} steps (the model's schedule), got {steps}"
                 ),
+            });
+        }
+        if !(0.0..=1.0).contains(&opts.residual_gain) {
+            return Err(Error::Config {
+                what: "fill",
+                message: format!(
+                    "residual gain must be between 0 and 1, got {}",
+                    opts.residual_gain
+                ),
+            });
+        }
+        if opts.residual_gain != 1.0 && !self.meta.unet.residual {
+            return Err(Error::Config {
+                what: "fill",
+                message: "a residual gain other than 1 needs a residual model (the bundle's UNet \
+                          predicts rotations, not their difference from interpolation)"
+                    .into(),
             });
         }
         if opts.gaps == GapPolicy::Trained {
@@ -722,6 +746,15 @@ mod tests {
             ..FillOptions::default()
         };
         assert!(matches!(inb.fill(&m, &known, &lstm), Err(Error::Fill(_))));
+        // The small model predicts rotations, not residuals: no residual gain.
+        let gain = FillOptions {
+            residual_gain: 0.5,
+            ..FillOptions::default()
+        };
+        assert!(matches!(
+            inb.fill(&m, &known, &gain),
+            Err(Error::Config { what: "fill", .. })
+        ));
         // The small model's longest gap is 15 frames.
         let long = KnownFrames::from_gaps(60, &[20..36]).expect("valid");
         assert!(matches!(

@@ -20,7 +20,7 @@ use crate::error::Result;
 use crate::inbetweener::{FillOptions, RootSource};
 use crate::plan::Job;
 use crate::sampler::{self, Noise, Sampler};
-use crate::unet::{UnetVariant, assemble_input};
+use crate::unet::{Prediction, UnetVariant, assemble_input};
 use crate::weights::to_host;
 
 /// What every batch of one fill shares.
@@ -245,9 +245,12 @@ impl BatchContext<'_> {
         let known_t = sampler::known_mask(known, [b, c6, n], &device)?;
         let steps = self.sampler.timesteps().len();
         let kernels = self.opts.kernels;
+        let gain = self.opts.residual_gain;
+        let schedule = self.sampler.schedule();
         let mut denoise = |x: Tensor<3>, t: usize| {
-            let input = assemble_input(cond_pre.as_ref(), x, cond_post.as_ref());
-            self.bundle.unet_forward(input, &vec![t as f32; b], kernels)
+            let input = assemble_input(cond_pre.as_ref(), x.clone(), cond_post.as_ref());
+            let out = self.bundle.unet_forward(input, &vec![t as f32; b], kernels);
+            guide_toward_zero(out, x, cfg.prediction, schedule.alpha_bar[t], gain)
         };
         let out = sampler::sample(
             self.sampler,
@@ -297,5 +300,30 @@ impl BatchContext<'_> {
             result.push(win);
         }
         result
+    }
+}
+
+/// The network output `out` at state `x` (step with `ᾱ_t = alpha_bar`) with its predicted clean
+/// residual `x̂_0` scaled by `gain`: a guidance toward `x̂_0 = 0`, the interpolation, which a
+/// residual model's known frames already hold (`FillOptions::residual_gain`). `gain = 1` returns
+/// `out` as it is.
+fn guide_toward_zero(
+    out: Tensor<3>,
+    x: Tensor<3>,
+    prediction: Prediction,
+    alpha_bar: f64,
+    gain: f32,
+) -> Tensor<3> {
+    if gain == 1.0 {
+        return out;
+    }
+    match prediction {
+        Prediction::X0 => out.mul_scalar(gain),
+        Prediction::Epsilon => {
+            // x̂_0 = (x − √(1−ᾱ) ε̂)/√ᾱ; scaled; back to ε̂ = (x − √ᾱ x̂_0')/√(1−ᾱ).
+            let (a, s) = (alpha_bar.sqrt() as f32, (1.0 - alpha_bar).sqrt() as f32);
+            let x0 = x.clone().sub(out.mul_scalar(s)).div_scalar(a);
+            x.sub(x0.mul_scalar(gain * a)).div_scalar(s)
+        }
     }
 }
