@@ -575,7 +575,7 @@ pub(crate) fn max_abs_diff(a: &[f32], b: &[f32]) -> f32 {
 }
 
 #[cfg(test)]
-mod tests {
+pub(crate) mod tests {
     use super::*;
     use crate::backend::Backend;
     use crate::rng::Rng;
@@ -585,11 +585,13 @@ mod tests {
     use burn::nn::conv::{Conv1d, ConvTranspose1d};
     use burn::tensor::{Tensor, TensorData};
 
-    fn random(rng: &mut Rng, n: usize, scale: f32) -> Vec<f32> {
+    /// `n` normal values times `scale` (shared with the panel tests).
+    pub(crate) fn random(rng: &mut Rng, n: usize, scale: f32) -> Vec<f32> {
         (0..n).map(|_| rng.normal() as f32 * scale).collect()
     }
 
-    fn param<const D: usize>(data: &[f32], shape: [usize; D]) -> Param<Tensor<D>> {
+    /// A parameter tensor of `shape` holding `data`, on the flex backend.
+    pub(crate) fn param<const D: usize>(data: &[f32], shape: [usize; D]) -> Param<Tensor<D>> {
         let device = Backend::Flex.device();
         Param::from_tensor(Tensor::from_data(
             TensorData::new(data.to_vec(), shape),

@@ -1097,24 +1097,12 @@ mod tests {
     use super::*;
     use crate::backend::Backend;
     use crate::kernels::max_abs_diff;
+    use crate::kernels::tests::{param, random};
     use crate::rng::Rng;
     use crate::weights::to_host;
-    use burn::module::Param;
     use burn::nn::PaddingConfig1d;
     use burn::nn::conv::{Conv1d, ConvTranspose1d};
     use burn::tensor::{Tensor, TensorData};
-
-    fn random(rng: &mut Rng, n: usize, scale: f32) -> Vec<f32> {
-        (0..n).map(|_| rng.normal() as f32 * scale).collect()
-    }
-
-    fn param<const D: usize>(data: &[f32], shape: [usize; D]) -> Param<Tensor<D>> {
-        let device = Backend::Flex.device();
-        Param::from_tensor(Tensor::from_data(
-            TensorData::new(data.to_vec(), shape),
-            &device,
-        ))
-    }
 
     /// `f` on a rayon pool of `threads` threads.
     fn in_pool<R: Send>(threads: usize, f: impl FnOnce() -> R + Send) -> R {
