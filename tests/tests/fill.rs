@@ -113,3 +113,45 @@ fn several_gaps_keyframes_and_interpolated_root() {
     let k = KnownFrames::from_gaps(30, &[12..18]).expect("valid");
     assert_filled(&short, &k, &model.fill(&short, &k, &opts).expect("fills"));
 }
+
+/// Model v2 (`models/mib-v2.mib.safetensors`, the second bundle; MODEL_CARD.md "Model v2"):
+/// gaps up to 90 frames in a 128-frame window without `GapPolicy::Any`, with the default model's
+/// guarantees (known frames bit for bit, unit rotations, deterministic), and the refusal past 90.
+#[test]
+fn model_v2_fills_a_90_frame_gap() {
+    let path =
+        std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../models/mib-v2.mib.safetensors");
+    let bytes = std::fs::read(&path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+    let model = Inbetweener::from_bytes(bytes).expect("model v2 loads");
+    assert_eq!((model.window(), model.max_gap()), (128, 90));
+    let clip = sample_clip();
+    let m = &clip.motion;
+    // 115 frames: shorter than the window, so the fill pads it.
+    let known = KnownFrames::from_gaps(m.frames(), &[12..102]).expect("valid gap");
+    let opts = FillOptions {
+        sampler: SamplerKind::Ddim { steps: 5 },
+        ..FillOptions::default()
+    };
+    let out = model.fill(m, &known, &opts).expect("fills a 90-frame gap");
+    assert_filled(m, &known, &out);
+    assert_eq!(
+        out,
+        model.fill(m, &known, &opts).expect("fills"),
+        "same bits"
+    );
+    let drift = mean_angle(
+        &out,
+        &baseline::interpolate(m, &known).expect("interp"),
+        &known,
+    );
+    eprintln!("model v2, 90-frame gap: mean local-rotation angle to interpolation {drift:.4} rad");
+    assert!(
+        drift < 0.5,
+        "generated rotations are far from the motion ({drift} rad)"
+    );
+    let longer = KnownFrames::from_gaps(m.frames(), &[12..103]).expect("valid gap");
+    assert!(matches!(
+        model.fill(m, &longer, &opts),
+        Err(mib_model::Error::GapTooLong { max_frames: 90, .. })
+    ));
+}

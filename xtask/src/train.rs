@@ -33,7 +33,7 @@ pub struct TrainArgs {
     /// Minutes of UNet training [default: v1 44, v2 90].
     #[arg(long)]
     pub unet_minutes: Option<f64>,
-    /// Minutes of LSTM training [default: v1 6, v2 10].
+    /// Minutes of LSTM training [default: v1 6, v2 25].
     #[arg(long)]
     pub lstm_minutes: Option<f64>,
     /// Leave the clips whose names contain one of these words (comma-separated, e.g.
@@ -129,7 +129,7 @@ pub fn train(args: &TrainArgs) -> Result<()> {
         ]);
         c
     };
-    let lstm_minutes = args.lstm_minutes.unwrap_or(if v2 { 10.0 } else { 6.0 });
+    let lstm_minutes = args.lstm_minutes.unwrap_or(if v2 { 25.0 } else { 6.0 });
     let unet_minutes = args.unet_minutes.unwrap_or(if v2 { 90.0 } else { 44.0 });
     let mut lstm = common("lstm");
     if v2 {
