@@ -199,7 +199,7 @@ fn fill_refusals_write_nothing() {
             // ... and says what to do about it.
             vec!["fill", "in.bvh", "-o", "o.bvh", "--gap", "10..40"],
             "--any-gap fills it in overlapping pieces of the model's window (measured at 45, 60 \
-             and 90 frames in MODEL_CARD.md, \"Long gaps\"), or --model models/mib-v2.mib.safetensors",
+             and 90 frames in MODEL_CARD.md, \"Long gaps\")",
         ),
         (
             vec!["fill", "in.bvh", "-o", "o.bvh", "--gap", "10:20"],

@@ -88,7 +88,7 @@ pub fn run(args: FillArgs) -> Result<()> {
     if character.is_none() {
         model
             .check(&clip.motion, &known, &opts)
-            .map_err(|e| explain_gap(e, model.max_gap()))?;
+            .map_err(explain_gap)?;
     }
     let sampler = opts.sampler.name();
     let steps = model.sampler_steps(opts.sampler);
@@ -116,7 +116,7 @@ pub fn run(args: FillArgs) -> Result<()> {
         None => model.fill_with_progress(&clip.motion, &known, &opts, &mut on_progress)?,
         Some(ch) => model
             .fill_character(ch, &clip.motion, &known, &opts, &mut on_progress)
-            .map_err(|e| explain_gap(e, model.max_gap()))?,
+            .map_err(explain_gap)?,
     };
     if let Some(pb) = bar {
         pb.finish_and_clear();
@@ -209,23 +209,16 @@ pub fn run(args: FillArgs) -> Result<()> {
     Ok(())
 }
 
-/// The refusal of a gap longer than the model's (whose longest gap is `model_max_gap` of its
-/// own frames), with what the user can do about it.
-fn explain_gap(e: mib_model::Error, model_max_gap: usize) -> anyhow::Error {
+/// The refusal of a gap longer than the model's, with what the user can do about it.
+fn explain_gap(e: mib_model::Error) -> anyhow::Error {
     match e {
-        mib_model::Error::GapTooLong { .. } if model_max_gap < V2_MAX_GAP => {
-            anyhow::anyhow!("{e}; {GAP_HINT}, or {V2_HINT}")
-        }
         mib_model::Error::GapTooLong { .. } => anyhow::anyhow!("{e}; {GAP_HINT}"),
         e => e.into(),
     }
 }
 
-/// What `mib fill` suggests for a gap too long (MODEL_CARD.md, "Long gaps", has the figures).
+/// What `mib fill` suggests for a gap too long. With the default model the pieces beat
+/// interpolation at 45, 60 and 90 frames on L2Q, L2P and NPSS, and beat model v2, the long-window
+/// bundle (MODEL_CARD.md, "Long gaps").
 const GAP_HINT: &str = "--any-gap fills it in overlapping pieces of the model's window \
 (measured at 45, 60 and 90 frames in MODEL_CARD.md, \"Long gaps\")";
-
-/// The longest gap of model v2, the repository's second bundle, in its (30 fps) frames.
-const V2_MAX_GAP: usize = 90;
-const V2_HINT: &str = "--model models/mib-v2.mib.safetensors (model v2, in mib's repository) \
-takes gaps up to 90 frames at 30 fps";
