@@ -146,6 +146,7 @@ class Trainer:
                      if args.net == "unet" and args.residual else None)
         self.last_val = {}
         self.augment = None
+        self.mirror_fk_error = None  # FK error of the fitted mirror (export units), logged at start
         if args.net == "unet" and (args.mirror > 0 or args.slow > 0 or args.hold > 0):
             sk = ex_train.meta["skeleton"]
             mirror = Mirror(sk["names"], sk["parents"], sk["offsets"], ex_train.Q) if args.mirror > 0 else None
@@ -459,7 +460,7 @@ def main(argv=None) -> None:
     info = export_info(ex)
     log(logp, {"kind": "start", "resumed": resumed, "step": tr.step, "elapsed": tr.elapsed, "args": vars(args),
                "params": sum(p.numel() for p in tr.model.parameters()), "time": time.time(),
-               "mirror_fk_error": getattr(tr, "mirror_fk_error", None)})
+               "mirror_fk_error": tr.mirror_fk_error})
     budget = args.time_budget_min * 60
     last_ckpt = time.perf_counter()
     t_prev = time.perf_counter()
