@@ -1,6 +1,7 @@
 //! Developer tasks for the mib workspace: `cargo xtask <task>`. One file per task; see `--help`.
 
 mod bench_vs_torch;
+mod blender_addon;
 mod data;
 mod golden;
 mod parity_full;
@@ -38,6 +39,12 @@ enum Task {
     Train(train::TrainArgs),
     /// Benchmark mib against PyTorch (same bundle, inputs, steps, threads), alternating rounds.
     BenchVsTorch(bench_vs_torch::BenchArgs),
+    /// Pack the Blender add-on (integrations/blender/mib_blender) into an installable zip.
+    BlenderAddon {
+        /// Where to write the zip.
+        #[arg(short, long, default_value = blender_addon::DEFAULT_OUT)]
+        out: PathBuf,
+    },
 }
 
 /// The workspace root (xtask lives one level below it).
@@ -55,5 +62,6 @@ fn main() -> Result<()> {
         Task::Train(a) => train::train(&a),
         Task::ParityFull => parity_full::run(),
         Task::BenchVsTorch(a) => bench_vs_torch::run(&a),
+        Task::BlenderAddon { out } => blender_addon::run(&out),
     }
 }
