@@ -113,9 +113,16 @@ class MibPreferences(bpy.types.AddonPreferences):
         description="Path of the mib executable; empty: `mib` on PATH",
         subtype="FILE_PATH",
     )
+    sidebar_tab: StringProperty(
+        name="Sidebar tab",
+        description="Tab of the 3D view and Graph Editor sidebars that shows the mib panel",
+        default="mib",
+        update=lambda self, context: _set_tab(self.sidebar_tab),
+    )
 
     def draw(self, context):
         self.layout.prop(self, "mib_path")
+        self.layout.prop(self, "sidebar_tab")
         try:
             self.layout.label(text="Using " + runner.find_mib(self.mib_path))
         except runner.MibNotFound as e:
@@ -263,9 +270,13 @@ def _draw_settings(layout, context):
     col.prop(settings, "seed")
     col.prop(settings, "steps")
     col.prop(settings, "cleanup")
-    col.prop(settings, "target", expand=True)
-    col.prop(settings, "model")
-    col.prop(settings, "joint_map")
+    row = col.row(align=True)
+    row.label(text="Write into")
+    row.prop(settings, "target", expand=True)
+    col.label(text="Model bundle (empty: mib's default)")
+    col.prop(settings, "model", text="")
+    col.label(text="Joint map (empty: mib's own)")
+    col.prop(settings, "joint_map", text="")
     col.prop(settings, "any_gap")
     col.separator()
     col.operator(MIB_OT_fill_inbetweens.bl_idname, icon="IPO_BEZIER")
@@ -295,25 +306,31 @@ class MIB_PT_dopesheet(_MibPanel, bpy.types.Panel):
     bl_space_type = "DOPESHEET_EDITOR"
 
 
+def _set_tab(tab):
+    """Moves the sidebar panels to another tab (they are registered again)."""
+    for cls in _PANELS:
+        if getattr(cls, "is_registered", False):
+            bpy.utils.unregister_class(cls)
+        cls.bl_category = tab or "mib"
+        bpy.utils.register_class(cls)
+
+
 def _menu(self, context):
     self.layout.separator()
     self.layout.operator(MIB_OT_fill_inbetweens.bl_idname, icon="IPO_BEZIER")
 
 
-_CLASSES = (
-    MibFillSettings,
-    MibPreferences,
-    MIB_OT_fill_inbetweens,
-    MIB_PT_view3d,
-    MIB_PT_graph,
-    MIB_PT_dopesheet,
-)
+_PANELS = (MIB_PT_view3d, MIB_PT_graph, MIB_PT_dopesheet)
+_CLASSES = (MibFillSettings, MibPreferences, MIB_OT_fill_inbetweens) + _PANELS
 
 
 def register():
     for cls in _CLASSES:
         bpy.utils.register_class(cls)
     bpy.types.Scene.mib_fill = PointerProperty(type=MibFillSettings)
+    addon = bpy.context.preferences.addons.get(__package__)
+    if addon is not None and addon.preferences.sidebar_tab not in ("", "mib"):
+        _set_tab(addon.preferences.sidebar_tab)
     bpy.types.DOPESHEET_MT_key.append(_menu)
     bpy.types.GRAPH_MT_key.append(_menu)
 

@@ -4,10 +4,12 @@
     blender -b --factory-startup --python-exit-code 1 --python test_fill.py -- \
         --zip target/mib_blender.zip --mib target/release/mib \
         --fixture crates/mib-core/tests/data/test_mocapbank.bvh \
+        --sample crates/mib-cli/assets/sample.bvh \
         --foreign ../shared/data/foreign --work /tmp/mib-blender-test
 
 It installs and enables the zip, imports real clips with Blender's own BVH importer, makes the
-rigs an animator has (the BVH import itself; a Mixamo-named FBX-like rig with bones along their
+rigs an animator has (the BVH import itself, of the MocapBank fixture and of mib's sample walk,
+whose trajectory is on the hips below a bookkeeping root; a Mixamo-named FBX-like rig with bones along their
 children, random rolls, a 90° X rotation and 0.01 scale on the object, quaternions; a Rigify
 `DEF-` rig in Euler ZXY on a moved, turned object), deletes the keys of a 1 s range, runs the
 operator and checks:
@@ -553,6 +555,14 @@ def main():
         n = len(keyed_frames(rig.animation_data.action))
         fill_case("bvh-import-mocapbank-30fps", rig, 1, n, 200, 230, seed=1, undo=True,
                   original=(fixture, 1))
+
+    if not only or "bvh" in only:
+        # mib's sample walk: a bookkeeping root above the hips, which carry the trajectory.
+        clear_scene()
+        set_fps(30)
+        rig = import_bvh(ARGS["sample"], "sample", frame_start=1)
+        fill_case("bvh-import-bandai-sample-30fps", rig, 1, 115, 40, 70, seed=4,
+                  original=(ARGS["sample"], 1))
 
     if not only or "mixamo" in only:
         # A Mixamo clip on an FBX-like rig at 60 fps (quaternions, Bezier keys).
