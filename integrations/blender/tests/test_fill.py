@@ -564,6 +564,25 @@ def main():
         fill_case("bvh-import-bandai-sample-30fps", rig, 1, 115, 40, 70, seed=4,
                   original=(ARGS["sample"], 1))
 
+    if not only or "selected" in only:
+        # Only between selected key pairs: two gaps, the keys bounding the second selected.
+        clear_scene()
+        set_fps(30)
+        rig = import_bvh(ARGS["sample"], "sample", frame_start=1)
+        action = rig.animation_data.action
+        delete_keys(action, 30, 45)
+        delete_keys(action, 70, 90)
+        for fc in action.fcurves:
+            for kp in fc.keyframe_points:
+                kp.select_control_point = kp.co.x in (70.0, 90.0)
+        make_active(rig)
+        result = bpy.ops.anim.mib_fill_inbetweens(range="CUSTOM", first=1, last=115, selected=True)
+        check(result == {"FINISHED"}, f"selected: operator returned {result}")
+        frames = keyed_frames(rig.animation_data.action)
+        ok = all(f in frames for f in range(71, 90)) and not any(f in frames for f in range(31, 45))
+        check(ok, "selected: filled other frames than 71..89")
+        RESULTS["selected_pairs_only"] = ok
+
     if not only or "mixamo" in only:
         # A Mixamo clip on an FBX-like rig at 60 fps (quaternions, Bezier keys).
         clear_scene()
