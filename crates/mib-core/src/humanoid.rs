@@ -474,14 +474,16 @@ pub fn parse_joint_name(name: &str) -> (Option<Side>, String) {
     let base = name.rsplit([':', '|']).next().unwrap_or(name).trim();
     let mut s = base.to_ascii_lowercase();
     let mut cmu_side = None;
-    // CMU: a capital L or R glued to a capitalised word (`LHipJoint`, `RThumb`).
+    // CMU: a capital L or R glued to a capitalised word (`LHipJoint`, `RThumb`); Daz and
+    // Poser: a small l or r glued to one (`lShldr`, `rForeArm`).
     let b = base.as_bytes();
-    if b.len() > 2
-        && (b[0] == b'L' || b[0] == b'R')
+    let cmu = b.len() > 2
+        && matches!(b[0], b'L' | b'R')
         && b[1].is_ascii_uppercase()
-        && b[2].is_ascii_lowercase()
-    {
-        cmu_side = Some(if b[0] == b'L' {
+        && b[2].is_ascii_lowercase();
+    let daz = b.len() > 2 && matches!(b[0], b'l' | b'r') && b[1].is_ascii_uppercase();
+    if cmu || daz {
+        cmu_side = Some(if b[0].eq_ignore_ascii_case(&b'L') {
             Side::Left
         } else {
             Side::Right
@@ -542,12 +544,29 @@ pub fn parse_joint_name(name: &str) -> (Option<Side>, String) {
             }
         }
     }
-    let core: String = s.chars().filter(|c| c.is_ascii_alphanumeric()).collect();
-    (side, trim_tail(&core))
+    let mut core = trim_tail(
+        &s.chars()
+            .filter(|c| c.is_ascii_alphanumeric())
+            .collect::<String>(),
+    );
+    // CMU's ASF names: a small l or r glued to a small limb word (`lfemur`, `rhumerus`).
+    let glued = match core.as_bytes().first() {
+        Some(b'l') => Some(Side::Left),
+        Some(b'r') => Some(Side::Right),
+        _ => None,
+    };
+    if side.is_none()
+        && let Some(sd) = glued
+        && LIMB_WORDS.iter().any(|words| words.contains(&&core[1..]))
+    {
+        side = Some(sd);
+        core.remove(0);
+    }
+    (side, core)
 }
 
 /// Core words of each limb joint, best first.
-const UPPER_ARM: &[&str] = &["upperarm", "uparm", "arm", "humerus", "armupper"];
+const UPPER_ARM: &[&str] = &["upperarm", "uparm", "arm", "humerus", "armupper", "shldr"];
 const COLLAR: &[&str] = &["collar", "clavicle", "clav", "collarbone"];
 const FOREARM: &[&str] = &[
     "forearm", "lowerarm", "elbow", "lowarm", "loarm", "armlower", "radius",
@@ -559,6 +578,20 @@ const LOWER_LEG: &[&str] = &[
 ];
 const FOOT: &[&str] = &["foot", "ankle"];
 const TOE: &[&str] = &["toebase", "toe", "toes", "ball"];
+/// Words that only name a sided joint: with a glued `l` or `r` in front they give its side.
+const LIMB_WORDS: &[&[&str]] = &[
+    UPPER_ARM,
+    COLLAR,
+    FOREARM,
+    HAND,
+    UPPER_LEG,
+    LOWER_LEG,
+    FOOT,
+    TOE,
+    &[
+        "shoulder", "hip", "hipjoint", "buttock", "fingers", "thumb", "index", "heel",
+    ],
+];
 
 struct Detector<'a> {
     s: &'a Skeleton,
@@ -989,6 +1022,9 @@ mod tests {
         sides: [&'static str; 2],
         /// Extra children of the upper arm (twist bones) and of the hand (fingers).
         twist: Option<&'static str>,
+        /// A joint of each side between the hips and the upper leg (Daz's buttock, CMU's hip
+        /// joint), if any.
+        leg_root: Option<&'static str>,
     }
 
     fn build(f: &Family) -> Skeleton {
@@ -1025,10 +1061,17 @@ mod tests {
             let fore = add(name(f.arm[2]), Some(upper), [28.0 * x, 0.0, 0.0]);
             let hand = add(name(f.arm[3]), Some(fore), [25.0 * x, 0.0, 0.0]);
             add(name("{}Index1_finger"), Some(hand), [8.0 * x, 0.0, 0.0]);
-            let up = add(name(f.leg[0]), Some(leg_base), [9.0 * x, -5.0, 0.0]);
+            let base = match f.leg_root {
+                Some(r) => add(name(r), Some(leg_base), [4.0 * x, -2.0, 0.0]),
+                None => leg_base,
+            };
+            let up = add(name(f.leg[0]), Some(base), [5.0 * x, -3.0, 0.0]);
             let low = add(name(f.leg[1]), Some(up), [0.0, -42.0, 0.0]);
             let foot = add(name(f.leg[2]), Some(low), [0.0, -40.0, 0.0]);
-            add(name(f.leg[3]), Some(foot), [0.0, -7.0, 12.0]);
+            // An empty toe name: a rig without toes (Daz).
+            if !f.leg[3].is_empty() {
+                add(name(f.leg[3]), Some(foot), [0.0, -7.0, 12.0]);
+            }
         }
         let n = names.len();
         let mut channels =
@@ -1071,6 +1114,15 @@ mod tests {
             ("L_Wrist_End", Some(Side::Left), "wristend"),
             ("RightToe_End", Some(Side::Right), "toeend"),
             ("Neck1", None, "neck"),
+            ("lShldr", Some(Side::Left), "shldr"),
+            ("rForeArm", Some(Side::Right), "forearm"),
+            ("lButtock", Some(Side::Left), "buttock"),
+            ("abdomen", None, "abdomen"),
+            ("lfemur", Some(Side::Left), "femur"),
+            ("rhipjoint", Some(Side::Right), "hipjoint"),
+            ("lowerback", None, "lowerback"),
+            ("root", None, "root"),
+            ("leg", None, "leg"),
         ];
         for (name, side, core) in cases {
             assert_eq!(parse_joint_name(name), (side, core.to_string()), "{name}");
@@ -1100,6 +1152,7 @@ mod tests {
             ],
             sides: ["Left", "Right"],
             twist: None,
+            leg_root: None,
         };
         check(
             &mixamo,
@@ -1122,6 +1175,7 @@ mod tests {
             leg: ["thigh_{}", "calf_{}", "foot_{}", "ball_{}"],
             sides: ["l", "r"],
             twist: Some("upperarm_twist_01_{}"),
+            leg_root: None,
         };
         check(
             &unreal,
@@ -1154,6 +1208,7 @@ mod tests {
             ],
             sides: ["L", "R"],
             twist: Some("CC_Base_{}_UpperarmTwist01"),
+            leg_root: None,
         };
         check(
             &cc,
@@ -1181,6 +1236,7 @@ mod tests {
             leg: ["DEF-thigh.{}", "DEF-shin.{}", "DEF-foot.{}", "DEF-toe.{}"],
             sides: ["L", "R"],
             twist: Some("DEF-upper_arm.{}.001"),
+            leg_root: None,
         };
         // Rigify's spine joints are all "spine": the structure finds hips, chest and head.
         check(
@@ -1214,6 +1270,7 @@ mod tests {
             ],
             sides: ["L", "R"],
             twist: None,
+            leg_root: None,
         };
         check(
             &biped,
@@ -1235,7 +1292,64 @@ mod tests {
             leg: ["{}Hip", "{}Knee", "{}Ankle", "{}Toe"],
             sides: ["Left", "Right"],
             twist: None,
+            leg_root: None,
         };
+        // Daz / Poser (cgspeed's CMU conversion): a small side letter glued to the word, a
+        // buttock joint above each thigh, `Shldr` for the upper arm, no toes.
+        let daz = Family {
+            root: None,
+            hips: "hip",
+            pelvis: None,
+            spine: &["abdomen", "chest"],
+            neck: "neck",
+            head: "head",
+            arm: ["{}Collar", "{}Shldr", "{}ForeArm", "{}Hand"],
+            leg: ["{}Thigh", "{}Shin", "{}Foot", ""],
+            sides: ["l", "r"],
+            twist: None,
+            leg_root: Some("{}Buttock"),
+        };
+        let map = check(
+            &daz,
+            &[
+                (Role::Hips, "hip"),
+                (Role::Spine, "abdomen"),
+                (Role::Chest, "chest"),
+                (Role::LeftCollar, "lCollar"),
+                (Role::LeftUpperArm, "lShldr"),
+                (Role::RightForearm, "rForeArm"),
+                (Role::LeftUpperLeg, "lThigh"),
+                (Role::RightLowerLeg, "rShin"),
+                (Role::RightFoot, "rFoot"),
+            ],
+        );
+        assert_eq!(map.joint(Role::LeftToe), None);
+        // CMU's ASF names, all small: `lhipjoint`, `lfemur`, `ltibia`, `lclavicle`, `lhumerus`.
+        let asf = Family {
+            root: None,
+            hips: "hip",
+            pelvis: None,
+            spine: &["lowerback", "upperback", "thorax"],
+            neck: "lowerneck",
+            head: "head",
+            arm: ["{}clavicle", "{}humerus", "{}radius", "{}wrist"],
+            leg: ["{}femur", "{}tibia", "{}foot", "{}toes"],
+            sides: ["l", "r"],
+            twist: None,
+            leg_root: Some("{}hipjoint"),
+        };
+        check(
+            &asf,
+            &[
+                (Role::Chest, "thorax"),
+                (Role::LeftCollar, "lclavicle"),
+                (Role::LeftUpperArm, "lhumerus"),
+                (Role::RightForearm, "rradius"),
+                (Role::LeftUpperLeg, "lfemur"),
+                (Role::RightLowerLeg, "rtibia"),
+                (Role::LeftToe, "ltoes"),
+            ],
+        );
         check(
             &perfume,
             &[
@@ -1261,6 +1375,7 @@ mod tests {
             // Markers that say nothing about the side.
             sides: ["A", "B"],
             twist: None,
+            leg_root: None,
         };
         let map = check(
             &plain,
@@ -1312,6 +1427,7 @@ mod tests {
             leg: ["thigh_{}", "calf_{}", "foot_{}", "ball_{}"],
             sides: ["l", "r"],
             twist: None,
+            leg_root: None,
         };
         let s = build(&unreal);
         let mut map = HumanoidMap::detect(&s, None).expect("humanoid");
