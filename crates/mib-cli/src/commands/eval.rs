@@ -245,13 +245,25 @@ fn run_humanoid(args: &EvalArgs, clips: &[BvhClip], paths: &[std::path::PathBuf]
         None
     };
     let mut docs = Vec::new();
+    // Clips that cannot be mapped onto the humanoid roles are reported on one line each and
+    // left out; the others are still evaluated.
+    let mut refused = Vec::new();
     for (clip, path) in clips.iter().zip(paths) {
         let known = mib_core::KnownFrames::all(clip.motion.frames());
-        let map = crate::model::humanoid_map(clip, &known, &args.map)
-            .with_context(|| path.display().to_string())?;
         // Up and units of this clip, as the model sees them (the default model without one).
-        let character = Character::with_map(&clip.skeleton, map.clone(), &clip.motion, &known)
-            .with_context(|| path.display().to_string())?;
+        let mapped = crate::model::humanoid_map(clip, &known, &args.map).and_then(|map| {
+            let character = Character::with_map(&clip.skeleton, map.clone(), &clip.motion, &known)?;
+            Ok((map, character))
+        });
+        let (map, character) = match mapped {
+            Ok(m) => m,
+            Err(e) => {
+                let chain: Vec<String> = e.chain().map(ToString::to_string).collect();
+                eprintln!("{}: refused: {}", path.display(), chain.join(": "));
+                refused.push(path.display().to_string());
+                continue;
+            }
+        };
         let ground = match &model {
             Some((m, _)) => m.character_ground(&character),
             None => Inbetweener::default_model()?.character_ground(&character),
@@ -312,8 +324,15 @@ fn run_humanoid(args: &EvalArgs, clips: &[BvhClip], paths: &[std::path::PathBuf]
         }));
     }
     if let Some(out) = &args.json {
-        let doc = serde_json::json!({ "protocol": "humanoid", "clips": docs });
+        let doc = serde_json::json!({ "protocol": "humanoid", "clips": docs, "refused": refused });
         mib_core::write_atomic(out, serde_json::to_string_pretty(&doc)?.as_bytes())?;
+    }
+    if !refused.is_empty() {
+        bail!(
+            "{} of {} clips refused (each named above); the others were evaluated",
+            refused.len(),
+            clips.len()
+        );
     }
     Ok(())
 }
