@@ -137,6 +137,17 @@ pub struct ExportArgs {
     /// Local forward axis of the trajectory joint, "x,y,z" [default: +Y for joint 0, else +Z].
     #[arg(long, value_name = "X,Y,Z", value_parser = parse_vec3)]
     pub forward_axis: Option<[f64; 3]>,
+    /// Retarget every clip onto a model's skeleton at the model's frame rate first, as `mib
+    /// fill` does: clips of any humanoid rig and rate become training data for that model. The
+    /// trajectory joint and forward axis are then the model's.
+    #[arg(long)]
+    pub retarget: bool,
+    /// With --retarget: the model bundle whose skeleton and rate the clips take [default: the
+    /// embedded default model].
+    #[arg(long, value_name = "BUNDLE", requires = "retarget")]
+    pub model: Option<PathBuf>,
+    #[command(flatten)]
+    pub map: HumanoidArgs,
     /// Overwrite the output file if it exists.
     #[arg(long)]
     pub force: bool,

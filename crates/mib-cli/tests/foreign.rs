@@ -171,3 +171,88 @@ fn a_gap_over_the_limit_is_refused_in_seconds() {
     );
     assert!(!dir.path().join("x.bvh").exists());
 }
+
+/// The training pool (`MIB_POOL_DIR`, default `<workspace>/../shared/data/cmu-pool`), or `None`
+/// with a printed reason; `MIB_REQUIRE_DATA=1` turns a missing folder into a failure.
+fn pool_dir() -> Option<PathBuf> {
+    let dir = std::env::var_os("MIB_POOL_DIR")
+        .map(PathBuf::from)
+        .unwrap_or_else(|| {
+            Path::new(env!("CARGO_MANIFEST_DIR")).join("../../../shared/data/cmu-pool")
+        });
+    if dir.join("cmu-daz").is_dir() {
+        return Some(dir);
+    }
+    let reason = format!("the cmu-pool clips not found at {}", dir.display());
+    if std::env::var("MIB_REQUIRE_DATA").is_ok_and(|v| v == "1") {
+        panic!("MIB_REQUIRE_DATA=1 but {reason}");
+    }
+    eprintln!("skipping: {reason}");
+    None
+}
+
+#[test]
+fn the_pool_rigs_map_onto_the_model() {
+    let Some(dir) = pool_dir() else { return };
+    let expect = [
+        // Daz / Poser names (cgspeed's CMU conversion, 120 fps)
+        ("cmu-daz/08_01.bvh", "hips", "hip"),
+        ("cmu-daz/08_01.bvh", "spine", "abdomen"),
+        ("cmu-daz/08_01.bvh", "left_collar", "lCollar"),
+        ("cmu-daz/08_01.bvh", "left_upper_arm", "lShldr"),
+        ("cmu-daz/08_01.bvh", "right_forearm", "rForeArm"),
+        ("cmu-daz/08_01.bvh", "left_upper_leg", "lThigh"),
+        ("cmu-daz/08_01.bvh", "right_lower_leg", "rShin"),
+        ("cmu-daz/08_01.bvh", "left_foot", "lFoot"),
+        // CMU's ASF names in small letters (the same conversion's 30 fps takes)
+        ("cmu-daz/16_01.bvh", "left_upper_leg", "lfemur"),
+        ("cmu-daz/16_01.bvh", "right_lower_leg", "rtibia"),
+        ("cmu-daz/16_01.bvh", "left_upper_arm", "lhumerus"),
+        ("cmu-daz/16_01.bvh", "right_collar", "rclavicle"),
+        // Character Creator and Blender names
+        ("cmu-cc/006_01.bvh", "left_upper_leg", "CC_Base_L_Thigh"),
+        ("reactidle/000_genuine.bvh", "left_upper_leg", "thigh.L"),
+    ];
+    for (file, role, joint) in expect {
+        let map = humanoid_map(&dir.join(file));
+        assert_eq!(map[role], joint, "{file}: {role}");
+    }
+}
+
+#[test]
+fn eval_reports_a_clip_it_cannot_map_and_goes_on() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let clips = dir.path().join("clips");
+    std::fs::create_dir(&clips).expect("mkdir");
+    std::fs::copy(mocapbank(), clips.join("b_mocapbank.bvh")).expect("copy");
+    // A three-joint chain: no humanoid roles at all.
+    let mut chain = String::from(
+        "HIERARCHY\nROOT a\n{\n OFFSET 0 0 0\n CHANNELS 6 Xposition Yposition Zposition \
+         Zrotation Xrotation Yrotation\n JOINT b\n {\n  OFFSET 0 10 0\n  CHANNELS 3 Zrotation \
+         Xrotation Yrotation\n  End Site\n  {\n   OFFSET 0 10 0\n  }\n }\n}\nMOTION\nFrames: 90\n\
+         Frame Time: 0.0333333\n",
+    );
+    for f in 0..90 {
+        chain.push_str(&format!("0 {} 0 0 {f} 0 0 0 0\n", f as f64 * 0.1));
+    }
+    std::fs::write(clips.join("a_chain.bvh"), chain).expect("write");
+    let out = run_in(
+        dir.path(),
+        &["eval", "clips", "--methods", "interp", "--seconds", "0.5"],
+    );
+    let err = String::from_utf8_lossy(&out.stderr);
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert_eq!(out.status.code(), Some(2), "{err}");
+    let refused: Vec<&str> = err.lines().filter(|l| l.contains("refused")).collect();
+    assert!(
+        refused
+            .first()
+            .is_some_and(|l| l.contains("a_chain.bvh: refused: ")),
+        "{err}"
+    );
+    assert!(err.contains("1 of 2 clips refused"), "{err}");
+    // The clip after the refused one is still evaluated.
+    assert!(stdout.contains("b_mocapbank.bvh"), "{stdout}");
+    assert!(stdout.contains("interp "), "{stdout}");
+    assert!(!err.contains("panicked"), "{err}");
+}

@@ -415,6 +415,76 @@ impl Inbetweener {
         Ok(out)
     }
 
+    /// The whole of `motion` (on `character`'s skeleton) retargeted onto the model's skeleton
+    /// and resampled at the model's frame rate, as a fill sees a clip's known frames: the
+    /// training data of a model from clips of any humanoid (`mib export --retarget`). Model
+    /// frame `k` is at clip time `k · dt_model`; between clip frames the poses are slerped, the
+    /// hips lerped. A clip at the model's rate is not resampled.
+    pub fn retarget_motion(&self, character: &Character, motion: &Motion) -> Result<Motion> {
+        if motion.frames() == 0 {
+            return Err(Error::Fill("the motion has no frames".into()));
+        }
+        let all = KnownFrames::all(motion.frames());
+        check_motion(&character.skeleton, motion, &all)?;
+        let model = self.model_side()?;
+        let dt = motion.frame_time();
+        let dt_model = self.grid_frame_time(dt);
+        let last = motion.frames() - 1;
+        let frames = floor_snap(last as f64 * dt / dt_model) as usize + 1;
+        let poses = forward_kinematics(&character.skeleton, motion)?;
+        let clip = character.body();
+        let model_body = Body {
+            skeleton: model.skeleton,
+            map: &model.map,
+            calibration: &model.calibration,
+        };
+        // Each clip frame is retargeted once.
+        let mut cache: Vec<Option<RetargetedPose>> = vec![None; motion.frames()];
+        let mut pose_at = |i: usize| -> Result<RetargetedPose> {
+            if let Some(p) = &cache[i] {
+                return Ok(p.clone());
+            }
+            let p = retarget_pose(
+                &clip,
+                &model_body,
+                poses.frame_rotations(i),
+                poses.frame_positions(i),
+                &model.base,
+            )?;
+            cache[i] = Some(p.clone());
+            Ok(p)
+        };
+        let j = model.skeleton.len();
+        let mut rot = Vec::with_capacity(frames * j);
+        let mut pos = Vec::with_capacity(frames * j);
+        for k in 0..frames {
+            let x = (k as f64 * dt_model / dt).clamp(0.0, last as f64);
+            let i0 = (floor_snap(x) as usize).min(last);
+            let w = x - i0 as f64;
+            let p0 = pose_at(i0)?;
+            let pose = if w > SAME_INSTANT && i0 < last {
+                blend(&p0, &pose_at(i0 + 1)?, w)
+            } else {
+                p0
+            };
+            let mut trans = model.skeleton.offsets().to_vec();
+            place_hips(
+                model.skeleton,
+                &model.map,
+                &pose.rotations,
+                &mut trans,
+                pose.hips,
+            );
+            rot.extend_from_slice(&pose.rotations);
+            pos.extend_from_slice(&trans);
+        }
+        let mut out = Motion::new(j, dt_model, rot, pos)?;
+        for f in 1..frames {
+            align_to_previous_frame(out.rotations_mut(), j, f);
+        }
+        Ok(out)
+    }
+
     /// A character's up direction (from its calibration) and units: centimetres scaled by its
     /// body height against the model skeleton's, so that the clean-up's and the physics
     /// measures' thresholds stand for the same lengths on a body of any size and unit.

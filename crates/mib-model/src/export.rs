@@ -8,7 +8,9 @@ use std::collections::HashMap;
 
 use mib_core::rotation::quat_to_ortho6d;
 use mib_core::window::{canonical_windows, detect_trajectory_joint, window_starts};
-use mib_core::{BvhClip, Canonical, KnownFrames, PosStatsBuilder, ResolvedCanonical, Skeleton};
+use mib_core::{
+    BvhClip, Canonical, KnownFrames, Motion, PosStatsBuilder, ResolvedCanonical, Skeleton,
+};
 use safetensors::{Dtype, tensor::TensorView};
 use serde::Serialize;
 
@@ -116,19 +118,38 @@ impl TrainingExport {
     /// Adds the windows of one clip, named `name` in the metadata. Every clip must have the
     /// first clip's skeleton.
     pub fn add_clip(&mut self, name: &str, clip: &BvhClip) -> Result<()> {
+        self.add_motion(name, &clip.skeleton, &clip.motion)
+    }
+
+    /// Adds the windows of one motion of `skeleton` (for example a clip retargeted onto a
+    /// model's skeleton, [`crate::Inbetweener::retarget_motion`]), named `name` in the
+    /// metadata. Every motion must have the first one's skeleton.
+    pub fn add_motion(
+        &mut self,
+        name: &str,
+        clip_skeleton: &Skeleton,
+        clip_motion: &Motion,
+    ) -> Result<()> {
+        if clip_motion.joints() != clip_skeleton.len() {
+            return Err(Error::Core(mib_core::Error::Mismatch(format!(
+                "{name}: the motion has {} joints, its skeleton {}",
+                clip_motion.joints(),
+                clip_skeleton.len()
+            ))));
+        }
         let first = match self.first.take() {
             Some(f) => f,
             None => {
                 let resolved = self
                     .settings
                     .canonical
-                    .resolve(&clip.skeleton, &clip.motion)?;
-                self.stats = Some(PosStatsBuilder::new(clip.skeleton.len()));
-                (clip.skeleton.clone(), resolved, clip.motion.frame_time())
+                    .resolve(clip_skeleton, clip_motion)?;
+                self.stats = Some(PosStatsBuilder::new(clip_skeleton.len()));
+                (clip_skeleton.clone(), resolved, clip_motion.frame_time())
             }
         };
         let (skeleton, resolved, _) = self.first.insert(first);
-        let diffs = skeleton.topology_differences(&clip.skeleton);
+        let diffs = skeleton.topology_differences(clip_skeleton);
         if !diffs.is_empty() {
             return Err(Error::Core(mib_core::Error::Mismatch(format!(
                 "{name}: skeleton differs from the first clip's ({})",
@@ -136,23 +157,23 @@ impl TrainingExport {
             ))));
         }
         if self.settings.canonical.trajectory_joint.is_none()
-            && detect_trajectory_joint(&clip.motion) != resolved.trajectory_joint
+            && detect_trajectory_joint(clip_motion) != resolved.trajectory_joint
         {
             self.trajectory_disagreements += 1;
         }
         let (window, offset) = (self.settings.window, self.settings.offset);
-        let mut starts = window_starts(clip.motion.frames(), window, offset);
-        let mut motion = Cow::Borrowed(&clip.motion);
-        if starts.is_empty() && self.settings.pad_short && clip.motion.frames() > 0 {
-            let all = KnownFrames::all(clip.motion.frames());
-            motion = Cow::Owned(pad_to_window(&clip.motion, &all, window)?.motion);
+        let mut starts = window_starts(clip_motion.frames(), window, offset);
+        let mut motion = Cow::Borrowed(clip_motion);
+        if starts.is_empty() && self.settings.pad_short && clip_motion.frames() > 0 {
+            let all = KnownFrames::all(clip_motion.frames());
+            motion = Cow::Owned(pad_to_window(clip_motion, &all, window)?.motion);
             starts = vec![0];
             self.padded.push(name.to_string());
         }
         if starts.is_empty() {
             self.skipped.push(SkippedClip {
                 path: name.to_string(),
-                frames: clip.motion.frames(),
+                frames: clip_motion.frames(),
                 reason: format!(
                     "too short for a {window}-frame window (needs at least {} frames)",
                     window + 1
@@ -160,12 +181,12 @@ impl TrainingExport {
             });
             return Ok(());
         }
-        let windows = canonical_windows(&clip.skeleton, &motion, &starts, window, resolved)?;
+        let windows = canonical_windows(clip_skeleton, &motion, &starts, window, resolved)?;
         let clip_index = self.clips.len() as i64;
         self.clips.push(name.to_string());
         for (w, s) in windows.iter().zip(&starts) {
             if let Some(st) = self.stats.as_mut() {
-                st.add_window(&clip.skeleton, w)?;
+                st.add_window(clip_skeleton, w)?;
             }
             for (r, t) in w.rotations().iter().zip(w.translations()) {
                 self.q.extend(quat_to_ortho6d(*r).map(|v| v as f32));

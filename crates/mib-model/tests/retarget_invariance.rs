@@ -239,3 +239,49 @@ fn a_disguised_rig_at_60_fps_fills_to_the_same_world_motion() {
     eprintln!("disguised rig at 60 fps: worst world-position difference {worst:.3e} cm");
     assert!(worst < 0.1, "worst difference {worst} cm");
 }
+
+/// Largest distance (cm) between world joint positions of two motions of one skeleton, frame by
+/// frame.
+fn worst_same_skeleton(skeleton: &Skeleton, a: &Motion, b: &Motion) -> f64 {
+    let pa = forward_kinematics(skeleton, a).expect("fk");
+    let pb = forward_kinematics(skeleton, b).expect("fk");
+    let mut worst: f64 = 0.0;
+    for f in 0..a.frames() {
+        for (p, q) in pa.frame_positions(f).iter().zip(pb.frame_positions(f)) {
+            worst = worst.max(p.distance(*q));
+        }
+    }
+    worst
+}
+
+/// Training data from any rig (`mib export --retarget`): the whole clip retargeted onto the
+/// model's skeleton at the model's rate. The disguised clip at 60 fps gives the model-skeleton
+/// motion of the original at 30 fps (its even frames are the originals; the odd ones are
+/// dropped by the resampling), to the same tolerance as the fills above; and the original,
+/// retargeted onto its own skeleton, comes back close to itself.
+#[test]
+fn a_disguised_rig_at_60_fps_retargets_to_the_same_training_motion() {
+    let model = Inbetweener::default_model().expect("default model");
+    let clip = sample();
+    let all = KnownFrames::all(clip.motion.frames());
+    let own = Character::detect(&clip.skeleton, &clip.motion, &all).expect("a humanoid");
+    let original = model
+        .retarget_motion(&own, &clip.motion)
+        .expect("retargets");
+    assert_eq!(original.frames(), clip.motion.frames());
+    assert_eq!(original.joints(), model.skeleton().len());
+    let to_itself = worst_same_skeleton(&clip.skeleton, &clip.motion, &original);
+    eprintln!("the model's own skeleton onto itself: worst difference {to_itself:.3e} cm");
+    assert!(to_itself < 1.0, "worst difference {to_itself} cm");
+
+    let d = disguise(&clip.skeleton, &clip.motion);
+    let fast = double_rate(&d.motion);
+    let fast_all = KnownFrames::all(fast.frames());
+    let ch = Character::detect(&d.skeleton, &fast, &fast_all).expect("a humanoid");
+    let got = model.retarget_motion(&ch, &fast).expect("retargets");
+    assert_eq!(got.frames(), clip.motion.frames());
+    assert!((got.frame_time() - clip.motion.frame_time()).abs() < 1e-9);
+    let worst = worst_same_skeleton(model.skeleton(), &original, &got);
+    eprintln!("disguised rig at 60 fps, retargeted: worst difference {worst:.3e} cm");
+    assert!(worst < 0.1, "worst difference {worst} cm");
+}

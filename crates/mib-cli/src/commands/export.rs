@@ -1,11 +1,11 @@
 //! `mib export`: BVH clips to training tensors (docs/FORMATS.md §1), with
 //! [`mib_model::TrainingExport`]; this file finds the clips and reports.
 
-use crate::cli::ExportArgs;
+use crate::cli::{ExportArgs, HumanoidArgs};
 use crate::files::{canonical, collect_bvh, progress};
 use anyhow::{Context, Result, bail};
-use mib_core::{BvhClip, write_atomic};
-use mib_model::{ExportSettings, TrainingExport};
+use mib_core::{BvhClip, KnownFrames, Motion, write_atomic};
+use mib_model::{ExportSettings, Inbetweener, TrainingExport};
 use std::time::Instant;
 
 /// Runs `mib export`.
@@ -23,13 +23,37 @@ pub fn run(args: ExportArgs) -> Result<()> {
     let Some(first_path) = paths.first() else {
         bail!("no clips to export");
     };
+    if args.map.joint_map.is_some() && !args.retarget {
+        bail!("--joint-map needs --retarget (without it clips are exported on their own skeleton)");
+    }
+    let target = match args.retarget {
+        true => Some(crate::model::load(args.model.as_deref())?),
+        false => None,
+    };
     let first = BvhClip::load(first_path)?;
-    let canonical = canonical(
-        &first.skeleton,
-        args.trajectory_joint.as_deref(),
-        args.forward_axis,
-        args.facing_frame,
-    )?;
+    let canonical = match &target {
+        Some((model, name)) => {
+            if args.trajectory_joint.is_some() || args.forward_axis.is_some() {
+                bail!(
+                    "--retarget uses the model's trajectory joint and forward axis: drop --trajectory-joint / --forward-axis"
+                );
+            }
+            let c = model.meta().canonical.as_ref().with_context(|| {
+                format!("model {name} carries no canonicalisation to export for")
+            })?;
+            mib_core::Canonical {
+                trajectory_joint: Some(c.trajectory_joint),
+                forward_axis: Some(c.forward_axis),
+                facing_frame: args.facing_frame,
+            }
+        }
+        None => canonical(
+            &first.skeleton,
+            args.trajectory_joint.as_deref(),
+            args.forward_axis,
+            args.facing_frame,
+        )?,
+    };
     let mut next = Some(first);
     let mut export = TrainingExport::new(ExportSettings {
         window: args.window,
@@ -48,9 +72,15 @@ pub fn run(args: ExportArgs) -> Result<()> {
             .unwrap_or(path)
             .display()
             .to_string();
-        export
-            .add_clip(&rel, &clip)
-            .with_context(|| path.display().to_string())?;
+        match &target {
+            Some((model, _)) => {
+                let motion = retargeted(model, &clip, &args.map)
+                    .with_context(|| path.display().to_string())?;
+                export.add_motion(&rel, model.skeleton(), &motion)
+            }
+            None => export.add_clip(&rel, &clip),
+        }
+        .with_context(|| path.display().to_string())?;
         pb.inc(1);
     }
     pb.finish_and_clear();
@@ -95,6 +125,16 @@ pub fn run(args: ExportArgs) -> Result<()> {
         );
     }
     Ok(())
+}
+
+/// `clip` on `model`'s skeleton at the model's rate; a clip on the model's own skeleton at its
+/// rate as it is.
+fn retargeted(model: &Inbetweener, clip: &BvhClip, map: &HumanoidArgs) -> Result<Motion> {
+    let known = KnownFrames::all(clip.motion.frames());
+    match crate::model::character(model, clip, &known, map)? {
+        Some(character) => Ok(model.retarget_motion(&character, &clip.motion)?),
+        None => Ok(clip.motion.clone()),
+    }
 }
 
 /// The longest common directory of the paths (clip paths in the metadata are relative to it).
