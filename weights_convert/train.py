@@ -36,11 +36,18 @@ from mib_ref.lstm import LstmConfig, PositionLSTM  # noqa: E402
 from mib_ref.unet import SimpleUnet, UnetConfig, assemble_input  # noqa: E402
 
 VAL_GAPS = (5, 10, 15, 20, 30)
+# Exit code of an invocation stopped by --session-min or --stop-at-step before the end of training.
+PAUSED = 75
 
 
 def parse_args(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--train", required=True, help="mib export of the training split")
+    ap.add_argument("--train", required=True, action="append",
+                    help="mib export of the training split; repeat to train on several exports (one skeleton and "
+                         "window), sampled by --train-weights")
+    ap.add_argument("--train-weights", default="",
+                    help="comma-separated sampling shares of the --train exports, e.g. 0.7,0.3 [default: in "
+                         "proportion to their windows]")
     ap.add_argument("--val", help="mib export of the validation split")
     ap.add_argument("--net", choices=["unet", "lstm"], default="unet")
     ap.add_argument("--run-dir", required=True)
@@ -84,8 +91,16 @@ def parse_args(argv=None):
     ap.add_argument("--device", default="cuda" if torch.cuda.is_available() else "cpu")
     ap.add_argument("--threads", type=int, default=2)
     ap.add_argument("--time-budget-min", type=float, default=60.0)
-    ap.add_argument("--max-steps", type=int, default=0, help="0 = until the time budget")
+    ap.add_argument("--max-steps", type=int, default=0,
+                    help="0 = until the time budget; otherwise the learning-rate schedule runs over these steps "
+                         "(so a resumed run gives exactly the weights of an uninterrupted one)")
     ap.add_argument("--ckpt-every-min", type=float, default=5.0)
+    ap.add_argument("--session-min", type=float, default=0.0,
+                    help="stop this invocation after this many minutes of wall time with a checkpoint (exit code "
+                         f"{PAUSED}); rerunning the same command resumes (0 = no limit)")
+    ap.add_argument("--stop-at-step", type=int, default=0,
+                    help=f"stop this invocation at this step with a checkpoint (exit code {PAUSED}), as a session "
+                         "limit would; for tests and split runs (0 = no stop)")
     ap.add_argument("--log-every", type=int, default=50)
     ap.add_argument("--val-windows", type=int, default=512)
     ap.add_argument("--val-sample-windows", type=int, default=128)
@@ -126,6 +141,8 @@ class Trainer:
         self.args, self.ex, self.val = args, ex_train, ex_val
         self.dev = torch.device(args.device)
         self.sched = Schedule(steps=args.steps)
+        # Seeded before the networks are built: their initial weights depend on the seed alone.
+        torch.manual_seed(args.seed)
         if args.net == "unet":
             self.cfg = unet_config(args, ex_train)
             self.model = SimpleUnet(self.cfg)
@@ -136,7 +153,8 @@ class Trainer:
         self.ema = copy.deepcopy(self.model).eval() if args.ema > 0 else None
         self.opt = torch.optim.AdamW(self.model.parameters(), lr=args.lr, weight_decay=args.weight_decay)
         self.rng = np.random.default_rng(args.seed)
-        torch.manual_seed(args.seed)
+        # Sampling probability of each training window (None: uniform, the single-export case).
+        self.window_p = getattr(ex_train, "window_p", None)
         self.curriculum = ReportCurriculum(args.curriculum_increment, 15) if args.curriculum == "report" else None
         self.step, self.elapsed, self.samples = 0, 0.0, 0
         self.Q = ex_train.Q.to(self.dev)
@@ -165,9 +183,9 @@ class Trainer:
         a = self.args
         if self.step < a.warmup:
             return a.lr * (self.step + 1) / a.warmup
-        prog = self.elapsed / (a.time_budget_min * 60)
-        if a.max_steps:
-            prog = max(prog, self.step / a.max_steps)
+        # With a step count the schedule depends on steps only (exactly reproducible on resume);
+        # otherwise on training wall time.
+        prog = self.step / a.max_steps if a.max_steps else self.elapsed / (a.time_budget_min * 60)
         prog = min(max(prog, 0.0), 1.0)
         lo = a.lr * a.lr_min_frac
         return lo + 0.5 * (a.lr - lo) * (1 + math.cos(math.pi * prog))
@@ -190,7 +208,10 @@ class Trainer:
 
     def train_step(self) -> float:
         a = self.args
-        idx = torch.from_numpy(self.rng.integers(0, self.Q.shape[0], a.batch)).to(self.dev)
+        if self.window_p is None:
+            idx = torch.from_numpy(self.rng.integers(0, self.Q.shape[0], a.batch)).to(self.dev)
+        else:
+            idx = torch.from_numpy(self.rng.choice(self.Q.shape[0], a.batch, p=self.window_p)).to(self.dev)
         known = self.masks(a.batch).to(self.dev)
         self.model.train()
         for g in self.opt.param_groups:
@@ -397,11 +418,44 @@ def write_run_bundle(run_dir: str, info: dict, f16: bool) -> str | None:
     meta = make_meta(UnetConfig.from_json(u["config"]), lcfg, Schedule.from_json(u["schedule"]),
                      info["skeleton"], info["canonical"], info["stats"], u["args"]["max_gap"], prov)
     path = os.path.join(run_dir, "model.mib.safetensors")
-    write_bundle(path, meta, weights(u), weights(ck["lstm"]) if "lstm" in ck else None, f16=f16)
+    # Atomic: the LSTM's and the UNet's runs may write it at the same time.
+    tmp = f"{path}.{os.getpid()}.tmp"
+    write_bundle(tmp, meta, weights(u), weights(ck["lstm"]) if "lstm" in ck else None, f16=f16)
+    os.replace(tmp, path)
     return path
 
 
 # ---------------------------------------------------------------------------------------------
+
+
+def load_train(paths: list[str], weights: str):
+    """The --train exports as one: windows concatenated, clip names prefixed by their export, the first
+    export's statistics and canonical frame (the bundle's), and ``window_p`` from the sampling shares."""
+    exs = [load_export(p) for p in paths]
+    if len(exs) == 1 and not weights:
+        return exs[0]
+    first = exs[0]
+    for e in exs[1:]:
+        if e.meta["skeleton"]["names"] != first.meta["skeleton"]["names"] or e.Q.shape[1:] != first.Q.shape[1:]:
+            raise SystemExit(f"{e.path}: skeleton or window differs from {first.path}'s")
+    shares = [float(w) for w in weights.split(",")] if weights else [float(e.n_windows) for e in exs]
+    if len(shares) != len(exs) or any(not (w >= 0) for w in shares) or sum(shares) <= 0:
+        raise SystemExit(f"--train-weights {weights!r}: give one non-negative share per --train export")
+    clips, wc, p = [], [], []
+    for e, w in zip(exs, shares):
+        names = e.meta.get("clips", [])
+        wc.append(e.window_clip + len(clips))
+        clips += [f"{os.path.basename(e.path)}:{c}" for c in names]
+        p.append(np.full(e.n_windows, w / sum(shares) / max(e.n_windows, 1)))
+    meta = dict(first.meta)
+    meta["clips"] = clips
+    meta["train_exports"] = [{"path": os.path.abspath(e.path), "windows": e.n_windows, "share": w / sum(shares)}
+                             for e, w in zip(exs, shares)]
+    out = type(first)(torch.cat([e.Q for e in exs]), torch.cat([e.X for e in exs]), torch.cat(wc),
+                      torch.cat([e.window_start for e in exs]), first.pos_mean, first.pos_std, meta, first.path)
+    pp = np.concatenate(p)
+    out.window_p = pp / pp.sum()
+    return out
 
 
 def exclude_clips(ex, words: list[str]):
@@ -413,8 +467,12 @@ def exclude_clips(ex, words: list[str]):
         raise SystemExit(f"--exclude {','.join(words)} leaves no training window")
     meta = dict(ex.meta)
     meta["excluded_clips"] = [c for c, d in zip(clips, drop.tolist()) if d]
-    return type(ex)(ex.Q[keep], ex.X[keep], ex.window_clip[keep], ex.window_start[keep], ex.pos_mean, ex.pos_std,
-                    meta, ex.path)
+    out = type(ex)(ex.Q[keep], ex.X[keep], ex.window_clip[keep], ex.window_start[keep], ex.pos_mean, ex.pos_std,
+                   meta, ex.path)
+    if getattr(ex, "window_p", None) is not None:
+        p = ex.window_p[keep.numpy()]
+        out.window_p = p / p.sum()
+    return out
 
 
 def log(path: str, rec: dict) -> None:
@@ -425,7 +483,7 @@ def log(path: str, rec: dict) -> None:
 def main(argv=None) -> None:
     args = parse_args(argv)
     torch.set_num_threads(args.threads)
-    ex = load_export(args.train)
+    ex = load_train(args.train, args.train_weights)
     if args.exclude:
         ex = exclude_clips(ex, [w for w in args.exclude.split(",") if w])
     val = load_export(args.val) if args.val else None
@@ -451,7 +509,7 @@ def main(argv=None) -> None:
     logp = os.path.join(args.run_dir, f"{args.net}_log.jsonl")
     resumed = tr.resume()
     provenance = {
-        "data": f"train: {os.path.abspath(args.train)} ({ex.n_windows} windows of {ex.Q.shape[1]}, "
+        "data": f"train: {', '.join(os.path.abspath(t) for t in args.train)} ({ex.n_windows} windows of {ex.Q.shape[1]}, "
                 f"{len(ex.meta.get('clips', []))} clips); val: "
                 + (f"{os.path.abspath(args.val)} ({val.n_windows} windows)" if val is not None else "none"),
         "split": "train (val used for selection and metrics)",
@@ -462,6 +520,7 @@ def main(argv=None) -> None:
                "params": sum(p.numel() for p in tr.model.parameters()), "time": time.time(),
                "mirror_fk_error": tr.mirror_fk_error})
     budget = args.time_budget_min * 60
+    session_end = time.perf_counter() + args.session_min * 60 if args.session_min > 0 else None
     last_ckpt = time.perf_counter()
     t_prev = time.perf_counter()
     acc, acc_n, s_prev = 0.0, 0, tr.samples
@@ -477,6 +536,13 @@ def main(argv=None) -> None:
     while True:
         if tr.elapsed >= budget or (args.max_steps and tr.step >= args.max_steps):
             break
+        if (args.stop_at_step and tr.step >= args.stop_at_step) or (
+                session_end is not None and time.perf_counter() >= session_end):
+            checkpoint()
+            log(logp, {"kind": "paused", "step": tr.step, "elapsed": round(tr.elapsed, 1)})
+            print(f"{args.net}: paused at step {tr.step} ({tr.elapsed / 60:.1f} min trained); rerun the same command "
+                  "to resume", file=sys.stderr)
+            raise SystemExit(PAUSED)
         loss = tr.train_step()
         now = time.perf_counter()
         tr.elapsed += now - t_prev

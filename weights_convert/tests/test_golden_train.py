@@ -93,3 +93,55 @@ def test_augmented_four_level_training_and_exclude(tmp_path, exports):
     # leaving out every clip leaves nothing to train on
     with pytest.raises(SystemExit, match="leaves no training window"):
         train.main(common + ["--run-dir", str(tmp_path / "b"), "--exclude", "synthetic"])
+
+
+def _states_equal(a: dict, b: dict, path: str = "") -> None:
+    """Every tensor and number of two checkpoint sub-states is identical."""
+    assert type(a) is type(b), path
+    if isinstance(a, dict):
+        assert a.keys() == b.keys(), path
+        for k in a:
+            _states_equal(a[k], b[k], f"{path}.{k}")
+    elif isinstance(a, (list, tuple)):
+        assert len(a) == len(b), path
+        for i, (x, y) in enumerate(zip(a, b)):
+            _states_equal(x, y, f"{path}[{i}]")
+    elif isinstance(a, torch.Tensor):
+        assert torch.equal(a, b), path
+    else:
+        assert a == b, path
+
+
+@pytest.mark.parametrize("net", ["unet", "lstm"])
+def test_resume_gives_the_weights_of_an_uninterrupted_run(tmp_path, exports, net):
+    """A run stopped at step 3 (with its checkpoint, as a session limit would) and resumed to step 7 ends
+    with exactly the weights, EMA, optimiser and sampler state of a run that went to step 7 at once; two
+    exports sampled by shares exercise the weighted sampler."""
+    tr, va = exports
+    size = (["--down-channels", "8,16,32", "--mirror", "0.5", "--slow", "0.3", "--hold", "0.2"] if net == "unet"
+            else ["--lstm-hidden", "16", "--lstm-layers", "1"])
+
+    def cmd(run):
+        return ["--train", tr, "--train", va, "--train-weights", "0.7,0.3", "--val", va, "--run-dir", str(run),
+                "--net", net, "--batch", "8", "--max-steps", "7", "--warmup", "2", "--val-windows", "8",
+                "--val-sample-windows", "4", "--val-sample-steps", "2", "--threads", "1"] + size
+
+    train.main(cmd(tmp_path / "whole"))
+    with pytest.raises(SystemExit) as stop:
+        train.main(cmd(tmp_path / "split") + ["--stop-at-step", "3"])
+    assert stop.value.code == train.PAUSED
+    paused = torch.load(tmp_path / "split" / f"{net}.ckpt.pt", weights_only=False)
+    assert paused["step"] == 3
+    train.main(cmd(tmp_path / "split"))
+    whole = torch.load(tmp_path / "whole" / f"{net}.ckpt.pt", weights_only=False)
+    split = torch.load(tmp_path / "split" / f"{net}.ckpt.pt", weights_only=False)
+    assert whole["step"] == split["step"] == 7
+    for key in ("model", "ema", "opt", "rng", "samples"):
+        _states_equal(whole[key], split[key], key)
+    assert torch.equal(whole["torch_rng"], split["torch_rng"])
+    # and the two runs did differ from a run with other sampling shares (the shares are used)
+    other = cmd(tmp_path / "other")
+    other[other.index("0.7,0.3")] = "0.3,0.7"
+    train.main(other)
+    o = torch.load(tmp_path / "other" / f"{net}.ckpt.pt", weights_only=False)
+    assert any(not torch.equal(o["model"][k], whole["model"][k]) for k in whole["model"])
