@@ -59,7 +59,14 @@ fn main() -> Result<()> {
     match cli.task {
         Task::Data { archive, out } => data::run(&archive, &out),
         Task::Golden => golden::run(),
-        Task::Train(a) => train::train(&a),
+        Task::Train(a) => {
+            // The task's own options, saved with a run so that `--resume` repeats them.
+            let argv: Vec<String> = std::env::args()
+                .skip_while(|x| x != "train")
+                .skip(1)
+                .collect();
+            train::train(&a, &argv)
+        }
         Task::ParityFull => parity_full::run(),
         Task::BenchVsTorch(a) => bench_vs_torch::run(&a),
         Task::BlenderAddon { out } => blender_addon::run(&out),
