@@ -209,14 +209,29 @@ fn the_pool_rigs_map_onto_the_model() {
         ("cmu-daz/16_01.bvh", "right_lower_leg", "rtibia"),
         ("cmu-daz/16_01.bvh", "left_upper_arm", "lhumerus"),
         ("cmu-daz/16_01.bvh", "right_collar", "rclavicle"),
-        // Character Creator and Blender names
+        // Character Creator names
         ("cmu-cc/006_01.bvh", "left_upper_leg", "CC_Base_L_Thigh"),
-        ("reactidle/000_genuine.bvh", "left_upper_leg", "thigh.L"),
     ];
     for (file, role, joint) in expect {
         let map = humanoid_map(&dir.join(file));
         assert_eq!(map[role], joint, "{file}: {role}");
     }
+    // ReActIdle's Blender rig ends its arms at the forearms (the hands are end sites): its
+    // other roles are found, the hands are named as what is missing.
+    let out = mib()
+        .args(["info", "--humanoid", "--json"])
+        .arg(dir.join("reactidle/000_genuine.bvh"))
+        .output()
+        .expect("runs");
+    let doc: serde_json::Value = serde_json::from_slice(&out.stdout).expect("JSON");
+    let h = &doc[0]["humanoid"];
+    assert_eq!(
+        h["missing"],
+        serde_json::json!(["left_hand", "right_hand"]),
+        "{h}"
+    );
+    assert_eq!(h["map"]["left_upper_leg"], "thigh.L", "{h}");
+    assert_eq!(h["map"]["right_forearm"], "forearm.R", "{h}");
 }
 
 #[test]
