@@ -8,23 +8,33 @@ use common::{mib, mocapbank, run_in};
 use mib_core::BvhClip;
 use std::path::{Path, PathBuf};
 
-/// The foreign clips (`MIB_FOREIGN_DIR`, default `<workspace>/../shared/data/foreign`), or
-/// `None` with a printed reason; `MIB_REQUIRE_DATA=1` turns a missing folder into a failure.
-fn foreign_dir() -> Option<PathBuf> {
-    let dir = std::env::var_os("MIB_FOREIGN_DIR")
-        .map(PathBuf::from)
-        .unwrap_or_else(|| {
-            Path::new(env!("CARGO_MANIFEST_DIR")).join("../../../shared/data/foreign")
-        });
-    if dir.join("cmu_02_01_walk.bvh").is_file() {
+/// A folder of `../shared/data` (`var` overrides it) if it holds `probe`, or `None` with a printed
+/// reason; `MIB_REQUIRE_DATA=1` turns a missing folder into a failure.
+fn shared_dir(var: &str, sub: &str, probe: &str) -> Option<PathBuf> {
+    let dir = std::env::var_os(var).map(PathBuf::from).unwrap_or_else(|| {
+        Path::new(env!("CARGO_MANIFEST_DIR"))
+            .join("../../../shared/data")
+            .join(sub)
+    });
+    if dir.join(probe).exists() {
         return Some(dir);
     }
-    let reason = format!("foreign clips not found at {}", dir.display());
+    let reason = format!("{sub} not found at {}", dir.display());
     if std::env::var("MIB_REQUIRE_DATA").is_ok_and(|v| v == "1") {
         panic!("MIB_REQUIRE_DATA=1 but {reason}");
     }
     eprintln!("skipping: {reason}");
     None
+}
+
+/// The foreign clips (`MIB_FOREIGN_DIR`, default `<workspace>/../shared/data/foreign`).
+fn foreign_dir() -> Option<PathBuf> {
+    shared_dir("MIB_FOREIGN_DIR", "foreign", "cmu_02_01_walk.bvh")
+}
+
+/// The training pool (`MIB_POOL_DIR`, default `<workspace>/../shared/data/cmu-pool`).
+fn pool_dir() -> Option<PathBuf> {
+    shared_dir("MIB_POOL_DIR", "cmu-pool", "cmu-daz")
 }
 
 /// `mib info --humanoid --json` of one clip: role → joint name.
@@ -170,25 +180,6 @@ fn a_gap_over_the_limit_is_refused_in_seconds() {
         "{err}"
     );
     assert!(!dir.path().join("x.bvh").exists());
-}
-
-/// The training pool (`MIB_POOL_DIR`, default `<workspace>/../shared/data/cmu-pool`), or `None`
-/// with a printed reason; `MIB_REQUIRE_DATA=1` turns a missing folder into a failure.
-fn pool_dir() -> Option<PathBuf> {
-    let dir = std::env::var_os("MIB_POOL_DIR")
-        .map(PathBuf::from)
-        .unwrap_or_else(|| {
-            Path::new(env!("CARGO_MANIFEST_DIR")).join("../../../shared/data/cmu-pool")
-        });
-    if dir.join("cmu-daz").is_dir() {
-        return Some(dir);
-    }
-    let reason = format!("the cmu-pool clips not found at {}", dir.display());
-    if std::env::var("MIB_REQUIRE_DATA").is_ok_and(|v| v == "1") {
-        panic!("MIB_REQUIRE_DATA=1 but {reason}");
-    }
-    eprintln!("skipping: {reason}");
-    None
 }
 
 #[test]

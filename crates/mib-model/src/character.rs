@@ -26,8 +26,8 @@ use mib_core::retarget::{
 };
 use mib_core::rotation::align_to_previous_frame;
 use mib_core::{
-    Contacts, FeetCleanup, FrameRange, Ground, KnownFrames, Motion, Skeleton, baseline, clean_feet,
-    forward_kinematics,
+    Contacts, FeetCleanup, FrameRange, GlobalPoses, Ground, KnownFrames, Motion, Skeleton,
+    baseline, clean_feet, forward_kinematics,
 };
 
 use crate::error::{Error, Result};
@@ -362,21 +362,8 @@ impl Inbetweener {
         for (done, gap) in gaps.iter().enumerate() {
             let grid = self.grid(known, *gap, dt, self.grid_frame_time(dt));
             // Model-skeleton poses of the clip frames around the gap, retargeted once each.
-            let mut cache: Vec<Option<RetargetedPose>> = vec![None; frames];
-            let mut clip_pose = |i: usize| -> Result<RetargetedPose> {
-                if let Some(p) = &cache[i] {
-                    return Ok(p.clone());
-                }
-                let p = retarget_pose(
-                    &clip,
-                    &model_body,
-                    poses.frame_rotations(i),
-                    poses.frame_positions(i),
-                    &model.base,
-                )?;
-                cache[i] = Some(p.clone());
-                Ok(p)
-            };
+            let mut cache = PoseCache::new(&poses, &clip, &model_body, &model.base, frames);
+            let mut clip_pose = |i: usize| cache.pose(i);
             let (model_motion, model_known) =
                 self.model_window(&model, &grid, known, *gap, dt, &mut clip_pose)?;
             let filled = self.fill_with_progress(&model_motion, &model_known, &raw, &mut |p| {
@@ -439,21 +426,8 @@ impl Inbetweener {
             calibration: &model.calibration,
         };
         // Each clip frame is retargeted once.
-        let mut cache: Vec<Option<RetargetedPose>> = vec![None; motion.frames()];
-        let mut pose_at = |i: usize| -> Result<RetargetedPose> {
-            if let Some(p) = &cache[i] {
-                return Ok(p.clone());
-            }
-            let p = retarget_pose(
-                &clip,
-                &model_body,
-                poses.frame_rotations(i),
-                poses.frame_positions(i),
-                &model.base,
-            )?;
-            cache[i] = Some(p.clone());
-            Ok(p)
-        };
+        let mut cache = PoseCache::new(&poses, &clip, &model_body, &model.base, motion.frames());
+        let mut pose_at = |i: usize| cache.pose(i);
         let j = model.skeleton.len();
         let mut rot = Vec::with_capacity(frames * j);
         let mut pos = Vec::with_capacity(frames * j);
@@ -641,6 +615,49 @@ impl Inbetweener {
         }
         let motion = Motion::new(j, grid.dt, rot, pos)?;
         Ok((motion, KnownFrames::from_mask(mask)))
+    }
+}
+
+/// A clip's frames retargeted onto the model's skeleton, each at most once.
+struct PoseCache<'a> {
+    poses: &'a GlobalPoses,
+    clip: &'a Body<'a>,
+    model: &'a Body<'a>,
+    base: &'a [DQuat],
+    done: Vec<Option<RetargetedPose>>,
+}
+
+impl<'a> PoseCache<'a> {
+    fn new(
+        poses: &'a GlobalPoses,
+        clip: &'a Body<'a>,
+        model: &'a Body<'a>,
+        base: &'a [DQuat],
+        frames: usize,
+    ) -> Self {
+        PoseCache {
+            poses,
+            clip,
+            model,
+            base,
+            done: vec![None; frames],
+        }
+    }
+
+    /// The model-skeleton pose of clip frame `i`.
+    fn pose(&mut self, i: usize) -> Result<RetargetedPose> {
+        if let Some(p) = &self.done[i] {
+            return Ok(p.clone());
+        }
+        let p = retarget_pose(
+            self.clip,
+            self.model,
+            self.poses.frame_rotations(i),
+            self.poses.frame_positions(i),
+            self.base,
+        )?;
+        self.done[i] = Some(p.clone());
+        Ok(p)
     }
 }
 
