@@ -433,24 +433,7 @@ impl Inbetweener {
         let mut pos = Vec::with_capacity(frames * j);
         for k in 0..frames {
             let x = (k as f64 * dt_model / dt).clamp(0.0, last as f64);
-            let i0 = (floor_snap(x) as usize).min(last);
-            let w = x - i0 as f64;
-            let p0 = pose_at(i0)?;
-            let pose = if w > SAME_INSTANT && i0 < last {
-                blend(&p0, &pose_at(i0 + 1)?, w)
-            } else {
-                p0
-            };
-            let mut trans = model.skeleton.offsets().to_vec();
-            place_hips(
-                model.skeleton,
-                &model.map,
-                &pose.rotations,
-                &mut trans,
-                pose.hips,
-            );
-            rot.extend_from_slice(&pose.rotations);
-            pos.extend_from_slice(&trans);
+            push_model_pose(&model, x, last, &mut pose_at, &mut rot, &mut pos)?;
         }
         let mut out = Motion::new(j, dt_model, rot, pos)?;
         for f in 1..frames {
@@ -581,25 +564,7 @@ impl Inbetweener {
                 ((gap.last + 1) as f64, last as f64)
             };
             let x = x.clamp(lo_f, hi_f);
-            let i0 = floor_snap(x) as usize;
-            let w = x - i0 as f64;
-            let p0 = clip_pose(i0)?;
-            let pose = if w > SAME_INSTANT && i0 < hi_f as usize {
-                let p1 = clip_pose(i0 + 1)?;
-                blend(&p0, &p1, w)
-            } else {
-                p0
-            };
-            let mut trans = model.skeleton.offsets().to_vec();
-            place_hips(
-                model.skeleton,
-                &model.map,
-                &pose.rotations,
-                &mut trans,
-                pose.hips,
-            );
-            rot.extend_from_slice(&pose.rotations);
-            pos.extend_from_slice(&trans);
+            push_model_pose(model, x, hi_f as usize, clip_pose, &mut rot, &mut pos)?;
         }
         // Gap frames hold the first known model pose (any finite values do; the fill replaces
         // them).
@@ -616,6 +581,37 @@ impl Inbetweener {
         let motion = Motion::new(j, grid.dt, rot, pos)?;
         Ok((motion, KnownFrames::from_mask(mask)))
     }
+}
+
+/// Appends to `rot` and `pos` the model-skeleton pose at fractional clip frame `x` (at most
+/// `hi`): the clip poses of the frames around it blended, the hips placed.
+fn push_model_pose(
+    model: &ModelSide<'_>,
+    x: f64,
+    hi: usize,
+    clip_pose: &mut dyn FnMut(usize) -> Result<RetargetedPose>,
+    rot: &mut Vec<DQuat>,
+    pos: &mut Vec<DVec3>,
+) -> Result<()> {
+    let i0 = (floor_snap(x) as usize).min(hi);
+    let w = x - i0 as f64;
+    let p0 = clip_pose(i0)?;
+    let pose = if w > SAME_INSTANT && i0 < hi {
+        blend(&p0, &clip_pose(i0 + 1)?, w)
+    } else {
+        p0
+    };
+    let mut trans = model.skeleton.offsets().to_vec();
+    place_hips(
+        model.skeleton,
+        &model.map,
+        &pose.rotations,
+        &mut trans,
+        pose.hips,
+    );
+    rot.extend_from_slice(&pose.rotations);
+    pos.extend_from_slice(&trans);
+    Ok(())
 }
 
 /// A clip's frames retargeted onto the model's skeleton, each at most once.
