@@ -28,7 +28,7 @@ import torch
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 
 from mib_ref.augment import Augment, Mirror  # noqa: E402
-from mib_ref.bundle import make_meta, write_bundle  # noqa: E402
+from mib_ref.bundle import make_meta, read_bundle, write_bundle  # noqa: E402
 from mib_ref.data import (ReportCurriculum, centred_mask, load_export, lstm_terms, ortho6d_to_matrix,  # noqa: E402
                           ortho6d_to_quat, matrix_to_ortho6d, random_masks, unet_terms, unflat_cf)
 from mib_ref.diffusion import Schedule, ddim_sample, q_sample  # noqa: E402
@@ -107,6 +107,10 @@ def parse_args(argv=None):
     ap.add_argument("--val-sample-steps", type=int, default=10, help="DDIM steps of the sample check (0 = off)")
     ap.add_argument("--f16-bundle", action="store_true", help="store bundle weights as F16")
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--init-from", metavar="BUNDLE",
+                    help="a new run starts from this bundle's weights of --net (same config), e.g. the committed "
+                         "candidate of an earlier session; optimiser, EMA and schedule start afresh (a warm start, "
+                         "not an exact resume: that is the run dir's checkpoint). Ignored when resuming")
     ap.add_argument("--bench-seconds", type=float, default=0,
                     help="only measure training throughput for this long, write nothing")
     return ap.parse_args(argv)
@@ -309,6 +313,20 @@ class Trainer:
                 res_i[str(gap)] = err(flat_cf(interpolate(Q, X, known)[0]))
         return {"sample_rot6_l2_by_gap": res_m, "interp_rot6_l2_by_gap": res_i}
 
+    def init_from(self, path: str) -> dict:
+        """Weights of ``--net`` (model and EMA) from a bundle; returns its provenance."""
+        meta, unet, lstm = read_bundle(path)
+        src = unet if self.args.net == "unet" else lstm
+        if src is None:
+            raise SystemExit(f"--init-from {path}: the bundle has no {self.args.net}")
+        if src.cfg.to_json() != self.cfg.to_json():
+            raise SystemExit(f"--init-from {path}: its {self.args.net} config {src.cfg.to_json()} differs from the "
+                             f"arguments' {self.cfg.to_json()}")
+        self.model.load_state_dict(src.state_dict())
+        if self.ema is not None:
+            self.ema.load_state_dict(src.state_dict())
+        return meta.get("provenance", {})
+
     # -- checkpoints
     def ckpt_path(self) -> str:
         return os.path.join(self.args.run_dir, f"{self.args.net}.ckpt.pt")
@@ -508,6 +526,9 @@ def main(argv=None) -> None:
     os.makedirs(args.run_dir, exist_ok=True)
     logp = os.path.join(args.run_dir, f"{args.net}_log.jsonl")
     resumed = tr.resume()
+    init = None
+    if args.init_from and not resumed:
+        init = {"bundle": os.path.abspath(args.init_from), "provenance": tr.init_from(args.init_from)}
     provenance = {
         "data": f"train: {', '.join(os.path.abspath(t) for t in args.train)} ({ex.n_windows} windows of {ex.Q.shape[1]}, "
                 f"{len(ex.meta.get('clips', []))} clips); val: "
@@ -515,6 +536,8 @@ def main(argv=None) -> None:
         "split": "train (val used for selection and metrics)",
         "hardware": hardware(args), "code_revision": git_revision(),
     }
+    if init is not None:
+        provenance["init_from"] = init
     info = export_info(ex)
     log(logp, {"kind": "start", "resumed": resumed, "step": tr.step, "elapsed": tr.elapsed, "args": vars(args),
                "params": sum(p.numel() for p in tr.model.parameters()), "time": time.time(),

@@ -145,3 +145,40 @@ def test_resume_gives_the_weights_of_an_uninterrupted_run(tmp_path, exports, net
     train.main(other)
     o = torch.load(tmp_path / "other" / f"{net}.ckpt.pt", weights_only=False)
     assert any(not torch.equal(o["model"][k], whole["model"][k]) for k in whole["model"])
+
+
+
+@pytest.mark.parametrize("net", ["unet", "lstm"])
+def test_a_warm_start_begins_from_the_bundles_weights(tmp_path, exports, net):
+    """--init-from: a new run's weights and EMA start as the bundle's (the committed candidate of an earlier
+    session, when the run dir's checkpoint is gone); its provenance names the bundle; a bundle of another
+    config is refused."""
+    tr, va = exports
+    sizes = {"unet": ["--down-channels", "8,16,32"], "lstm": ["--lstm-hidden", "16", "--lstm-layers", "1"]}
+
+    def cmd(run, which, size, *extra):
+        return ["--train", tr, "--val", va, "--run-dir", str(run), "--net", which, "--batch", "8", "--warmup", "1",
+                "--val-windows", "8", "--val-sample-windows", "4", "--val-sample-steps", "2", "--threads", "1",
+                *size, *extra]
+
+    # the earlier session's bundle: both networks, 3 steps each
+    for which in ("lstm", "unet"):
+        train.main(cmd(tmp_path / "first", which, sizes[which], "--max-steps", "3"))
+    bundle = str(tmp_path / "first" / "model.mib.safetensors")
+    _, unet, lstm = read_bundle(bundle)
+    src = (unet if net == "unet" else lstm).state_dict()
+
+    warm = cmd(tmp_path / "warm", net, sizes[net], "--max-steps", "2", "--init-from", bundle)
+    args = train.parse_args(warm)
+    t = train.Trainer(args, train.load_train(args.train, args.train_weights), train.load_export(va))
+    t.init_from(bundle)
+    for name, module in (("model", t.model), ("ema", t.ema)):
+        for k, v in module.state_dict().items():
+            assert torch.equal(v, src[k]), (name, k)
+    train.main(warm)
+    ck = torch.load(tmp_path / "warm" / f"{net}.ckpt.pt", weights_only=False)
+    assert ck["step"] == 2 and ck["provenance"]["init_from"]["bundle"] == os.path.abspath(bundle)
+
+    other = {"unet": ["--down-channels", "8,16,16"], "lstm": ["--lstm-hidden", "8", "--lstm-layers", "1"]}[net]
+    with pytest.raises(SystemExit, match="differs"):
+        train.main(cmd(tmp_path / "bad", net, other, "--max-steps", "1", "--init-from", bundle))

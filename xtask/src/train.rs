@@ -93,6 +93,16 @@ pub struct TrainArgs {
     /// NAME` continues.
     #[arg(long, default_value_t = 120.0)]
     pub session_minutes: f64,
+    /// Train only the UNet; the bundle takes its position LSTM from this bundle (e.g. the
+    /// embedded default, `crates/mib-model/assets/default.mib.safetensors`). Frees a core for a
+    /// second run beside this one.
+    #[arg(long, value_name = "BUNDLE", conflicts_with = "parallel")]
+    pub lstm_from: Option<PathBuf>,
+    /// A new run starts from this bundle's weights (both networks, or the UNet with
+    /// --lstm-from): a warm start from an earlier session's committed candidate when its run
+    /// directory is gone. Optimiser, EMA and schedule start afresh.
+    #[arg(long, value_name = "BUNDLE")]
+    pub init_from: Option<PathBuf>,
     /// Copy the resulting bundle over the embedded default model.
     #[arg(long)]
     pub install: bool,
@@ -261,6 +271,11 @@ pub fn train(args: &TrainArgs, argv: &[String]) -> Result<()> {
             python.display()
         );
     }
+    for b in [&args.lstm_from, &args.init_from].into_iter().flatten() {
+        if !b.is_file() {
+            bail!("{}: no such bundle", b.display());
+        }
+    }
     crate::data::run(
         Path::new("../shared/data/bandai2-trainval.tar.xz"),
         Path::new("data/bandai2"),
@@ -344,6 +359,9 @@ pub fn train(args: &TrainArgs, argv: &[String]) -> Result<()> {
         if let Some(words) = &args.leave_out {
             c.args(["--exclude", words]);
         }
+        if let Some(b) = &args.init_from {
+            c.arg("--init-from").arg(abs(b));
+        }
         c.args([
             "--threads",
             &args.threads.to_string(),
@@ -393,7 +411,10 @@ pub fn train(args: &TrainArgs, argv: &[String]) -> Result<()> {
         lstm.args(["--time-budget-min", &lstm_minutes.to_string()]);
         unet.args(["--time-budget-min", &unet_minutes.to_string()]);
     }
-    let outcome = if args.parallel {
+    let outcome = if args.lstm_from.is_some() {
+        unet.args(["--session-min", &session_left().to_string()]);
+        run_nets(vec![unet], false)?
+    } else if args.parallel {
         let minutes = session_left().to_string();
         for c in [&mut lstm, &mut unet] {
             c.args(["--session-min", &minutes]);
@@ -426,7 +447,18 @@ pub fn train(args: &TrainArgs, argv: &[String]) -> Result<()> {
         );
         return Ok(());
     }
-    let trained = run_dir.join("model.mib.safetensors");
+    let mut trained = run_dir.join("model.mib.safetensors");
+    if let Some(from) = &args.lstm_from {
+        let merged = run_dir.join("model.merged.mib.safetensors");
+        run(Command::new(abs(python))
+            .arg("weights_convert/convert.py")
+            .arg("merge")
+            .arg(&trained)
+            .arg(from)
+            .arg("-o")
+            .arg(&merged))?;
+        trained = merged;
+    }
     // The humanoid calibration of the model's skeleton, measured on the train split, lets the
     // bundle fill other skeletons.
     let bundle = run_dir.join("model.calibrated.mib.safetensors");
