@@ -115,8 +115,8 @@ fn several_gaps_keyframes_and_interpolated_root() {
 }
 
 /// Model v2 (`models/mib-v2.mib.safetensors`, the second bundle; MODEL_CARD.md "Model v2"):
-/// gaps up to 90 frames in a 128-frame window without `GapPolicy::Any`, with the default model's
-/// guarantees (known frames bit for bit, unit rotations, deterministic), and the refusal past 90.
+/// gaps up to 90 frames in a 128-frame window, with the default model's guarantees (known frames
+/// bit for bit, unit rotations, deterministic), and `GapPolicy::Trained`'s refusal past 90.
 #[test]
 fn model_v2_fills_a_90_frame_gap() {
     let path =
@@ -149,9 +149,16 @@ fn model_v2_fills_a_90_frame_gap() {
         drift < 0.5,
         "generated rotations are far from the motion ({drift} rad)"
     );
+    // Past 90 frames: refused as trained, filled by default (the trained-length rule is
+    // GapPolicy::Trained's).
     let longer = KnownFrames::from_gaps(m.frames(), &[12..103]).expect("valid gap");
+    let trained = FillOptions {
+        gaps: mib_model::GapPolicy::Trained,
+        ..opts.clone()
+    };
     assert!(matches!(
-        model.fill(m, &longer, &opts),
+        model.fill(m, &longer, &trained),
         Err(mib_model::Error::GapTooLong { max_frames: 90, .. })
     ));
+    assert_filled(m, &longer, &model.fill(m, &longer, &opts).expect("fills"));
 }

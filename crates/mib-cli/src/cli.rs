@@ -60,9 +60,11 @@ pub struct HumanoidArgs {
 #[derive(Debug, Args)]
 #[command(
     after_help = "Frame numbers are 0-based, and a range A..B means frames A to B, both included \
-(the same in every mib file and message). A gap must keep the clip's first and last frames and fit \
-the model's longest gap (--any-gap lifts both rules). Without INPUT, mib fills a 15-frame gap in the \
-middle of the bundled sample clip (Bandai-Namco-2, CC BY-NC 4.0)."
+(the same in every mib file and message). A gap must keep the clip's first and last frames \
+(--any-gap lifts the rule). A gap longer than the model's (1 s for the default model) is filled in \
+overlapping pieces of its window, the trajectory planned between the keys, with a note. Without \
+INPUT, mib fills a 15-frame gap in the middle of the bundled sample clip (Bandai-Namco-2, CC BY-NC \
+4.0)."
 )]
 pub struct FillArgs {
     /// The BVH clip to fill [default: the bundled sample clip].
@@ -101,7 +103,7 @@ pub struct InfoArgs {
     #[arg(long)]
     pub json: bool,
     /// Also print the humanoid map: which joint plays which role (hips, spine, arms, legs...),
-    /// and the longest gap the default model fills at the clip's frame rate.
+    /// and the longest gap the default model was trained for at the clip's frame rate.
     #[arg(long)]
     pub humanoid: bool,
     /// Joint map for --humanoid.
@@ -235,8 +237,9 @@ pub struct ModelArgs {
     /// tensor ops, the reference). Same results within float rounding.
     #[arg(long, default_value_t = FillOptions::default().kernels)]
     pub kernels: Kernels,
-    /// Accept gaps the model was not trained for: longer than its longest gap (generated in
-    /// overlapping pieces) or touching the clip's first or last frame (extrapolated).
+    /// Also accept gaps touching the clip's first or last frame (extrapolated from one side,
+    /// outside what the model was trained for). Gaps longer than the model's are filled without
+    /// it, in overlapping pieces.
     #[arg(long)]
     pub any_gap: bool,
     /// Share of the model's departure from interpolation that is kept, 0 to 1 (1: the model as

@@ -38,7 +38,7 @@ pub fn options(args: &ModelArgs) -> FillOptions {
         gaps: if args.any_gap {
             GapPolicy::Any
         } else {
-            GapPolicy::Trained
+            GapPolicy::Long
         },
         residual_gain: args.residual_gain,
         cleanup: match args.cleanup {

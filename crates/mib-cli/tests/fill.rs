@@ -187,21 +187,6 @@ fn fill_refusals_write_nothing() {
             "last frame",
         ),
         (
-            vec!["fill", "in.bvh", "-o", "o.bvh", "--gap", "10..80"],
-            "at most",
-        ),
-        (
-            // 31 frames (10 to 40, both included): one more than the default model's limit.
-            vec!["fill", "in.bvh", "-o", "o.bvh", "--gap", "10..40"],
-            "gap 10..40 is 31 frames long",
-        ),
-        (
-            // ... and says what to do about it.
-            vec!["fill", "in.bvh", "-o", "o.bvh", "--gap", "10..40"],
-            "--any-gap fills it in overlapping pieces of the model's window (measured at 45, 60 \
-             and 90 frames in MODEL_CARD.md, \"Long gaps\")",
-        ),
-        (
             vec!["fill", "in.bvh", "-o", "o.bvh", "--gap", "10:20"],
             "both ends included",
         ),
@@ -273,13 +258,56 @@ fn fill_refusals_write_nothing() {
 }
 
 #[test]
-fn any_gap_fills_what_the_model_rules_refuse() {
+fn a_gap_longer_than_the_model_is_filled_with_a_note() {
     let dir = tempfile::tempdir().expect("tempdir");
     std::fs::copy(sample(), dir.path().join("in.bvh")).expect("copy");
+    // 40 frames (20 to 59, both included): longer than the default model's 30.
     let args = [
         "fill", "in.bvh", "-o", "long.bvh", "--gap", "20..59", "--steps", "2",
     ];
-    assert_refused(&run_in(dir.path(), &args), "40 frames long");
+    let out = run_in(dir.path(), &args);
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{err}");
+    assert!(
+        err.contains(
+            "note: gap 20..59 (40 frames) is longer than the model's 30 frames (1.03 s): filled in \
+             overlapping pieces, the trajectory planned between its keys"
+        ),
+        "{err}"
+    );
+    let input = BvhClip::load(&dir.path().join("in.bvh")).expect("input");
+    check_output(
+        &input,
+        &dir.path().join("long.bvh"),
+        &(20..60).collect::<Vec<_>>(),
+    );
+    // A gap within the model's length gets no note.
+    let short = [
+        "fill",
+        "in.bvh",
+        "-o",
+        "short.bvh",
+        "--gap",
+        "20..49",
+        "--steps",
+        "2",
+    ];
+    let out = run_in(dir.path(), &short);
+    assert!(out.status.success());
+    assert!(!String::from_utf8_lossy(&out.stderr).contains("note:"));
+}
+
+#[test]
+fn any_gap_fills_a_gap_at_the_clips_end() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    std::fs::copy(sample(), dir.path().join("in.bvh")).expect("copy");
+    let input = BvhClip::load(&dir.path().join("in.bvh")).expect("input");
+    let last = input.motion.frames() - 1;
+    let gap = format!("{}..{last}", last - 9);
+    let args = [
+        "fill", "in.bvh", "-o", "end.bvh", "--gap", &gap, "--steps", "2",
+    ];
+    assert_refused(&run_in(dir.path(), &args), "touches the clip's last frame");
     let mut any = args.to_vec();
     any.push("--any-gap");
     let out = run_in(dir.path(), &any);
@@ -288,11 +316,10 @@ fn any_gap_fills_what_the_model_rules_refuse() {
         "{}",
         String::from_utf8_lossy(&out.stderr)
     );
-    let input = BvhClip::load(&dir.path().join("in.bvh")).expect("input");
     check_output(
         &input,
-        &dir.path().join("long.bvh"),
-        &(20..60).collect::<Vec<_>>(),
+        &dir.path().join("end.bvh"),
+        &(last - 9..=last).collect::<Vec<_>>(),
     );
 }
 

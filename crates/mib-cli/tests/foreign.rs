@@ -159,7 +159,7 @@ fn an_arms_down_rig_without_toes_fills() {
 }
 
 #[test]
-fn a_gap_over_the_limit_is_refused_in_seconds() {
+fn a_gap_over_the_limit_is_filled_with_a_note_in_the_clips_terms() {
     let dir = tempfile::tempdir().expect("tempdir");
     let out = run_in(
         dir.path(),
@@ -170,16 +170,19 @@ fn a_gap_over_the_limit_is_refused_in_seconds() {
             "x.bvh",
             "--gap",
             "100..140",
+            "--steps",
+            "2",
         ],
     );
-    assert_eq!(out.status.code(), Some(2));
     let err = String::from_utf8_lossy(&out.stderr);
-    assert!(err.contains("1.033 s, 30 frames"), "{err}");
+    assert!(out.status.success(), "{err}");
     assert!(
-        err.contains("--any-gap fills it in overlapping pieces"),
+        err.contains(
+            "note: gap 100..140 (41 frames) is longer than the model's 30 frames (1.03 s)"
+        ),
         "{err}"
     );
-    assert!(!dir.path().join("x.bvh").exists());
+    assert!(dir.path().join("x.bvh").exists());
 }
 
 #[test]

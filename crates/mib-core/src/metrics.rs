@@ -97,6 +97,12 @@ pub struct Metrics {
     pub l2p: f64,
     /// Normalised power spectrum similarity.
     pub npss: f64,
+    /// Mean joint position error over the evaluated frames and all joints, in the skeleton's
+    /// units (cm for the Bandai-Namco skeleton). Windows differ from world space by one rigid
+    /// motion, so this is the world-space error, trajectory included: L2P, normalised per axis
+    /// by the training spread, hides a root that lags behind.
+    #[serde(default)]
+    pub mpjpe: f64,
 }
 
 /// Accumulates the metrics window by window.
@@ -104,6 +110,7 @@ pub struct Metrics {
 pub struct MetricsAccumulator {
     l2q_sum: f64,
     l2p_sum: f64,
+    mpjpe_sum: f64,
     frames: u64,
     npss_weighted: f64,
     npss_weight: f64,
@@ -193,12 +200,14 @@ impl MetricsAccumulator {
                 .sum();
             self.l2q_sum += dq.sqrt();
             let mut dp = 0.0;
+            let mut de = 0.0;
             for (j, (a, b)) in gt
                 .frame_positions(f)
                 .iter()
                 .zip(pr.frame_positions(f))
                 .enumerate()
             {
+                de += a.distance(*b);
                 for ax in 0..3 {
                     let s = stats.std[j * 3 + ax];
                     let s = if s > 0.0 { s } else { 1.0 };
@@ -206,6 +215,7 @@ impl MetricsAccumulator {
                 }
             }
             self.l2p_sum += dp.sqrt();
+            self.mpjpe_sum += de / skeleton.len() as f64;
             self.frames += 1;
         }
         if !frames.is_empty() {
@@ -240,6 +250,7 @@ impl MetricsAccumulator {
         Metrics {
             l2q: self.l2q_sum / n,
             l2p: self.l2p_sum / n,
+            mpjpe: self.mpjpe_sum / n,
             npss: if self.npss_weight > 0.0 {
                 self.npss_weighted / self.npss_weight
             } else {
@@ -291,6 +302,8 @@ mod tests {
         assert!((m.l2q - dq / 2.0).abs() < 1e-12);
         // Frame 1: sqrt((3/1)^2 + (4/2)^2) = sqrt(13); std 0 counts as 1.
         assert!((m.l2p - 13f64.sqrt() / 2.0).abs() < 1e-12);
+        // Frame 1: |(3, 4, 0)| = 5 in the skeleton's units, unnormalised.
+        assert!((m.mpjpe - 5.0 / 2.0).abs() < 1e-12);
     }
 
     #[test]

@@ -31,7 +31,7 @@ use mib_core::{
 };
 
 use crate::error::{Error, Result};
-use crate::inbetweener::{FillOptions, GapPolicy, Inbetweener, Progress};
+use crate::inbetweener::{FillOptions, GapPolicy, Inbetweener, Progress, check_gap_ends};
 
 /// Times closer than this fraction of a frame are the same instant.
 const SAME_INSTANT: f64 = 1e-6;
@@ -271,8 +271,9 @@ impl Inbetweener {
     /// Checks everything [`Inbetweener::fill_character`] requires before it starts, in the
     /// clip's terms: the motion fits the character's skeleton and is finite, the mask covers it
     /// with a known frame, the model can fill other skeletons (it has a humanoid calibration),
-    /// the options fit the model, and under [`GapPolicy::Trained`] every gap keeps the clip's
-    /// first and last frames and is within [`Inbetweener::gap_limit`] at the clip's rate.
+    /// the options fit the model, every gap keeps the clip's first and last frames (unless
+    /// [`GapPolicy::Any`]), and under [`GapPolicy::Trained`] every gap is within
+    /// [`Inbetweener::gap_limit`] at the clip's rate.
     pub fn check_character(
         &self,
         character: &Character,
@@ -295,20 +296,12 @@ impl Inbetweener {
         let frames = motion.frames();
         let dt = motion.frame_time();
         let gaps = known.ranges();
+        if opts.gaps != GapPolicy::Any {
+            check_gap_ends(&gaps, frames)?;
+        }
         if opts.gaps == GapPolicy::Trained {
             let limit = self.gap_limit(dt);
             for g in &gaps {
-                if g.first == 0 {
-                    return Err(Error::Fill(format!(
-                        "gap {g} touches the clip's first frame; frame 0 must be kept"
-                    )));
-                }
-                if g.last + 1 == frames {
-                    return Err(Error::Fill(format!(
-                        "gap {g} touches the clip's last frame; frame {} must be kept",
-                        frames - 1
-                    )));
-                }
                 if g.len() > limit.frames {
                     return Err(Error::GapTooLong {
                         message: format!(

@@ -106,8 +106,8 @@ pub enum Error {
     /// The known-frame mask or the fill options cannot be used with this motion.
     #[error("cannot fill: {0}")]
     Fill(String),
-    /// A gap is longer than the model was trained for (under the default
-    /// [`crate::GapPolicy::Trained`]; [`crate::GapPolicy::Any`] fills it in overlapping pieces).
+    /// A gap is longer than the model was trained for (under [`crate::GapPolicy::Trained`]; the
+    /// default [`crate::GapPolicy::Long`] fills it in overlapping pieces).
     #[error("cannot fill: {message}")]
     GapTooLong {
         /// Which gap, how long, and the model's limit.

@@ -5,11 +5,11 @@
 //! # How a fill runs
 //! 1. [`Inbetweener::check`] applies every rule to the motion, the mask and the options — the
 //!    same rules for every front end (the CLI, the viewer, an engine): the model's joints, at
-//!    least one known frame, finite values, and under [`GapPolicy::Trained`] (the default) gaps
-//!    no longer than the model's longest gap with the clip's first and last frames kept.
+//!    least one known frame, finite values, the clip's first and last frames kept (unless
+//!    [`GapPolicy::Any`]), and under [`GapPolicy::Trained`] gaps no longer than the model's.
 //! 2. The fill is planned (`plan.rs`): short clips are padded to the model's window, every gap
 //!    gets a window, and gaps longer than a window are taken in overlapping pieces over several
-//!    rounds (only under [`GapPolicy::Any`]).
+//!    rounds, their trajectory planned between their keys first.
 //! 3. Each batch of windows runs through the networks (`window_batch.rs`): canonicalised as the
 //!    training windows were, the trajectory from the position LSTM ([`RootSource`]), the
 //!    rotations sampled by the UNet, de-canonicalised.
@@ -20,9 +20,11 @@
 
 use std::borrow::Cow;
 use std::fmt;
+use std::ops::Range;
 use std::str::FromStr;
 use std::sync::{Arc, Mutex};
 
+use glam::DVec3;
 use mib_core::rotation::align_to_previous_frame;
 use mib_core::window::ResolvedCanonical;
 use mib_core::{
@@ -33,7 +35,7 @@ use crate::backend::Backend;
 use crate::bundle::{BUNDLE_KEY, Bundle, BundleMeta};
 use crate::error::{Error, Result};
 use crate::kernels::Kernels;
-use crate::plan::{Job, Padded, pad_to_window, plan};
+use crate::plan::{Job, Padded, in_pieces, pad_to_window, plan, root_plan};
 use crate::sampler::{Noise, SamplerKind};
 use crate::window_batch::BatchContext;
 
@@ -90,11 +92,36 @@ impl FromStr for RootSource {
 pub enum GapPolicy {
     /// What the model was trained for: every gap at most [`Inbetweener::max_gap`] frames long,
     /// with a known frame before and after it (the clip's first and last frames kept).
-    #[default]
     Trained,
-    /// Any gap: longer gaps are generated in overlapping pieces, gaps at the clip's ends are
-    /// extrapolated from one side. Outside what the model was trained for; quality unmeasured.
+    /// Gaps of any length with a known frame before and after them (the clip's first and last
+    /// frames kept). A gap longer than the model's is generated in overlapping pieces of its
+    /// window, the trajectory planned over the whole gap between its keys first; with the
+    /// default model this beats interpolation at 45, 60 and 90 frames on L2Q, L2P, NPSS and
+    /// world-space joint error (MODEL_CARD.md, "Long gaps").
+    #[default]
+    Long,
+    /// Any gap: [`GapPolicy::Long`], and gaps at the clip's ends extrapolated from one side
+    /// (outside what the model was trained for; quality unmeasured).
     Any,
+}
+
+/// The rule of [`GapPolicy::Trained`] and [`GapPolicy::Long`]: no gap touches the clip's first
+/// or last frame.
+pub(crate) fn check_gap_ends(gaps: &[mib_core::FrameRange], frames: usize) -> Result<()> {
+    for g in gaps {
+        if g.first == 0 {
+            return Err(Error::Fill(format!(
+                "gap {g} touches the clip's first frame; frame 0 must be kept"
+            )));
+        }
+        if g.last + 1 == frames {
+            return Err(Error::Fill(format!(
+                "gap {g} touches the clip's last frame; frame {} must be kept",
+                frames - 1
+            )));
+        }
+    }
+    Ok(())
 }
 
 /// Options of one fill.
@@ -253,9 +280,10 @@ impl Inbetweener {
     /// Checks everything [`Inbetweener::fill`] requires of its input, so that a front end can
     /// refuse a request before starting it: the motion has the model's joint count and finite
     /// values, the mask covers it with at least one known frame, the options fit the model
-    /// (DDIM steps within its schedule, an LSTM if [`RootSource::Lstm`], `max_batch ≥ 1`), and
-    /// under [`GapPolicy::Trained`] every gap is at most [`Inbetweener::max_gap`] frames long
-    /// with the clip's first and last frames known. Errors name the gap as a person writes it
+    /// (DDIM steps within its schedule, an LSTM if [`RootSource::Lstm`], `max_batch ≥ 1`), the
+    /// clip's first and last frames known (unless [`GapPolicy::Any`]), and under
+    /// [`GapPolicy::Trained`] every gap at most [`Inbetweener::max_gap`] frames long. Errors name
+    /// the gap as a person writes it
     /// (first and last frame, both included).
     pub fn check(&self, motion: &Motion, known: &KnownFrames, opts: &FillOptions) -> Result<()> {
         let j = self.meta.unet.n_joints;
@@ -320,20 +348,13 @@ impl Inbetweener {
                     .into(),
             });
         }
+        let gaps = known.ranges();
+        if opts.gaps != GapPolicy::Any {
+            check_gap_ends(&gaps, frames)?;
+        }
         if opts.gaps == GapPolicy::Trained {
             let max_gap = self.max_gap();
-            for g in known.ranges() {
-                if g.first == 0 {
-                    return Err(Error::Fill(format!(
-                        "gap {g} touches the clip's first frame; frame 0 must be kept"
-                    )));
-                }
-                if g.last + 1 == frames {
-                    return Err(Error::Fill(format!(
-                        "gap {g} touches the clip's last frame; frame {} must be kept",
-                        frames - 1
-                    )));
-                }
+            for g in gaps {
                 if g.len() > max_gap {
                     return Err(Error::GapTooLong {
                         message: format!(
@@ -387,8 +408,8 @@ impl Inbetweener {
             .humanoid
             .as_ref()
             .and_then(|h| mib_core::retarget::Calibration::try_from(h).ok())
-            .map(|c| c.world_up.inverse() * glam::DVec3::Y)
-            .unwrap_or(glam::DVec3::Y);
+            .map(|c| c.world_up.inverse() * DVec3::Y)
+            .unwrap_or(DVec3::Y);
         Ground::new(up, 1.0).unwrap_or_default()
     }
 
@@ -530,6 +551,19 @@ impl Inbetweener {
         let ctx = self.context(bundle, sampler.as_ref(), opts);
         let mut noise = Noise::seeded(opts.seed);
         let mut batches_done = 0;
+        // Gaps taken in pieces get their trajectory planned over the whole gap first (see
+        // `root_plan`): the keys' velocities for the LSTM's trajectory, the straight line for
+        // interpolation's.
+        let traj = self.canonical.trajectory_joint;
+        let velocities = opts.root != RootSource::Interpolation && self.has_lstm();
+        let up = self.ground().up;
+        let planned: Vec<(Range<usize>, Vec<DVec3>)> = mask
+            .gaps()
+            .into_iter()
+            .filter(|g| in_pieces(g, n))
+            .filter_map(|g| root_plan(&work, &mask, &g, traj, up, velocities).map(|p| (g, p)))
+            .collect();
+        let j = work.joints();
         loop {
             let gaps = mask.gaps();
             if gaps.is_empty() {
@@ -551,6 +585,11 @@ impl Inbetweener {
                     for f in job.accept.clone() {
                         work.copy_frame_from(f, win, f - job.start);
                     }
+                    for (g, p) in &planned {
+                        for f in job.accept.start.max(g.start)..job.accept.end.min(g.end) {
+                            work.translations_mut()[f * j + traj] = p[f - g.start];
+                        }
+                    }
                 }
             }
             for job in &jobs {
@@ -559,7 +598,6 @@ impl Inbetweener {
         }
         // Known frames stay the caller's bits; only generated frames are written.
         let mut out = motion.clone();
-        let j = motion.joints();
         for f in known.generated() {
             out.copy_frame_from(f, &work, f + left);
             align_to_previous_frame(out.rotations_mut(), j, f);
@@ -755,12 +793,30 @@ mod tests {
             inb.fill(&m, &known, &gain),
             Err(Error::Config { what: "fill", .. })
         ));
-        // The small model's longest gap is 15 frames.
+        // The small model's longest gap is 15 frames: refused as trained, filled by default
+        // (in pieces), and a gap at the clip's end only with GapPolicy::Any.
         let long = KnownFrames::from_gaps(60, &[20..36]).expect("valid");
+        let trained = FillOptions {
+            gaps: GapPolicy::Trained,
+            ..opts.clone()
+        };
         assert!(matches!(
-            inb.fill(&m, &long, &opts),
+            inb.fill(&m, &long, &trained),
             Err(Error::GapTooLong { max_frames: 15, .. })
         ));
+        let quick = FillOptions {
+            sampler: SamplerKind::Ddim { steps: 2 },
+            ..opts.clone()
+        };
+        check_fill(&m, &long, &inb.fill(&m, &long, &quick).expect("fills"));
+        let end = KnownFrames::from_gaps(60, &[50..60]).expect("valid");
+        for policy in [GapPolicy::Trained, GapPolicy::Long] {
+            let o = FillOptions {
+                gaps: policy,
+                ..quick.clone()
+            };
+            assert!(matches!(inb.fill(&m, &end, &o), Err(Error::Fill(_))));
+        }
         let two = Motion::new(
             2,
             1.0 / 30.0,
@@ -799,6 +855,31 @@ mod tests {
             ]);
         }
         Motion::new(3, 1.0 / 30.0, rot, pos).expect("valid")
+    }
+
+    #[test]
+    fn a_gap_longer_than_the_window_keeps_the_trajectory_between_its_keys() {
+        // The trajectory joint walks a straight line at a steady speed. A 120-frame gap, taken
+        // in pieces of the 50-frame window, is planned on that line; a 20-frame gap, in one
+        // window, gets the (small, random) LSTM's trajectory, off the line.
+        let inb = small(true);
+        let m = window(200, 0.0);
+        let known = KnownFrames::from_gaps(200, &[10..30, 50..170]).expect("valid");
+        let opts = FillOptions {
+            sampler: SamplerKind::Ddim { steps: 2 },
+            ..FillOptions::default()
+        };
+        let out = inb.fill(&m, &known, &opts).expect("fills");
+        check_fill(&m, &known, &out);
+        let traj = inb.canonical.trajectory_joint;
+        let off = |f: usize| (out.translation(f, traj) - m.translation(f, traj)).length();
+        for f in 50..170 {
+            assert!(off(f) < 1e-6, "frame {f}: {}", off(f));
+        }
+        assert!(
+            (10..30).any(|f| off(f) > 1e-3),
+            "the LSTM ran on the short gap"
+        );
     }
 
     #[test]
@@ -850,10 +931,11 @@ mod tests {
         let m = motion(60);
         let opts = FillOptions {
             sampler: SamplerKind::Ddim { steps: 2 },
+            gaps: GapPolicy::Trained,
             ..FillOptions::default()
         };
         assert_eq!(inb.max_gap(), 15);
-        let refused = |gaps: &[std::ops::Range<usize>], want: &str| {
+        let refused = |gaps: &[Range<usize>], want: &str| {
             let known = KnownFrames::from_gaps(60, gaps).expect("valid mask");
             let e = inb.fill(&m, &known, &opts).expect_err("refused");
             assert!(e.to_string().contains(want), "{e} should mention {want}");

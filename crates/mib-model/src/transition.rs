@@ -436,12 +436,24 @@ mod tests {
         assert_eq!(t.context, (4, 4));
         assert_eq!(t.motion.frame_translations(18), b.frame_translations(0));
         assert!(inb.transition(&a, &b, 0, &opts()).is_err());
+        let trained = TransitionOptions {
+            fill: FillOptions {
+                gaps: crate::GapPolicy::Trained,
+                ..opts().fill
+            },
+            ..opts()
+        };
         assert!(
-            inb.transition(&a, &b, 16, &opts())
+            inb.transition(&a, &b, 16, &trained)
                 .expect_err("over the small model's 15 frames")
                 .to_string()
                 .contains("at most 15")
         );
+        // By default a transition longer than the trained gaps is filled.
+        let long = inb
+            .transition(&a, &b, 16, &opts())
+            .expect("a 16-frame transition");
+        assert_eq!(long.generated.len(), 16);
         let slow = Motion::new(
             3,
             1.0 / 60.0,

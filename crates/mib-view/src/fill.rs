@@ -394,7 +394,7 @@ mod tests {
     }
 
     #[test]
-    fn the_viewer_refuses_what_mib_fill_refuses() {
+    fn the_viewer_accepts_what_mib_fill_accepts() {
         let path = concat!(env!("CARGO_MANIFEST_DIR"), "/../mib-cli/assets/sample.bvh");
         let clip = mib_core::BvhClip::load(path.as_ref()).expect("the sample clip loads");
         let frames = clip.motion.frames();
@@ -402,16 +402,14 @@ mod tests {
             method: FillMethod::Model,
             model: Some(default_model(SamplerKind::Ddim { steps: 2 })),
         };
-        // A 40-frame gap is longer than the default model's 30; the library says so.
+        // A 40-frame gap is longer than the default model's 30: filled in pieces, as mib fill
+        // does by default.
         let (input, _) = fill_masks(&KnownFrames::all(frames), 20..60).expect("valid range");
-        let e = request
-            .check(&clip.skeleton, &clip.motion, &input)
-            .expect_err("too long for the model");
-        assert!(e.to_string().contains("at most 30 frames"), "{e}");
-        let (input, _) = fill_masks(&KnownFrames::all(frames), 20..50).expect("valid range");
         request
             .check(&clip.skeleton, &clip.motion, &input)
-            .expect("30 frames fit");
+            .expect("a long gap is accepted");
+        // A gap at the clip's end is refused (the range already is).
+        assert!(fill_masks(&KnownFrames::all(frames), 20..frames).is_err());
     }
 
     #[test]

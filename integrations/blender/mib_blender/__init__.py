@@ -92,7 +92,7 @@ def _option_props(cls):
         ),
         any_gap=BoolProperty(
             name="Any gap",
-            description="Accept gaps longer than the model's (filled in overlapping pieces)",
+            description="Also accept gaps at the start or end of the range (extrapolated from one side; gaps longer than the model's are filled without it)",
             default=False,
         ),
     )

@@ -186,17 +186,18 @@ pub fn run(args: EvalArgs) -> Result<()> {
         stats_source
     );
     println!(
-        "{:<18} {:>4} {:>9} {:>9} {:>9} {PHYSICS_HEADER}",
-        "method", "gap", "L2Q", "L2P", "NPSS"
+        "{:<18} {:>4} {:>9} {:>9} {:>9} {:>9} {PHYSICS_HEADER}",
+        "method", "gap", "L2Q", "L2P", "NPSS", "MPJPE"
     );
     for r in &results {
         println!(
-            "{:<18} {:>4} {:>9.5} {:>9.5} {:>9.5} {}",
+            "{:<18} {:>4} {:>9.5} {:>9.5} {:>9.5} {:>9.3} {}",
             r.method,
             r.gap,
             r.metrics.l2q,
             r.metrics.l2p,
             r.metrics.npss,
+            r.metrics.mpjpe,
             physics_cells(r.physics.as_ref())
         );
     }

@@ -86,9 +86,18 @@ pub fn run(args: FillArgs) -> Result<()> {
         model::character(&model, &clip, &known, &args.map).with_context(|| input_name.clone())?;
     // Every rule of the model, before anything runs or is written.
     if character.is_none() {
-        model
-            .check(&clip.motion, &known, &opts)
-            .map_err(explain_gap)?;
+        model.check(&clip.motion, &known, &opts)?;
+    }
+    // Gaps beyond the model's own length are filled, and said so.
+    let limit = model.gap_limit(clip.motion.frame_time());
+    for g in known.ranges().iter().filter(|g| g.len() > limit.frames) {
+        eprintln!(
+            "note: gap {g} ({} frames) is longer than the model's {} frames ({:.2} s): filled in \
+             overlapping pieces, the trajectory planned between its keys ({LONG_GAPS})",
+            g.len(),
+            limit.frames,
+            limit.seconds
+        );
     }
     let sampler = opts.sampler.name();
     let steps = model.sampler_steps(opts.sampler);
@@ -114,9 +123,7 @@ pub fn run(args: FillArgs) -> Result<()> {
     };
     let filled = match &character {
         None => model.fill_with_progress(&clip.motion, &known, &opts, &mut on_progress)?,
-        Some(ch) => model
-            .fill_character(ch, &clip.motion, &known, &opts, &mut on_progress)
-            .map_err(explain_gap)?,
+        Some(ch) => model.fill_character(ch, &clip.motion, &known, &opts, &mut on_progress)?,
     };
     if let Some(pb) = bar {
         pb.finish_and_clear();
@@ -209,16 +216,6 @@ pub fn run(args: FillArgs) -> Result<()> {
     Ok(())
 }
 
-/// The refusal of a gap longer than the model's, with what the user can do about it.
-fn explain_gap(e: mib_model::Error) -> anyhow::Error {
-    match e {
-        mib_model::Error::GapTooLong { .. } => anyhow::anyhow!("{e}; {GAP_HINT}"),
-        e => e.into(),
-    }
-}
-
-/// What `mib fill` suggests for a gap too long. With the default model the pieces beat
-/// interpolation at 45, 60 and 90 frames on L2Q, L2P and NPSS, and beat model v2, the long-window
-/// bundle (MODEL_CARD.md, "Long gaps").
-const GAP_HINT: &str = "--any-gap fills it in overlapping pieces of the model's window \
-(measured at 45, 60 and 90 frames in MODEL_CARD.md, \"Long gaps\")";
+/// Where `mib fill`'s note on a long gap points: with the default model the pieces beat
+/// interpolation at 45, 60 and 90 frames on L2Q, L2P, NPSS and world-space joint error.
+const LONG_GAPS: &str = "measured to 90 frames at 30 fps in MODEL_CARD.md, \"Long gaps\"";

@@ -129,8 +129,8 @@ pub fn run(args: InfoArgs) -> Result<()> {
             print!("{}", h.map);
             match h.map.validate() {
                 Ok(()) => println!(
-                    "  gaps:     the default model fills gaps of up to {:.3} s between known \
-                     frames, {} frames at this rate",
+                    "  gaps:     the default model was trained for gaps of up to {:.3} s between \
+                     known frames, {} frames at this rate (longer ones are filled in pieces)",
                     h.limit.seconds, h.limit.frames
                 ),
                 Err(e) => println!("  not fillable: {e} (--joint-map FILE names the joints)"),
