@@ -153,7 +153,7 @@ fn model_v2_fills_a_90_frame_gap() {
     // GapPolicy::Trained's).
     let longer = KnownFrames::from_gaps(m.frames(), &[12..103]).expect("valid gap");
     let trained = FillOptions {
-        gaps: mib_model::GapPolicy::Trained,
+        gaps: GapPolicy::Trained,
         ..opts.clone()
     };
     assert!(matches!(
