@@ -66,6 +66,12 @@ pub const GLIDE_SMOOTH_SECONDS: f64 = 0.1;
 /// Weight of a frame with a foot in contact, against 1 for a frame without, when stage 4 hands
 /// the body's displacement back to the next keyframe.
 pub const GLIDE_CONTACT_WEIGHT: f64 = 0.1;
+/// Longest gap, seconds between its known frames, that stage 4 works on by default: 49 frames
+/// at 30 fps, the default model's window less its two keys. A longer gap is generated in pieces
+/// with its trajectory planned between the keys (mib-model), and stage 4 would carry the body
+/// after the sliding stance feet and off that plan: on the val split's 90-frame gaps it raised
+/// the mean joint error from 6.7 to 9.4 cm (MODEL_CARD.md, "Gaps beyond one second").
+pub const GLIDE_MAX_SECONDS: f64 = 49.0 / 30.0;
 
 /// Settings of [`clean_feet`]. The default is what `mib fill` runs.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -77,6 +83,9 @@ pub struct FeetCleanup {
     pub lift: bool,
     /// Stage 4: move the trajectory joint against the common slide of the feet in contact.
     pub glide: bool,
+    /// Stage 4 leaves gaps longer than this alone, seconds between their known frames
+    /// ([`GLIDE_MAX_SECONDS`]; infinity: every gap).
+    pub glide_max_seconds: f64,
     /// Stage 5: pin feet in contact and keep every foot joint above the floor.
     pub pin: bool,
     /// Height above the floor under which a foot joint may be in contact, cm.
@@ -96,6 +105,7 @@ impl Default for FeetCleanup {
             boundaries: true,
             lift: true,
             glide: true,
+            glide_max_seconds: GLIDE_MAX_SECONDS,
             pin: true,
             contact_height_cm: 4.0,
             contact_speed_cm_s: 150.0,
@@ -191,7 +201,8 @@ pub fn clean_feet(
         && opts.fade_seconds.is_finite()
         && opts.fade_seconds >= 0.0
         && opts.settle_cm.is_finite()
-        && opts.settle_cm >= 0.0)
+        && opts.settle_cm >= 0.0
+        && opts.glide_max_seconds >= 0.0)
     {
         return Err(Error::InvalidArgument(format!(
             "clean-up settings {opts:?}"
@@ -564,7 +575,8 @@ fn lift_root(
 /// correction of each frame's velocity is smoothed over [`GLIDE_SMOOTH_SECONDS`] and faded in
 /// over [`VELOCITY_SECONDS`] from the keyframes; what it moves the body by is handed back before
 /// the next keyframe, mostly over frames without a contact ([`GLIDE_CONTACT_WEIGHT`]). A gap at
-/// the clip's start (no keyframe before it) is left to stage 5.
+/// the clip's start (no keyframe before it) is left to stage 5, and so is a gap longer than
+/// [`FeetCleanup::glide_max_seconds`].
 #[allow(clippy::too_many_arguments)]
 fn glide_root(
     skeleton: &Skeleton,
@@ -595,6 +607,9 @@ fn glide_root(
             continue;
         }
         let n = b - a;
+        if (n + 1) as f64 * dt > opts.glide_max_seconds + 1e-9 {
+            continue;
+        }
         let open_end = b == frames;
         // Per generated frame: the velocity correction (against the mean step of the foot
         // joints in contact at this frame and the one before) and its weight in the hand-back.
@@ -1062,6 +1077,15 @@ mod tests {
             assert_eq!(glided.frame_translations(f), raw.frame_translations(f));
         }
         assert_eq!(glided.rotations(), raw.rotations());
+        // A gap longer than glide_max_seconds (here 17 frames between keys, 0.57 s) is left as
+        // the lift stage leaves it.
+        let short_limit = FeetCleanup {
+            glide_max_seconds: 16.5 * raw.frame_time(),
+            ..stages(true, true)
+        };
+        let mut aside = raw.clone();
+        clean_feet(&s, &map, &ground, &mut aside, &known, &short_limit).expect("test data");
+        assert_eq!(aside, lifted);
     }
 
     #[test]
