@@ -606,7 +606,8 @@ impl ViewerApp {
         // The longest gap in the active clip's frames (its rate may not be the model's).
         let limit = m.model.gap_limit(frame_time.unwrap_or(1.0 / 30.0));
         ui.small(format!(
-            "model: {} · window {} · gaps up to {:.2} s ({} frames here)",
+            "model: {} · window {} · trained for gaps up to {:.2} s ({} frames here; longer \
+             ones are filled in pieces)",
             m.name,
             m.model.window(),
             limit.seconds,
