@@ -162,3 +162,39 @@ fn model_v2_fills_a_90_frame_gap() {
     ));
     assert_filled(m, &longer, &model.fill(m, &longer, &opts).expect("fills"));
 }
+
+/// The model v3 candidates (`models/mib-v3*.mib.safetensors`; MODEL_CARD.md "Model v3"): the
+/// default model's shape, a humanoid calibration, the default model's guarantees on a 20-frame
+/// gap, and the planned trajectory on a gap longer than the window (the sample clip walks: the
+/// hips keep moving through the gap instead of holding at its start).
+#[test]
+fn model_v3_candidates_fill_with_the_default_models_guarantees() {
+    for name in ["mib-v3.mib.safetensors", "mib-v3-leftout.mib.safetensors"] {
+        let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+            .join("../models")
+            .join(name);
+        let bytes = std::fs::read(&path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+        let model = Inbetweener::from_bytes(bytes).expect("a v3 candidate loads");
+        assert_eq!((model.window(), model.max_gap()), (50, 30), "{name}");
+        assert!(model.has_lstm(), "{name}");
+        let clip = sample_clip();
+        let m = &clip.motion;
+        let opts = FillOptions {
+            sampler: SamplerKind::Ddim { steps: 5 },
+            ..FillOptions::default()
+        };
+        let known = KnownFrames::from_gaps(m.frames(), &[40..60]).expect("valid gap");
+        let out = model.fill(m, &known, &opts).expect("fills");
+        assert_filled(m, &known, &out);
+        assert_eq!(out, model.fill(m, &known, &opts).expect("fills"), "same bits");
+        let long = KnownFrames::from_gaps(m.frames(), &[10..100]).expect("valid gap");
+        let out = model.fill(m, &long, &opts).expect("fills a 90-frame gap");
+        assert_filled(m, &long, &out);
+        // Hips (joint 1, the trajectory joint) at mid-gap: within a quarter of the gap's travel
+        // of the capture's.
+        let travel = (m.translation(100, 1) - m.translation(9, 1)).length();
+        assert!(travel > 50.0, "the sample clip travels {travel} cm over the gap");
+        let off = (out.translation(55, 1) - m.translation(55, 1)).length();
+        assert!(off < 0.25 * travel, "{name}: hips {off} from the capture (travel {travel})");
+    }
+}
