@@ -186,15 +186,25 @@ fn model_v3_candidates_fill_with_the_default_models_guarantees() {
         let known = KnownFrames::from_gaps(m.frames(), &[40..60]).expect("valid gap");
         let out = model.fill(m, &known, &opts).expect("fills");
         assert_filled(m, &known, &out);
-        assert_eq!(out, model.fill(m, &known, &opts).expect("fills"), "same bits");
+        assert_eq!(
+            out,
+            model.fill(m, &known, &opts).expect("fills"),
+            "same bits"
+        );
         let long = KnownFrames::from_gaps(m.frames(), &[10..100]).expect("valid gap");
         let out = model.fill(m, &long, &opts).expect("fills a 90-frame gap");
         assert_filled(m, &long, &out);
         // Hips (joint 1, the trajectory joint) at mid-gap: within a quarter of the gap's travel
         // of the capture's.
         let travel = (m.translation(100, 1) - m.translation(9, 1)).length();
-        assert!(travel > 50.0, "the sample clip travels {travel} cm over the gap");
+        assert!(
+            travel > 50.0,
+            "the sample clip travels {travel} cm over the gap"
+        );
         let off = (out.translation(55, 1) - m.translation(55, 1)).length();
-        assert!(off < 0.25 * travel, "{name}: hips {off} from the capture (travel {travel})");
+        assert!(
+            off < 0.25 * travel,
+            "{name}: hips {off} from the capture (travel {travel})"
+        );
     }
 }
