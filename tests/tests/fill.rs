@@ -114,15 +114,34 @@ fn several_gaps_keyframes_and_interpolated_root() {
     assert_filled(&short, &k, &model.fill(&short, &k, &opts).expect("fills"));
 }
 
+/// A bundle of `models/`.
+fn models_bundle(name: &str) -> Inbetweener {
+    let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("../models")
+        .join(name);
+    let bytes = std::fs::read(&path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+    Inbetweener::from_bytes(bytes).unwrap_or_else(|e| panic!("{name} loads: {e}"))
+}
+
+/// `model.fill`, checked with [`assert_filled`] and for the same bits on a second fill.
+fn fill_checked(
+    model: &Inbetweener,
+    m: &Motion,
+    known: &KnownFrames,
+    opts: &FillOptions,
+) -> Motion {
+    let out = model.fill(m, known, opts).expect("fills");
+    assert_filled(m, known, &out);
+    assert_eq!(out, model.fill(m, known, opts).expect("fills"), "same bits");
+    out
+}
+
 /// Model v2 (`models/mib-v2.mib.safetensors`, the second bundle; MODEL_CARD.md "Model v2"):
 /// gaps up to 90 frames in a 128-frame window, with the default model's guarantees (known frames
 /// bit for bit, unit rotations, deterministic), and `GapPolicy::Trained`'s refusal past 90.
 #[test]
 fn model_v2_fills_a_90_frame_gap() {
-    let path =
-        std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../models/mib-v2.mib.safetensors");
-    let bytes = std::fs::read(&path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
-    let model = Inbetweener::from_bytes(bytes).expect("model v2 loads");
+    let model = models_bundle("mib-v2.mib.safetensors");
     assert_eq!((model.window(), model.max_gap()), (128, 90));
     let clip = sample_clip();
     let m = &clip.motion;
@@ -132,13 +151,7 @@ fn model_v2_fills_a_90_frame_gap() {
         sampler: SamplerKind::Ddim { steps: 5 },
         ..FillOptions::default()
     };
-    let out = model.fill(m, &known, &opts).expect("fills a 90-frame gap");
-    assert_filled(m, &known, &out);
-    assert_eq!(
-        out,
-        model.fill(m, &known, &opts).expect("fills"),
-        "same bits"
-    );
+    let out = fill_checked(&model, m, &known, &opts);
     let drift = mean_angle(
         &out,
         &baseline::interpolate(m, &known).expect("interp"),
@@ -164,17 +177,12 @@ fn model_v2_fills_a_90_frame_gap() {
 }
 
 /// The model v3 candidates (`models/mib-v3*.mib.safetensors`; MODEL_CARD.md "Model v3"): the
-/// default model's shape, a humanoid calibration, the default model's guarantees on a 20-frame
-/// gap, and the planned trajectory on a gap longer than the window (the sample clip walks: the
+/// default model's shape and an LSTM, the default model's guarantees on a 20-frame gap, and the planned trajectory on a gap longer than the window (the sample clip walks: the
 /// hips keep moving through the gap instead of holding at its start).
 #[test]
 fn model_v3_candidates_fill_with_the_default_models_guarantees() {
     for name in ["mib-v3.mib.safetensors", "mib-v3-leftout.mib.safetensors"] {
-        let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
-            .join("../models")
-            .join(name);
-        let bytes = std::fs::read(&path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
-        let model = Inbetweener::from_bytes(bytes).expect("a v3 candidate loads");
+        let model = models_bundle(name);
         assert_eq!((model.window(), model.max_gap()), (50, 30), "{name}");
         assert!(model.has_lstm(), "{name}");
         let clip = sample_clip();
@@ -184,13 +192,7 @@ fn model_v3_candidates_fill_with_the_default_models_guarantees() {
             ..FillOptions::default()
         };
         let known = KnownFrames::from_gaps(m.frames(), &[40..60]).expect("valid gap");
-        let out = model.fill(m, &known, &opts).expect("fills");
-        assert_filled(m, &known, &out);
-        assert_eq!(
-            out,
-            model.fill(m, &known, &opts).expect("fills"),
-            "same bits"
-        );
+        fill_checked(&model, m, &known, &opts);
         let long = KnownFrames::from_gaps(m.frames(), &[10..100]).expect("valid gap");
         let out = model.fill(m, &long, &opts).expect("fills a 90-frame gap");
         assert_filled(m, &long, &out);
