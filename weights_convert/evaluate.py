@@ -20,7 +20,8 @@ sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 from mib_ref.bundle import read_bundle  # noqa: E402
 from mib_ref.data import (centred_mask, flat_cf, interpolate, lstm_terms, matrix_to_quat, ortho6d_to_matrix,  # noqa: E402
                           unet_terms, unflat_cf)
-from mib_ref.diffusion import Schedule, ddim_sample, ddpm_sample  # noqa: E402
+from mib_ref.diffusion import Schedule, ddpm_sample, generate  # noqa: E402
+from mib_ref.transformer import objective  # noqa: E402
 from mib_ref.unet import assemble_input  # noqa: E402
 
 
@@ -55,6 +56,11 @@ def main(argv=None):
     ap.add_argument("--data", required=True, help="mib export (val)")
     ap.add_argument("--gaps", default="5,10,15,20,30")
     ap.add_argument("--windows", type=int, default=128)
+    ap.add_argument("--only", default="",
+                    help="comma-separated words: only windows of clips whose name contains one (e.g. the "
+                         "left-out actions, wave-,raise-up-both-hands)")
+    ap.add_argument("--skip", default="", help="comma-separated words: leave out windows of clips whose name "
+                                               "contains one")
     ap.add_argument("--sampler", choices=["ddim", "ddpm"], default="ddim")
     ap.add_argument("--steps", type=int, default=50, help="DDIM steps")
     ap.add_argument("--threads", type=int, default=1)
@@ -65,7 +71,16 @@ def main(argv=None):
     meta, unet, lstm = read_bundle(args.bundle)
     ex = load_export(args.data)
     g = torch.Generator().manual_seed(args.seed)
-    sel = torch.randperm(ex.n_windows, generator=g)[: args.windows]
+    pool = torch.arange(ex.n_windows)
+    clips = ex.meta.get("clips", [])
+    for opt, want in ((args.only, True), (args.skip, False)):
+        words = [w for w in opt.split(",") if w]
+        if words:
+            hit = [any(w in clips[c] for w in words) for c in ex.window_clip[pool].tolist()]
+            pool = pool[torch.tensor(hit, dtype=torch.bool) == want]
+    if len(pool) == 0:
+        raise SystemExit(f"{args.data}: no window left after --only {args.only!r} --skip {args.skip!r}")
+    sel = pool[torch.randperm(len(pool), generator=g)[: args.windows]]
     Q, X = ex.Q[sel], ex.X[sel]
     W, N, J = Q.shape[:3]
     parents = meta["skeleton"]["parents"]
@@ -93,8 +108,8 @@ def main(argv=None):
             return unet(assemble_input(cfg, x, pre, post), t)
 
         with torch.no_grad():
-            if args.sampler == "ddim":
-                x = ddim_sample(fn, sched, x0, known1, z, args.steps, prediction=cfg.prediction)
+            if args.sampler == "ddim" or objective(cfg) == "regress":
+                x = generate(fn, sched, x0, known1, z, args.steps, prediction=cfg.prediction, objective=objective(cfg))
             else:
                 x = ddpm_sample(fn, sched, x0, known1, z, generator=g, prediction=cfg.prediction)
         Qm = unflat_cf(x / cfg.residual_scale + qi if cfg.residual else x, J)

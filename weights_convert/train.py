@@ -31,9 +31,10 @@ from mib_ref.augment import Augment, Mirror  # noqa: E402
 from mib_ref.bundle import make_meta, read_bundle, write_bundle  # noqa: E402
 from mib_ref.data import (ReportCurriculum, centred_mask, load_export, lstm_terms, ortho6d_to_matrix,  # noqa: E402
                           ortho6d_to_quat, matrix_to_ortho6d, random_masks, unet_terms, unflat_cf)
-from mib_ref.diffusion import Schedule, ddim_sample, q_sample  # noqa: E402
+from mib_ref.diffusion import Schedule, generate, q_sample  # noqa: E402
 from mib_ref.lstm import LstmConfig, PositionLSTM  # noqa: E402
-from mib_ref.unet import SimpleUnet, UnetConfig, assemble_input  # noqa: E402
+from mib_ref.transformer import TransformerConfig, build_denoiser, config_from_json  # noqa: E402
+from mib_ref.unet import UnetConfig, assemble_input  # noqa: E402
 
 VAL_GAPS = (5, 10, 15, 20, 30)
 # Exit code of an invocation stopped by --session-min or --stop-at-step before the end of training.
@@ -58,6 +59,16 @@ def parse_args(argv=None):
                     help="residual only: x_0 = scale * (Q - Q_interp), so x_0 is not tiny next to unit noise")
     ap.add_argument("--prediction", choices=["epsilon", "x0"], default="x0",
                     help="UNet output: the noise (report) or the clean x_0 (ours; loss on x_0)")
+    ap.add_argument("--arch", choices=["unet", "transformer"], default="unet",
+                    help="rotation denoiser: the report's 1-D UNet, or a transformer over frames (research; "
+                         "mib cannot run it yet)")
+    ap.add_argument("--objective", choices=["diffusion", "regress"], default="diffusion",
+                    help="transformer only: diffusion, or deterministic regression of the residual (the control)")
+    ap.add_argument("--d-model", type=int, default=192, help="transformer width")
+    ap.add_argument("--layers", type=int, default=6, help="transformer layers")
+    ap.add_argument("--heads", type=int, default=4, help="transformer attention heads")
+    ap.add_argument("--ff", type=int, default=768, help="transformer feed-forward width")
+    ap.add_argument("--dropout", type=float, default=0.1, help="transformer dropout")
     ap.add_argument("--down-channels", default="64,128,256")
     ap.add_argument("--kernel-size", type=int, default=5)
     ap.add_argument("--time-emb-dim", type=int, default=32)
@@ -119,7 +130,17 @@ def parse_args(argv=None):
 # ---------------------------------------------------------------------------------------------
 
 
-def unet_config(args, ex) -> UnetConfig:
+def unet_config(args, ex):
+    """The rotation denoiser's config (a ``UnetConfig`` or, with ``--arch transformer``, a
+    ``TransformerConfig``)."""
+    if args.arch == "transformer":
+        if args.variant != "angles" or args.prediction != "x0" or not args.residual:
+            raise SystemExit("--arch transformer needs --variant angles --prediction x0 --residual")
+        return TransformerConfig(n_joints=ex.Q.shape[2], window=ex.Q.shape[1], d_model=args.d_model,
+                                 layers=args.layers, heads=args.heads, ff=args.ff, dropout=args.dropout,
+                                 residual=True, residual_scale=args.residual_scale, objective=args.objective)
+    if args.objective != "diffusion":
+        raise SystemExit("--objective regress is for --arch transformer")
     return UnetConfig(variant=args.variant, n_joints=ex.Q.shape[2], window=ex.Q.shape[1],
                       time_emb_dim=args.time_emb_dim,
                       down_channels=[int(c) for c in str(args.down_channels).split(",")],
@@ -149,7 +170,7 @@ class Trainer:
         torch.manual_seed(args.seed)
         if args.net == "unet":
             self.cfg = unet_config(args, ex_train)
-            self.model = SimpleUnet(self.cfg)
+            self.model = build_denoiser(self.cfg)
         else:
             self.cfg = lstm_config(args, ex_train)
             self.model = PositionLSTM(self.cfg)
@@ -200,11 +221,15 @@ class Trainer:
             if a.net == "unet":
                 x0, pre, post, _ = unet_terms(self.cfg.variant, self.cfg.residual, Q, X, known, quat,
                                               self.cfg.residual_scale)
-                if t is None:
-                    t = torch.randint(0, self.sched.steps, (Q.shape[0],), device=self.dev)
-                if noise is None:
-                    noise = torch.randn_like(x0)
-                xt = q_sample(self.sched, x0, t, noise, known)
+                if getattr(self.cfg, "objective", "diffusion") == "regress":
+                    t = torch.zeros((Q.shape[0],), dtype=torch.long, device=self.dev)
+                    xt = torch.zeros_like(x0)
+                else:
+                    if t is None:
+                        t = torch.randint(0, self.sched.steps, (Q.shape[0],), device=self.dev)
+                    if noise is None:
+                        noise = torch.randn_like(x0)
+                    xt = q_sample(self.sched, x0, t, noise, known)
                 pred = model(assemble_input(self.cfg, xt, pre, post), t.float())
                 return masked_mse(pred, x0 if self.cfg.prediction == "x0" else noise, known)
             inp, target, _ = lstm_terms(self.cfg.residual, X, known)
@@ -296,7 +321,8 @@ class Trainer:
                 with torch.autocast(device_type=self.dev.type, dtype=torch.bfloat16, enabled=a.bf16):
                     return model(assemble_input(self.cfg, x, pre, post), t).float()
 
-            x = ddim_sample(fn, self.sched, x0, known1, z, a.val_sample_steps, prediction=self.cfg.prediction)
+            x = generate(fn, self.sched, x0, known1, z, a.val_sample_steps, prediction=self.cfg.prediction,
+                         objective=getattr(self.cfg, "objective", "diffusion"))
             q_hat = x / self.cfg.residual_scale + qi if self.cfg.residual else x
             gen = ~known1
 
@@ -433,7 +459,7 @@ def write_run_bundle(run_dir: str, info: dict, f16: bool) -> str | None:
         prov["lstm_wall_time_s"] = round(ck["lstm"]["elapsed"], 1)
         prov["val_metrics"]["lstm"] = ck["lstm"].get("last_val", {})
     prov["unet_train_args"] = {k: v for k, v in u["args"].items() if k not in ("train", "val", "run_dir")}
-    meta = make_meta(UnetConfig.from_json(u["config"]), lcfg, Schedule.from_json(u["schedule"]),
+    meta = make_meta(config_from_json(u["config"]), lcfg, Schedule.from_json(u["schedule"]),
                      info["skeleton"], info["canonical"], info["stats"], u["args"]["max_gap"], prov)
     path = os.path.join(run_dir, "model.mib.safetensors")
     # Atomic: the LSTM's and the UNet's runs may write it at the same time.

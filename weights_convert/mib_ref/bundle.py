@@ -16,7 +16,8 @@ from safetensors.torch import load_file
 
 from .diffusion import Schedule
 from .lstm import LstmConfig, PositionLSTM
-from .unet import SimpleUnet, UnetConfig
+from .transformer import build_denoiser, config_from_json
+from .unet import UnetConfig
 
 FORMAT_VERSION = 1
 META_KEY = "mib_bundle"
@@ -124,7 +125,7 @@ def read_bundle(path: str):
     if meta.get("format_version") != FORMAT_VERSION:
         raise ValueError(f"{path}: unsupported bundle format_version {meta.get('format_version')}")
     tensors = {k: v for k, v in load_file(path).items() if not k.startswith("golden.")}
-    unet = SimpleUnet(UnetConfig.from_json(meta["unet"]))
+    unet = build_denoiser(config_from_json(meta["unet"]))
     _load_strict(unet, "unet.", tensors, path)
     lstm = None
     if meta.get("lstm") is not None:

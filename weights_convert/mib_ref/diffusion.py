@@ -126,3 +126,14 @@ def ddim_sample(model: ModelFn, sched: Schedule, x0: torch.Tensor, known: torch.
         if trace is not None:
             trace.append(x)
     return x
+
+
+def generate(model: ModelFn, sched: Schedule, x0: torch.Tensor, known: torch.Tensor, z_init: torch.Tensor,
+             n_steps: int, prediction: str = "epsilon", objective: str = "diffusion") -> torch.Tensor:
+    """The generated ``x_0``: DDIM with ``n_steps`` steps, or for a ``regress`` network one pass at
+    ``x_t = 0``, ``t = 0`` (the input it was trained on)."""
+    if objective == "regress":
+        x = write_back(torch.zeros_like(x0), x0, known)
+        t = torch.zeros((x.shape[0],), dtype=torch.float32, device=x.device)
+        return write_back(model(x, t), x0, known)
+    return ddim_sample(model, sched, x0, known, z_init, n_steps, prediction=prediction)

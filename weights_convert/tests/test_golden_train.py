@@ -182,3 +182,68 @@ def test_a_warm_start_begins_from_the_bundles_weights(tmp_path, exports, net):
     other = {"unet": ["--down-channels", "8,16,16"], "lstm": ["--lstm-hidden", "8", "--lstm-layers", "1"]}[net]
     with pytest.raises(SystemExit, match="differs"):
         train.main(cmd(tmp_path / "bad", net, other, "--max-steps", "1", "--init-from", bundle))
+
+
+@pytest.mark.parametrize("objective", ["diffusion", "regress"])
+def test_the_transformer_denoiser_trains_resumes_and_evaluates(tmp_path, exports, objective):
+    """--arch transformer: the run writes a bundle the reader rebuilds as the same network (its forward equals
+    the EMA weights'), a resumed run ends with an uninterrupted one's weights, and evaluate.py generates from
+    it (regress in one pass). The UNet-only options are refused."""
+    import evaluate
+    from mib_ref.transformer import DenoiserTransformer, TransformerConfig
+
+    tr, va = exports
+    size = ["--arch", "transformer", "--objective", objective, "--d-model", "16", "--layers", "2", "--heads", "2",
+            "--ff", "32"]
+
+    def cmd(run):
+        return ["--train", tr, "--val", va, "--run-dir", str(run), "--net", "unet", "--batch", "8", "--max-steps",
+                "5", "--warmup", "2", "--val-windows", "8", "--val-sample-windows", "4", "--val-sample-steps", "2",
+                "--threads", "1", "--residual", "--prediction", "x0", "--residual-scale", "32"] + size
+
+    train.main(cmd(tmp_path / "whole"))
+    with pytest.raises(SystemExit) as stop:
+        train.main(cmd(tmp_path / "split") + ["--stop-at-step", "2"])
+    assert stop.value.code == train.PAUSED
+    train.main(cmd(tmp_path / "split"))
+    whole = torch.load(tmp_path / "whole" / "unet.ckpt.pt", weights_only=False)
+    split = torch.load(tmp_path / "split" / "unet.ckpt.pt", weights_only=False)
+    for key in ("model", "ema", "opt", "rng"):
+        _states_equal(whole[key], split[key], key)
+
+    bundle = str(tmp_path / "whole" / "model.mib.safetensors")
+    meta, net, _ = read_bundle(bundle)
+    assert isinstance(net, DenoiserTransformer)
+    assert meta["unet"]["arch"] == "transformer" and meta["unet"]["objective"] == objective
+    ref = DenoiserTransformer(TransformerConfig.from_json(meta["unet"]))
+    ref.load_state_dict(whole["ema"])
+    ref.eval()
+    x = torch.randn(3, net.cfg.in_channels(), net.cfg.window)
+    t = torch.tensor([0.0, 10.0, 999.0])
+    with torch.no_grad():
+        assert torch.equal(net(x, t), ref(x, t))
+        assert net(x[..., :20], t).shape == (3, 6 * net.cfg.n_joints, 20)
+
+    rows = evaluate.main([bundle, "--data", va, "--gaps", "5", "--windows", "4", "--steps", "2"])
+    assert {r["method"] for r in rows} >= {"interp", "model"}
+    assert all(torch.isfinite(torch.tensor([r["l2q"], r["l2p"]])).all() for r in rows)
+
+    with pytest.raises(SystemExit, match="--arch transformer needs"):
+        train.main(cmd(tmp_path / "bad") + ["--variant", "cond"])
+    if objective == "regress":
+        with pytest.raises(SystemExit, match="is for --arch transformer"):
+            train.main(cmd(tmp_path / "bad2")[:-len(size)] + ["--objective", "regress"])
+
+
+def test_evaluate_selects_windows_by_clip_name(tmp_path, exports):
+    """evaluate.py --only / --skip: the left-out protocol's windows by clip name; nothing left is an error."""
+    import evaluate
+
+    tr, va = exports
+    run = tmp_path / "r"
+    train.main(["--train", tr, "--run-dir", str(run), "--net", "unet", "--down-channels", "8,16,32", "--batch", "4",
+                "--max-steps", "1", "--ema", "0"])
+    b = str(run / "model.mib.safetensors")
+    assert evaluate.main([b, "--data", va, "--gaps", "5", "--windows", "2", "--steps", "2", "--only", "synthetic"])
+    with pytest.raises(SystemExit, match="no window left"):
+        evaluate.main([b, "--data", va, "--gaps", "5", "--steps", "2", "--skip", "synthetic"])
