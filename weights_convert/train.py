@@ -63,7 +63,8 @@ def parse_args(argv=None):
                     help="rotation denoiser: the report's 1-D UNet, or a transformer over frames (research; "
                          "mib cannot run it yet)")
     ap.add_argument("--objective", choices=["diffusion", "regress"], default="diffusion",
-                    help="transformer only: diffusion, or deterministic regression of the residual (the control)")
+                    help="diffusion, or deterministic regression of the residual (a research control; mib runs only "
+                         "diffusion UNets)")
     ap.add_argument("--d-model", type=int, default=192, help="transformer width")
     ap.add_argument("--layers", type=int, default=6, help="transformer layers")
     ap.add_argument("--heads", type=int, default=4, help="transformer attention heads")
@@ -139,14 +140,14 @@ def unet_config(args, ex):
         return TransformerConfig(n_joints=ex.Q.shape[2], window=ex.Q.shape[1], d_model=args.d_model,
                                  layers=args.layers, heads=args.heads, ff=args.ff, dropout=args.dropout,
                                  residual=True, residual_scale=args.residual_scale, objective=args.objective)
-    if args.objective != "diffusion":
-        raise SystemExit("--objective regress is for --arch transformer")
+    if args.objective != "diffusion" and (args.prediction != "x0" or not args.residual):
+        raise SystemExit("--objective regress needs --prediction x0 --residual")
     return UnetConfig(variant=args.variant, n_joints=ex.Q.shape[2], window=ex.Q.shape[1],
                       time_emb_dim=args.time_emb_dim,
                       down_channels=[int(c) for c in str(args.down_channels).split(",")],
                       kernel_size=args.kernel_size, residual=args.residual,
                       residual_scale=args.residual_scale if args.residual else 1.0,
-                      prediction=args.prediction)
+                      prediction=args.prediction, objective=args.objective)
 
 
 def lstm_config(args, ex) -> LstmConfig:

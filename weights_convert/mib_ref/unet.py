@@ -29,6 +29,9 @@ class UnetConfig:
     residual: bool = False
     residual_scale: float = 1.0  # residual only: x_0 = residual_scale * (Q - Q_interp)
     prediction: str = "epsilon"  # what the output is: "epsilon" (report) or "x0" (clean x_0)
+    # "diffusion", or "regress": a research control trained deterministically (x_t = 0, t = 0, one
+    # pass; see transformer.py). Written only when not "diffusion", so bundles `mib` runs are unchanged.
+    objective: str = "diffusion"
 
     def in_channels(self) -> int:
         """Channels of the assembled input ``[B, C_in, N]`` (FORMATS.md)."""
@@ -44,7 +47,10 @@ class UnetConfig:
         return 6 * self.n_joints + 1 if self.residual else 0
 
     def to_json(self) -> dict:
-        return asdict(self)
+        d = asdict(self)
+        if d["objective"] == "diffusion":
+            del d["objective"]
+        return d
 
     @staticmethod
     def from_json(d: dict) -> "UnetConfig":
@@ -54,6 +60,7 @@ class UnetConfig:
             kernel_size=int(d["kernel_size"]), residual=bool(d.get("residual", False)),
             residual_scale=float(d.get("residual_scale", 1.0)),
             prediction=str(d.get("prediction", "epsilon")),
+            objective=str(d.get("objective", "diffusion")),
         )
 
 
@@ -111,6 +118,8 @@ class SimpleUnet(nn.Module):
         super().__init__()
         if cfg.variant not in ("angles", "cond"):
             raise ValueError(f"unknown UNet variant {cfg.variant!r} (expected 'angles' or 'cond')")
+        if cfg.objective not in ("diffusion", "regress"):
+            raise ValueError(f"unknown objective {cfg.objective!r} (expected 'diffusion' or 'regress')")
         if cfg.prediction not in ("epsilon", "x0"):
             raise ValueError(f"unknown UNet prediction {cfg.prediction!r} (expected 'epsilon' or 'x0')")
         self.cfg = cfg

@@ -231,8 +231,27 @@ def test_the_transformer_denoiser_trains_resumes_and_evaluates(tmp_path, exports
     with pytest.raises(SystemExit, match="--arch transformer needs"):
         train.main(cmd(tmp_path / "bad") + ["--variant", "cond"])
     if objective == "regress":
-        with pytest.raises(SystemExit, match="is for --arch transformer"):
-            train.main(cmd(tmp_path / "bad2")[:-len(size)] + ["--objective", "regress"])
+        with pytest.raises(SystemExit, match="--objective regress needs"):
+            train.main(cmd(tmp_path / "bad2")[:-len(size)] + ["--objective", "regress", "--prediction", "epsilon"])
+
+
+def test_a_regress_unet_is_marked_and_a_diffusion_unet_is_unchanged(tmp_path, exports):
+    """--objective regress on the UNet: its bundle's config says so (mib refuses it) and evaluate.py generates in
+    one pass; a diffusion UNet's config has no objective key, so the bundles mib runs are as before."""
+    import evaluate
+
+    tr, va = exports
+    base = ["--train", tr, "--net", "unet", "--down-channels", "8,16,32", "--batch", "4", "--max-steps", "1",
+            "--residual", "--prediction", "x0", "--residual-scale", "32"]
+    train.main(base + ["--run-dir", str(tmp_path / "d")])
+    train.main(base + ["--run-dir", str(tmp_path / "r"), "--objective", "regress"])
+    assert "objective" not in read_bundle(str(tmp_path / "d" / "model.mib.safetensors"))[0]["unet"]
+    b = str(tmp_path / "r" / "model.mib.safetensors")
+    meta, unet, _ = read_bundle(b)
+    assert meta["unet"]["objective"] == "regress" and unet.cfg.objective == "regress"
+    one = evaluate.main([b, "--data", va, "--gaps", "5", "--windows", "2", "--steps", "1"])
+    many = evaluate.main([b, "--data", va, "--gaps", "5", "--windows", "2", "--steps", "7"])
+    assert one == many  # one pass whatever the step count
 
 
 def test_evaluate_selects_windows_by_clip_name(tmp_path, exports):
