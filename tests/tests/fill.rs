@@ -181,7 +181,11 @@ fn model_v2_fills_a_90_frame_gap() {
 /// hips keep moving through the gap instead of holding at its start).
 #[test]
 fn model_v3_candidates_fill_with_the_default_models_guarantees() {
-    for name in ["mib-v3.mib.safetensors", "mib-v3-leftout.mib.safetensors"] {
+    for name in [
+        "mib-v3.mib.safetensors",
+        "mib-v3-leftout.mib.safetensors",
+        "mib-v3b.mib.safetensors",
+    ] {
         let model = models_bundle(name);
         assert_eq!((model.window(), model.max_gap()), (50, 30), "{name}");
         assert!(model.has_lstm(), "{name}");
