@@ -285,7 +285,23 @@ mod config {
     }
 
     pub(super) fn unet<'de, D: Deserializer<'de>>(d: D) -> Result<UnetConfig, D::Error> {
-        strict("unet", UnetConfig::new(), d)
+        let v = serde_json::Value::deserialize(d)?;
+        // weights_convert's research networks (`--arch transformer`, `--objective regress`)
+        // share the bundle format; name them rather than their first unknown field.
+        let research = |key: &str, ours: &str| {
+            v.get(key)
+                .and_then(|x| x.as_str())
+                .filter(|x| *x != ours)
+                .map(str::to_string)
+        };
+        if let Some(what) = research("arch", "unet").or_else(|| research("objective", "diffusion"))
+        {
+            return Err(D::Error::custom(format!(
+                "unet: the denoiser is weights_convert's research `{what}` network; mib runs only \
+                 the diffusion UNet"
+            )));
+        }
+        strict("unet", UnetConfig::new(), v).map_err(D::Error::custom)
     }
 
     pub(super) fn lstm<'de, D: Deserializer<'de>>(d: D) -> Result<Option<LstmConfig>, D::Error> {
@@ -600,6 +616,17 @@ pub(crate) mod tests {
         meta["unet"]["dilation"] = 2.into();
         let e = BundleMeta::from_json(&meta.to_string()).expect_err("unknown field");
         assert!(e.to_string().contains("dilation"), "{e}");
+        // weights_convert's research networks are named as such.
+        for (key, value) in [("arch", "transformer"), ("objective", "regress")] {
+            let mut meta = small_meta(false);
+            meta["unet"][key] = value.into();
+            let e = BundleMeta::from_json(&meta.to_string()).expect_err("research network");
+            assert!(
+                e.to_string()
+                    .contains(&format!("research `{value}` network")),
+                "{e}"
+            );
+        }
         let mut meta = small_meta(false);
         meta["format_version"] = 2.into();
         assert!(BundleMeta::from_json(&meta.to_string()).is_err());
