@@ -21,7 +21,6 @@ from mib_ref.bundle import read_bundle  # noqa: E402
 from mib_ref.data import (centred_mask, flat_cf, interpolate, lstm_terms, matrix_to_quat, ortho6d_to_matrix,  # noqa: E402
                           unet_terms, unflat_cf)
 from mib_ref.diffusion import Schedule, ddpm_sample, generate  # noqa: E402
-from mib_ref.transformer import objective  # noqa: E402
 from mib_ref.unet import assemble_input  # noqa: E402
 
 
@@ -108,8 +107,8 @@ def main(argv=None):
             return unet(assemble_input(cfg, x, pre, post), t)
 
         with torch.no_grad():
-            if args.sampler == "ddim" or objective(cfg) == "regress":
-                x = generate(fn, sched, x0, known1, z, args.steps, prediction=cfg.prediction, objective=objective(cfg))
+            if args.sampler == "ddim" or cfg.objective == "regress":
+                x = generate(fn, sched, x0, known1, z, args.steps, prediction=cfg.prediction, objective=cfg.objective)
             else:
                 x = ddpm_sample(fn, sched, x0, known1, z, generator=g, prediction=cfg.prediction)
         Qm = unflat_cf(x / cfg.residual_scale + qi if cfg.residual else x, J)

@@ -222,7 +222,7 @@ class Trainer:
             if a.net == "unet":
                 x0, pre, post, _ = unet_terms(self.cfg.variant, self.cfg.residual, Q, X, known, quat,
                                               self.cfg.residual_scale)
-                if getattr(self.cfg, "objective", "diffusion") == "regress":
+                if self.cfg.objective == "regress":
                     t = torch.zeros((Q.shape[0],), dtype=torch.long, device=self.dev)
                     xt = torch.zeros_like(x0)
                 else:
@@ -323,7 +323,7 @@ class Trainer:
                     return model(assemble_input(self.cfg, x, pre, post), t).float()
 
             x = generate(fn, self.sched, x0, known1, z, a.val_sample_steps, prediction=self.cfg.prediction,
-                         objective=getattr(self.cfg, "objective", "diffusion"))
+                         objective=self.cfg.objective)
             q_hat = x / self.cfg.residual_scale + qi if self.cfg.residual else x
             gen = ~known1
 

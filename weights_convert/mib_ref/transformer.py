@@ -113,7 +113,3 @@ def config_from_json(d: dict):
 
 def build_denoiser(cfg) -> nn.Module:
     return DenoiserTransformer(cfg) if isinstance(cfg, TransformerConfig) else SimpleUnet(cfg)
-
-
-def objective(cfg) -> str:
-    return getattr(cfg, "objective", "diffusion")
