@@ -7,7 +7,10 @@ def fam(clip):
     b = os.path.basename(clip)
     return {"aachan.bvh": "Perfume dance", "cmu_02_01_walk.bvh": "CMU walk", "joe_walk_in_circle.bvh": "Mixamo walk",
             "sfu_0005_Walking001.bvh": "SFU walk", "test_mocapbank.bvh": "MocapBank floor"}.get(b, b)
-def short(m): return {"interp": "interp", "model-ddim5-raw": "raw", "model-ddim5": "cleaned"}.get(m, m)
+def short(m):
+    # A folder holds one model setting (sampler, gain, samples): its rows are raw or cleaned.
+    if not m.startswith("model-"): return m
+    return "raw" if m.endswith("-raw") else "cleaned"
 dirs = sys.argv[1:]
 runs = dirs
 for split in ("val", "leftout"):

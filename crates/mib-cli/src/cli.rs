@@ -247,6 +247,11 @@ pub struct ModelArgs {
     /// model would where the keyframes do not call for it).
     #[arg(long, value_name = "G", default_value_t = FillOptions::default().residual_gain)]
     pub residual_gain: f32,
+    /// Samples drawn per window, each from its own noise, and averaged into one fill (1 to 64).
+    /// More samples lie nearer the mean motion the keyframes call for; the network runs on that
+    /// many times the windows.
+    #[arg(long, value_name = "S", default_value_t = FillOptions::default().samples)]
+    pub samples: usize,
     /// Clean-up after sampling: feet (pin feet in contact with leg IK, keep them above the
     /// floor, continue the keyframes' velocities) or none (the model's raw output).
     #[arg(long, value_enum, default_value_t = Cleanup::Feet)]

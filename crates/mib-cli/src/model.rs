@@ -41,6 +41,7 @@ pub fn options(args: &ModelArgs) -> FillOptions {
             GapPolicy::Long
         },
         residual_gain: args.residual_gain,
+        samples: args.samples,
         cleanup: match args.cleanup {
             crate::cli::Cleanup::Feet => Some(FeetCleanup::default()),
             crate::cli::Cleanup::None => None,

@@ -137,6 +137,18 @@ fn fills(c: &mut Criterion) {
             });
         }
     }
+    // Several samples per window (`FillOptions::samples`), at the default sampler and kernels:
+    // the latency each costs against one.
+    for samples in [1, 2, 4, 8] {
+        let opts = FillOptions {
+            seed: 7,
+            samples,
+            ..FillOptions::default()
+        };
+        g.bench_function(format!("ddim5/samples{samples}"), |b| {
+            b.iter(|| model.fill(&motion, &known, &opts).expect("fills"))
+        });
+    }
     g.finish();
 }
 

@@ -88,19 +88,25 @@ pub struct EvalResult {
 }
 
 /// A method's label in results: its name, and for the model its sampler and steps
-/// (`model-ddim50`), its residual gain when not 1 (`model-ddim50-g0.8`), with `-raw` for the
-/// output before the clean-up (`model-ddim50-raw`).
+/// (`model-ddim50`), its residual gain when not 1 (`model-ddim50-g0.8`), its samples per window
+/// when more than 1 (`model-ddim50-s4`), with `-raw` for the output before the clean-up
+/// (`model-ddim50-raw`).
 fn method_label(method: Method, model: Option<(&Inbetweener, &FillOptions)>, raw: bool) -> String {
     match (method, model) {
         (Method::Model, Some((m, opts))) => {
             format!(
-                "model-{}{}{}{}",
+                "model-{}{}{}{}{}",
                 opts.sampler.name(),
                 m.sampler_steps(opts.sampler),
                 if opts.residual_gain == 1.0 {
                     String::new()
                 } else {
                     format!("-g{}", opts.residual_gain)
+                },
+                if opts.samples == 1 {
+                    String::new()
+                } else {
+                    format!("-s{}", opts.samples)
                 },
                 if raw { "-raw" } else { "" }
             )

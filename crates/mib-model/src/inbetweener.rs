@@ -124,6 +124,9 @@ pub(crate) fn check_gap_ends(gaps: &[mib_core::FrameRange], frames: usize) -> Re
     Ok(())
 }
 
+/// The most samples per window [`FillOptions::samples`] accepts.
+pub const MAX_SAMPLES: usize = 64;
+
 /// Options of one fill.
 #[derive(Debug, Clone, PartialEq)]
 pub struct FillOptions {
@@ -147,6 +150,12 @@ pub struct FillOptions {
     /// model would add where the context does not call for it. Residual models only
     /// (`residual: true` in the bundle, as the default model), 0 to 1.
     pub residual_gain: f32,
+    /// Samples drawn for every window, each from its own noise, and averaged into one fill
+    /// (default 1; at most [`MAX_SAMPLES`]). The mean of several samples is nearer the
+    /// conditional mean the L2 metrics reward, and where the samples disagree it lies between
+    /// them; the network runs on `samples` times as many windows (MODEL_CARD.md, "Several
+    /// samples per window"). With 1 the fill is exactly the single sample's.
+    pub samples: usize,
     /// Clean-up of the generated frames after sampling (default: [`FeetCleanup::default`]);
     /// `None` gives the model's raw output. It runs on humanoid skeletons (the model's own, or a
     /// [`crate::Character`]'s) and leaves other skeletons as sampled.
@@ -164,6 +173,7 @@ impl Default for FillOptions {
             max_batch: 16,
             gaps: GapPolicy::default(),
             residual_gain: 1.0,
+            samples: 1,
             cleanup: Some(FeetCleanup::default()),
         }
     }
@@ -346,6 +356,15 @@ impl Inbetweener {
                 message: "a residual gain other than 1 needs a residual model (the bundle's UNet \
                           predicts rotations, not their difference from interpolation)"
                     .into(),
+            });
+        }
+        if !(1..=MAX_SAMPLES).contains(&opts.samples) {
+            return Err(Error::Config {
+                what: "fill",
+                message: format!(
+                    "samples per window must be between 1 and {MAX_SAMPLES}, got {}",
+                    opts.samples
+                ),
             });
         }
         let gaps = known.ranges();
@@ -836,6 +855,49 @@ mod tests {
             ..FillOptions::default()
         };
         assert!(inb.fill(&m, &known, &zero_batch).is_err());
+        for samples in [0, MAX_SAMPLES + 1] {
+            let opts = FillOptions {
+                samples,
+                ..FillOptions::default()
+            };
+            assert!(matches!(
+                inb.fill(&m, &known, &opts),
+                Err(Error::Config { what: "fill", .. })
+            ));
+        }
+    }
+
+    #[test]
+    fn several_samples_per_window_keep_known_frames_and_are_deterministic() {
+        let inb = small(true);
+        let m = motion(120);
+        let known = KnownFrames::from_gaps(120, &[3..9, 40..55]).expect("valid");
+        let opts = |samples| FillOptions {
+            sampler: SamplerKind::Ddim { steps: 3 },
+            seed: 4,
+            samples,
+            ..FillOptions::default()
+        };
+        let one = inb.fill(&m, &known, &opts(1)).expect("fills");
+        let three = inb.fill(&m, &known, &opts(3)).expect("fills");
+        check_fill(&m, &known, &three);
+        assert_eq!(three, inb.fill(&m, &known, &opts(3)).expect("fills"));
+        assert_ne!(
+            one, three,
+            "the mean of three samples is not the first sample"
+        );
+        // The batched path of `fill_many`: one window, both ends known.
+        let w = m.slice(0..50).expect("window");
+        let wk = KnownFrames::from_gaps(50, &[3..9, 20..30]).expect("valid");
+        let many = inb
+            .fill_many(
+                std::slice::from_ref(&w),
+                std::slice::from_ref(&wk),
+                &opts(3),
+                &mut |_| {},
+            )
+            .expect("fills");
+        check_fill(&w, &wk, &many[0]);
     }
 
     fn window(n: usize, phase: f64) -> Motion {

@@ -182,7 +182,10 @@ fn translations(
 
 impl BatchContext<'_> {
     /// Runs the sampler on the UNet; returns its final state `[B, J·6, N]` on the host and the
-    /// interpolated rotations as ortho6D in the same layout.
+    /// interpolated rotations as ortho6D in the same layout. With `FillOptions::samples` = S
+    /// above 1, the network runs on `S·B` windows (sample `s` of window `b` at row `s·B + b`,
+    /// each with its own noise) and the state returned is the mean of each window's S final
+    /// states.
     fn sample_rotations(
         &self,
         w: &Windows,
@@ -214,6 +217,9 @@ impl BatchContext<'_> {
                 }
             }
         }
+        // The S samples of every window, laid out batch after batch.
+        let samples = self.opts.samples;
+        let rows = samples * b;
         let cond_pre = (cfg.variant == UnetVariant::Cond).then(|| {
             let mut v = vec![0f32; b * 3 * j * n];
             for (bi, x) in xs.iter().enumerate() {
@@ -225,12 +231,16 @@ impl BatchContext<'_> {
                     }
                 }
             }
-            Tensor::<3>::from_data(TensorData::new(v, [b, 3 * j, n]), &device)
+            Tensor::<3>::from_data(
+                TensorData::new(v.repeat(samples), [rows, 3 * j, n]),
+                &device,
+            )
         });
-        let known = w.known.as_slice();
+        let known = w.known.as_slice().repeat(samples);
         let cond_post = cfg.residual.then(|| {
-            let mut v = Vec::with_capacity(b * (c6 + 1) * n);
-            for bi in 0..b {
+            let mut v = Vec::with_capacity(rows * (c6 + 1) * n);
+            for bi in 0..rows {
+                let bi = bi % b;
                 v.extend_from_slice(&qi6[bi * c6 * n..(bi + 1) * c6 * n]);
                 v.extend(
                     known[bi * n..(bi + 1) * n]
@@ -238,18 +248,21 @@ impl BatchContext<'_> {
                         .map(|&k| if k { 1.0f32 } else { 0.0 }),
                 );
             }
-            Tensor::<3>::from_data(TensorData::new(v, [b, c6 + 1, n]), &device)
+            Tensor::<3>::from_data(TensorData::new(v, [rows, c6 + 1, n]), &device)
         });
 
-        let x0_t = Tensor::<3>::from_data(TensorData::new(x0, [b, c6, n]), &device);
-        let known_t = sampler::known_mask(known, [b, c6, n], &device)?;
+        let x0_t =
+            Tensor::<3>::from_data(TensorData::new(x0.repeat(samples), [rows, c6, n]), &device);
+        let known_t = sampler::known_mask(&known, [rows, c6, n], &device)?;
         let steps = self.sampler.timesteps().len();
         let kernels = self.opts.kernels;
         let gain = self.opts.residual_gain;
         let schedule = self.sampler.schedule();
         let mut denoise = |x: Tensor<3>, t: usize| {
             let input = assemble_input(cond_pre.as_ref(), x.clone(), cond_post.as_ref());
-            let out = self.bundle.unet_forward(input, &vec![t as f32; b], kernels);
+            let out = self
+                .bundle
+                .unet_forward(input, &vec![t as f32; rows], kernels);
             guide_toward_zero(out, x, cfg.prediction, schedule.alpha_bar[t], gain)
         };
         let out = sampler::sample(
@@ -261,7 +274,7 @@ impl BatchContext<'_> {
             noise,
             &mut |i, _| progress(i + 1, steps),
         )?;
-        Ok((to_host(out)?.data, qi6))
+        Ok((mean_of_samples(to_host(out)?.data, samples), qi6))
     }
 
     /// Writes the generated frames into the windows and undoes the canonicalisation.
@@ -303,6 +316,24 @@ impl BatchContext<'_> {
     }
 }
 
+/// The mean of `samples` equal blocks of `states` laid end to end (one block per sample, each
+/// `[B, C, N]`); `states` itself, bit for bit, for one sample.
+fn mean_of_samples(states: Vec<f32>, samples: usize) -> Vec<f32> {
+    if samples <= 1 {
+        return states;
+    }
+    let block = states.len() / samples;
+    let mut mean = states[..block].to_vec();
+    for s in states.chunks_exact(block).skip(1) {
+        for (m, x) in mean.iter_mut().zip(s) {
+            *m += x;
+        }
+    }
+    let inv = 1.0 / samples as f32;
+    mean.iter_mut().for_each(|m| *m *= inv);
+    mean
+}
+
 /// The network output `out` at state `x` (step with `ᾱ_t = alpha_bar`) with its predicted clean
 /// residual `x̂_0` scaled by `gain`: a guidance toward `x̂_0 = 0`, the interpolation, which a
 /// residual model's known frames already hold (`FillOptions::residual_gain`). `gain = 1` returns
@@ -324,6 +355,97 @@ fn guide_toward_zero(
             let (a, s) = (alpha_bar.sqrt() as f32, (1.0 - alpha_bar).sqrt() as f32);
             let x0 = x.clone().sub(out.mul_scalar(s)).div_scalar(a);
             x.sub(x0.mul_scalar(gain * a)).div_scalar(s)
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::backend::Backend;
+    use crate::bundle::tests::{small_bundle_bytes, small_meta};
+    use crate::rng::Rng;
+    use crate::sampler::SamplerKind;
+    use glam::DQuat;
+
+    /// A three-joint clip of the small test bundle's skeleton.
+    fn clip(n: usize) -> Motion {
+        let mut rot = Vec::new();
+        let mut pos = Vec::new();
+        for f in 0..n {
+            let a = 0.07 * f as f64;
+            rot.extend([
+                DQuat::from_rotation_y(a),
+                DQuat::from_rotation_x(0.4 * a.sin()),
+                DQuat::from_rotation_z(0.3 * a.cos()),
+            ]);
+            pos.extend([
+                DVec3::new(8.0 * a, 90.0, 2.0 * f as f64),
+                DVec3::Y,
+                DVec3::Y,
+            ]);
+        }
+        Motion::new(3, 1.0 / 30.0, rot, pos).expect("valid")
+    }
+
+    /// S samples of a window in one batch give the mean of the S single samples drawn from the
+    /// same noise (DDIM: the initial noise is all the noise there is).
+    #[test]
+    fn samples_are_the_mean_of_single_samples_from_the_same_noise() {
+        let device = Backend::default().device();
+        let bundle = Bundle::from_bytes(&small_bundle_bytes(&small_meta(false)), &device)
+            .expect("valid bundle");
+        let skeleton = bundle.meta.skeleton.clone().expect("skeleton");
+        let canonical = bundle.meta.canonical.expect("canonical");
+        let cfg = bundle.unet.config();
+        let (n, c) = (cfg.window, 6 * cfg.n_joints);
+        let m = clip(n);
+        let known = KnownFrames::from_gaps(n, &[4..12, 30..40]).expect("valid");
+        let base = baseline::interpolate(&m, &known).expect("interpolates");
+        let jobs = [Job {
+            start: 0,
+            accept: 0..n,
+        }];
+        let mut rng = Rng::new(7);
+        let noises: Vec<Vec<f32>> = (0..3).map(|_| rng.normals_f32(c * n)).collect();
+        let sample = |inits: &[Vec<f32>]| {
+            let opts = FillOptions {
+                sampler: SamplerKind::Ddim { steps: 3 },
+                samples: inits.len(),
+                ..FillOptions::default()
+            };
+            let sampler = opts.sampler.build(&bundle.schedule).expect("sampler");
+            let ctx = BatchContext {
+                bundle: &bundle,
+                skeleton: &skeleton,
+                canonical: &canonical,
+                sampler: sampler.as_ref(),
+                opts: &opts,
+            };
+            let w = ctx.windows(&base, &known, &jobs).expect("windows");
+            let init = TensorData::new(inits.concat(), [inits.len(), c, n]);
+            let mut noise = Noise::Supplied {
+                init: Tensor::<3>::from_data(init, &device),
+                steps: Vec::new(),
+            };
+            let (out, _) = ctx
+                .sample_rotations(&w, &[], &mut noise, &mut |_, _| {})
+                .expect("samples");
+            out
+        };
+        let singles: Vec<Vec<f32>> = noises
+            .iter()
+            .map(|z| sample(std::slice::from_ref(z)))
+            .collect();
+        let mean = sample(&noises);
+        assert_eq!(mean.len(), c * n);
+        assert_ne!(singles[0], singles[1], "the noise reaches the sample");
+        for (i, &got) in mean.iter().enumerate() {
+            let want = singles.iter().map(|s| s[i]).sum::<f32>() / 3.0;
+            assert!(
+                (got - want).abs() <= 1e-5 * (1.0 + want.abs()),
+                "{i}: {got} vs {want}"
+            );
         }
     }
 }
