@@ -14,7 +14,10 @@
 //!    lowest foot joint is slow and a little above the floor (at most
 //!    [`FeetCleanup::settle_cm`]), the body is lowered onto it, so that a stance foot does not
 //!    float. Smoothed over time and faded in from the keyframes over
-//!    [`FeetCleanup::fade_seconds`].
+//!    [`FeetCleanup::fade_seconds`]. With [`RaiseLimit::KeysLine`] a raise never takes the
+//!    hips above the straight line between their heights at the gap's keyframes: on a rig the
+//!    motion was retargeted from, a sinking foot is more often the legs' shape than a low body,
+//!    and stage 5's leg IK takes it up instead.
 //! 3. **Contacts.** A foot joint is in contact when it is less than
 //!    [`FeetCleanup::contact_height_cm`] above the floor and slower than
 //!    [`FeetCleanup::contact_speed_cm_s`]. The floor is the lowest height a foot joint reaches in
@@ -97,6 +100,25 @@ pub struct FeetCleanup {
     /// Stage 2 lowers the body onto a slow lowest foot joint at most this far above the floor,
     /// cm (0: it only raises). A hop lower than this with slow feet is flattened.
     pub settle_cm: f64,
+    /// How far stage 2 may raise the body.
+    pub raise: RaiseLimit,
+}
+
+/// How far stage 2 of [`clean_feet`] may raise the body where a foot joint is below the floor.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum RaiseLimit {
+    /// Until the lowest foot joint is on the floor.
+    Floor,
+    /// As [`RaiseLimit::Floor`], but never above the straight line between the hips' heights
+    /// at the gap's keyframes (its one keyframe's height at a clip end).
+    KeysLine,
+    /// Chosen by the skeleton (the default): `mib_model` takes [`RaiseLimit::Floor`] on the
+    /// model's own skeleton, whose sinking feet mean a low body, and [`RaiseLimit::KeysLine`] on
+    /// a rig the fill was retargeted to, whose sinking feet are more often the retargeted legs'
+    /// (measured: MODEL_CARD.md, "The clean-up on other rigs"). [`clean_feet`] itself takes it
+    /// as [`RaiseLimit::Floor`].
+    #[default]
+    Auto,
 }
 
 impl Default for FeetCleanup {
@@ -111,6 +133,7 @@ impl Default for FeetCleanup {
             contact_speed_cm_s: 150.0,
             fade_seconds: 1.0 / 6.0,
             settle_cm: 6.0,
+            raise: RaiseLimit::Auto,
         }
     }
 }
@@ -537,6 +560,22 @@ fn lift_root(
     };
     for gap in known.gaps() {
         let (a, b) = (gap.start, gap.end);
+        // The hips' height, and its straight line between the gap's keyframes.
+        let hips = map.joint(Role::Hips);
+        let hips_height =
+            |f: usize| hips.map_or(0.0, |h| ground.height(poses.frame_positions(f)[h]));
+        let keys_line = |f: usize| -> Option<f64> {
+            hips?;
+            match (a > 0, b < frames) {
+                (true, true) => {
+                    let s = (f + 1 - a) as f64 / (b + 1 - a) as f64;
+                    Some(hips_height(a - 1) * (1.0 - s) + hips_height(b) * s)
+                }
+                (true, false) => Some(hips_height(a - 1)),
+                (false, true) => Some(hips_height(b)),
+                (false, false) => None,
+            }
+        };
         let need: Vec<f64> = (a..b).map(need).collect();
         if need.iter().all(|&n| n == 0.0) {
             continue;
@@ -561,6 +600,12 @@ fn lift_root(
             if edge <= r {
                 let (h0, _) = hermite(edge as f64 / (r + 1) as f64);
                 lift *= 1.0 - h0;
+            }
+            if lift > 0.0
+                && opts.raise == RaiseLimit::KeysLine
+                && let Some(line) = keys_line(f)
+            {
+                lift = lift.min((line - hips_height(f)).max(0.0));
             }
             if lift == 0.0 {
                 continue;
@@ -1086,6 +1131,62 @@ mod tests {
         let mut aside = raw.clone();
         clean_feet(&s, &map, &ground, &mut aside, &known, &short_limit).expect("test data");
         assert_eq!(aside, lifted);
+    }
+
+    #[test]
+    fn raised_to_the_keys_line_a_straightened_leg_keeps_the_body_where_it_is() {
+        let s = skeleton();
+        let map = HumanoidMap::detect(&s, None).expect("test data");
+        let nj = s.len();
+        let legs = legs(&map).expect("test data");
+        // Keys: knees bent, the hips at 85. The "model" straightens the legs in the gap and keeps
+        // the hips on the keys' line, so its feet go below the keys' floor: a leg's shape, not a
+        // low body.
+        let mut raw = rest(&s, 40, |_| DVec3::new(0.0, 85.0, 0.0));
+        let known = KnownFrames::from_gaps(40, &[12..28]).expect("test data");
+        for f in (0..40).filter(|&f| known.is_known(f)) {
+            for leg in &legs {
+                raw.rotations_mut()[f * nj + leg.upper] = DQuat::from_rotation_x(0.5);
+                raw.rotations_mut()[f * nj + leg.lower] = DQuat::from_rotation_x(-1.0);
+            }
+        }
+        let ground = Ground::default();
+        let lift_only = |raise| FeetCleanup {
+            boundaries: false,
+            glide: false,
+            pin: false,
+            raise,
+            ..FeetCleanup::default()
+        };
+        let cleaned = |raise, m: &Motion| {
+            let mut m = m.clone();
+            clean_feet(&s, &map, &ground, &mut m, &known, &lift_only(raise)).expect("test data");
+            m
+        };
+        let hips_y = |m: &Motion, f: usize| m.frame_translations(f)[0].y;
+        let to_floor = cleaned(RaiseLimit::Floor, &raw);
+        assert!(
+            hips_y(&to_floor, 20) > 85.0 + 1.0,
+            "{}",
+            hips_y(&to_floor, 20)
+        );
+        assert_eq!(cleaned(RaiseLimit::KeysLine, &raw), raw);
+        // Auto is Floor when clean_feet runs alone.
+        assert_eq!(cleaned(RaiseLimit::Auto, &raw), to_floor);
+        // A body that sinks below the keys' line is still raised, up to the line.
+        let mut sunk = raw.clone();
+        for f in 12..28 {
+            sunk.translations_mut()[f * nj].y -= 1.5;
+        }
+        let back = cleaned(RaiseLimit::KeysLine, &sunk);
+        let fade = (FeetCleanup::default().fade_seconds / raw.frame_time()).round() as usize;
+        for f in 12 + fade + 2..28 - fade - 2 {
+            assert!(
+                (hips_y(&back, f) - 85.0).abs() < 1e-9,
+                "{f}: {}",
+                hips_y(&back, f)
+            );
+        }
     }
 
     #[test]

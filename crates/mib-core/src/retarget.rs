@@ -181,6 +181,26 @@ pub fn body_height(skeleton: &Skeleton, map: &HumanoidMap) -> Option<f64> {
     Some(legs + trunk)
 }
 
+/// The legs' proportions of a mapped skeleton: upper leg, lower leg and foot (ankle to toe, 0
+/// without a toe) of each side, then the trunk (hips to head), each along the bones and divided
+/// by the body height ([`body_height`]). The same for a rig renamed, re-rested or in other units.
+pub fn leg_proportions(skeleton: &Skeleton, map: &HumanoidMap) -> Option<[f64; 7]> {
+    let height = body_height(skeleton, map)?;
+    let seg = |a: Role, b: Role| -> Option<f64> {
+        Some(path_length(skeleton, map.joint(a)?, map.joint(b)?) / height)
+    };
+    let toe = |f: Role, t: Role| seg(f, t).or(map.joint(f).map(|_| 0.0));
+    Some([
+        seg(Role::LeftUpperLeg, Role::LeftLowerLeg)?,
+        seg(Role::LeftLowerLeg, Role::LeftFoot)?,
+        toe(Role::LeftFoot, Role::LeftToe)?,
+        seg(Role::RightUpperLeg, Role::RightLowerLeg)?,
+        seg(Role::RightLowerLeg, Role::RightFoot)?,
+        toe(Role::RightFoot, Role::RightToe)?,
+        seg(Role::Hips, Role::Head)?,
+    ])
+}
+
 /// The `q`-quantile (0..=1) of `v` (sorted in place).
 fn quantile(v: &mut [f64], q: f64) -> f64 {
     v.sort_by(f64::total_cmp);

@@ -26,8 +26,8 @@ use mib_core::retarget::{
 };
 use mib_core::rotation::align_to_previous_frame;
 use mib_core::{
-    Contacts, FeetCleanup, FrameRange, GlobalPoses, Ground, KnownFrames, Motion, Skeleton,
-    baseline, clean_feet, forward_kinematics,
+    Contacts, FeetCleanup, FrameRange, GlobalPoses, Ground, KnownFrames, Motion, RaiseLimit,
+    Skeleton, baseline, clean_feet, forward_kinematics,
 };
 
 use crate::error::{Error, Result};
@@ -463,14 +463,42 @@ impl Inbetweener {
         cleanup: &FeetCleanup,
     ) -> Result<Contacts> {
         let ground = self.character_ground(character);
+        // A rig of other proportions than the model's: a sinking foot is more often the
+        // retargeted legs' shape than a low body (`RaiseLimit::Auto`).
+        let cleanup = FeetCleanup {
+            raise: match cleanup.raise {
+                RaiseLimit::Auto if self.has_model_proportions(character) => RaiseLimit::Floor,
+                RaiseLimit::Auto => RaiseLimit::KeysLine,
+                chosen => chosen,
+            },
+            ..*cleanup
+        };
         Ok(clean_feet(
             &character.skeleton,
             &character.map,
             &ground,
             motion,
             known,
-            cleanup,
+            &cleanup,
         )?)
+    }
+
+    /// Whether `character`'s legs and trunk have the model skeleton's proportions (each within
+    /// [`SAME_PROPORTION`] of the body height): the model's own rig, renamed, re-rested or in
+    /// other units.
+    fn has_model_proportions(&self, character: &Character) -> bool {
+        let model = self
+            .humanoid
+            .as_ref()
+            .and_then(|m| mib_core::retarget::leg_proportions(self.skeleton(), m));
+        let clip = mib_core::retarget::leg_proportions(&character.skeleton, &character.map);
+        match (model, clip) {
+            (Some(m), Some(c)) => m
+                .iter()
+                .zip(&c)
+                .all(|(a, b)| (a - b).abs() <= SAME_PROPORTION),
+            _ => false,
+        }
     }
 
     /// The model time grid of one gap: anchored at the last known frame before it (the first
@@ -606,6 +634,10 @@ fn push_model_pose(
     pos.extend_from_slice(&trans);
     Ok(())
 }
+
+/// How far a rig's leg and trunk segments may differ from the model skeleton's, as a share of
+/// the body height, for the rig to count as the model's own (`has_model_proportions`).
+const SAME_PROPORTION: f64 = 0.005;
 
 /// A clip's frames retargeted onto the model's skeleton, each at most once.
 struct PoseCache<'a> {
