@@ -153,8 +153,8 @@ pub struct FillOptions {
     /// Samples drawn for every window, each from its own noise, and averaged into one fill
     /// (default 1; at most [`MAX_SAMPLES`]). The mean of several samples is nearer the
     /// conditional mean the L2 metrics reward, and where the samples disagree it lies between
-    /// them; the network runs on `samples` times as many windows (MODEL_CARD.md, "Several
-    /// samples per window"). With 1 the fill is exactly the single sample's.
+    /// them; the network runs on `samples` times as many windows (MODEL_CARD.md, "Fourth
+    /// session: several samples per window"). With 1 the fill is exactly the single sample's.
     pub samples: usize,
     /// Clean-up of the generated frames after sampling (default: [`FeetCleanup::default`]);
     /// `None` gives the model's raw output. It runs on humanoid skeletons (the model's own, or a
