@@ -14,9 +14,9 @@
 //!    lowest foot joint is slow and a little above the floor (at most
 //!    [`FeetCleanup::settle_cm`]), the body is lowered onto it, so that a stance foot does not
 //!    float. Smoothed over time and faded in from the keyframes over
-//!    [`FeetCleanup::fade_seconds`]. With [`RaiseLimit::KeysLine`] a raise never takes the
-//!    hips above the straight line between their heights at the gap's keyframes: on a rig the
-//!    motion was retargeted from, a sinking foot is more often the legs' shape than a low body,
+//!    [`FeetCleanup::fade_seconds`]. On a [`Rig::Retargeted`] a raise never takes the hips
+//!    above the straight line between their heights at the gap's keyframes: on a rig the
+//!    motion was retargeted to, a sinking foot is more often the legs' shape than a low body,
 //!    and stage 5's leg IK takes it up instead.
 //! 3. **Contacts.** A foot joint is in contact when it is less than
 //!    [`FeetCleanup::contact_height_cm`] above the floor and slower than
@@ -33,6 +33,15 @@
 //!    so that a foot let go of catches up with the sampled motion over its whole swing. No foot
 //!    joint of a generated frame goes below the floor. An analytic two-bone IK (hip, knee) puts
 //!    the ankle where it must be and turns the foot so that the toe follows.
+//! 6. **Key blend.** Over the first and last moments of a gap, every joint's local rotation
+//!    and translation blends from the continuation of the two keyframes beside it (their
+//!    velocity, carried on) into the cleaned motion, with a smooth step, so that at the clip's
+//!    own rate the velocity at a key changes over that time, not in one clip frame. On the
+//!    model's skeleton that time is [`KEY_BLEND_SECONDS`], the model's frame time: a fill made
+//!    at 30 fps and resampled to 120 fps otherwise jumps in velocity between the key and its
+//!    next clip frame, and a clip at 30 fps has no frame inside it (it is left as it is). On a
+//!    [`Rig::Retargeted`] it is [`RETARGETED_KEY_BLEND_SECONDS`]: there the keys' velocity is a
+//!    better guess near them than the retargeted model's.
 //!
 //! The shares and times below were chosen on every other window of the Bandai-Namco val split
 //! (gaps 5, 15 and 30, DDIM-5) with `cargo run --release -p mib-model --example
@@ -100,23 +109,34 @@ pub struct FeetCleanup {
     /// Stage 2 lowers the body onto a slow lowest foot joint at most this far above the floor,
     /// cm (0: it only raises). A hop lower than this with slow feet is flattened.
     pub settle_cm: f64,
-    /// How far stage 2 may raise the body.
-    pub raise: RaiseLimit,
+    /// Stage 6: blend the first and last moments of a gap from the keyframes' velocity.
+    pub key_blend: bool,
+    /// What the rig is to the model: stages 2 and 6 differ on a rig the fill was retargeted to.
+    pub rig: Rig,
 }
 
-/// How far stage 2 of [`clean_feet`] may raise the body where a foot joint is below the floor.
+/// Stage 6's time on the model's skeleton, seconds: the frame time of mib's models (30 fps).
+pub const KEY_BLEND_SECONDS: f64 = 1.0 / 30.0;
+/// Stage 6's time on a [`Rig::Retargeted`], seconds: stage 1's hand-over time,
+/// [`VELOCITY_SECONDS`]. Chosen on the CMU pool's train subjects (MODEL_CARD.md, "The clean-up
+/// on other rigs"), where every measure improved from 1/30 s up to this and beyond.
+pub const RETARGETED_KEY_BLEND_SECONDS: f64 = VELOCITY_SECONDS;
+
+/// What a rig is to the model that filled it: [`clean_feet`] trusts the keyframes more, and
+/// the body's height less, on a rig the fill was retargeted to.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
-pub enum RaiseLimit {
-    /// Until the lowest foot joint is on the floor.
-    Floor,
-    /// As [`RaiseLimit::Floor`], but never above the straight line between the hips' heights
-    /// at the gap's keyframes (its one keyframe's height at a clip end).
-    KeysLine,
-    /// Chosen by the skeleton (the default): `mib_model` takes [`RaiseLimit::Floor`] on the
-    /// model's own skeleton, whose sinking feet mean a low body, and [`RaiseLimit::KeysLine`] on
-    /// a rig the fill was retargeted to, whose sinking feet are more often the retargeted legs'
-    /// (measured: MODEL_CARD.md, "The clean-up on other rigs"). [`clean_feet`] itself takes it
-    /// as [`RaiseLimit::Floor`].
+pub enum Rig {
+    /// The model's own skeleton, or one of its proportions: a sinking foot means a low body
+    /// (stage 2 raises it until the lowest foot joint is on the floor), and stage 6 lasts
+    /// [`KEY_BLEND_SECONDS`].
+    Model,
+    /// A rig of other proportions the fill was retargeted to: stage 2 never raises the hips
+    /// above the straight line between their heights at the gap's keyframes (its one keyframe's
+    /// height at a clip end), and stage 6 lasts [`RETARGETED_KEY_BLEND_SECONDS`].
+    Retargeted,
+    /// Chosen by the skeleton (the default): `mib_model` takes [`Rig::Model`] on a rig of the
+    /// model skeleton's proportions and [`Rig::Retargeted`] on any other. [`clean_feet`] itself
+    /// takes it as [`Rig::Model`].
     #[default]
     Auto,
 }
@@ -133,7 +153,8 @@ impl Default for FeetCleanup {
             contact_speed_cm_s: 150.0,
             fade_seconds: 1.0 / 6.0,
             settle_cm: 6.0,
-            raise: RaiseLimit::Auto,
+            key_blend: true,
+            rig: Rig::Auto,
         }
     }
 }
@@ -271,6 +292,13 @@ pub fn clean_feet(
             opts,
             &mut contacts,
         )?;
+    }
+    if opts.key_blend {
+        let seconds = match opts.rig {
+            Rig::Retargeted => RETARGETED_KEY_BLEND_SECONDS,
+            Rig::Model | Rig::Auto => KEY_BLEND_SECONDS,
+        };
+        blend_keys(motion, known, seconds);
     }
     // Each rotation keeps the sign of the sampled one (q and −q are the same rotation; metrics
     // and blending compare components).
@@ -454,6 +482,66 @@ fn continue_boundaries(motion: &mut Motion, known: &KnownFrames, rotation_shares
     }
 }
 
+/// Stage 6: over the first and last `seconds` of every gap, each joint's local rotation and
+/// translation blend from the continuation of the two keyframes beside it into the motion, with
+/// weight `1 − smoothstep(t / seconds)` of the continuation at time `t` from the key. A side
+/// with fewer than two keyframes is left alone, and so is a frame `seconds` or more from its
+/// key (every frame of a clip at `1 / seconds` fps or less).
+fn blend_keys(motion: &mut Motion, known: &KnownFrames, seconds: f64) {
+    let frames = motion.frames();
+    let nj = motion.joints();
+    let dt = motion.frame_time();
+    let weight = |steps: usize| {
+        let u = steps as f64 * dt / seconds;
+        if u >= 1.0 {
+            0.0
+        } else {
+            1.0 - u * u * (3.0 - 2.0 * u)
+        }
+    };
+    for gap in known.gaps() {
+        let (a, b) = (gap.start, gap.end);
+        // (key, the keyframe before it, steps from the key) for each blended frame.
+        let mut sides: Vec<(usize, usize, usize, usize)> = Vec::new();
+        if a >= 2 && known.is_known(a - 2) {
+            sides.extend((a..b).map(|f| (f, a - 1, a - 2, f + 1 - a)));
+        }
+        if b + 1 < frames && known.is_known(b + 1) {
+            sides.extend((a..b).map(|f| (f, b, b + 1, b - f)));
+        }
+        for (f, key, prev, steps) in sides {
+            let w = weight(steps);
+            if w <= 0.0 {
+                continue;
+            }
+            for j in 0..nj {
+                let (rk, rp) = (
+                    motion.rotations()[key * nj + j],
+                    motion.rotations()[prev * nj + j],
+                );
+                let step = rk * rp.inverse();
+                let step = if step.w < 0.0 { -step } else { step };
+                let carried = (DQuat::from_scaled_axis(step.to_scaled_axis() * steps as f64) * rk)
+                    .normalize();
+                let i = f * nj + j;
+                let q = motion.rotations()[i];
+                let carried = if carried.dot(q) < 0.0 {
+                    -carried
+                } else {
+                    carried
+                };
+                motion.rotations_mut()[i] = q.slerp(carried, w).normalize();
+                let (tk, tp) = (
+                    motion.translations()[key * nj + j],
+                    motion.translations()[prev * nj + j],
+                );
+                let t = motion.translations()[i];
+                motion.translations_mut()[i] = t.lerp(tk + (tk - tp) * steps as f64, w);
+            }
+        }
+    }
+}
+
 /// Stage 1's share of the rotation offset per joint: [`LEG_ROTATION_SHARE`] for the upper legs
 /// and every joint below them, [`ROTATION_SHARE`] for the others.
 fn rotation_shares(skeleton: &Skeleton, legs: &[Leg; 2]) -> Vec<f64> {
@@ -602,7 +690,7 @@ fn lift_root(
                 lift *= 1.0 - h0;
             }
             if lift > 0.0
-                && opts.raise == RaiseLimit::KeysLine
+                && opts.rig == Rig::Retargeted
                 && let Some(line) = keys_line(f)
             {
                 lift = lift.min((line - hips_height(f)).max(0.0));
@@ -1151,34 +1239,35 @@ mod tests {
             }
         }
         let ground = Ground::default();
-        let lift_only = |raise| FeetCleanup {
+        let lift_only = |rig| FeetCleanup {
             boundaries: false,
             glide: false,
             pin: false,
-            raise,
+            key_blend: false,
+            rig,
             ..FeetCleanup::default()
         };
-        let cleaned = |raise, m: &Motion| {
+        let cleaned = |rig, m: &Motion| {
             let mut m = m.clone();
-            clean_feet(&s, &map, &ground, &mut m, &known, &lift_only(raise)).expect("test data");
+            clean_feet(&s, &map, &ground, &mut m, &known, &lift_only(rig)).expect("test data");
             m
         };
         let hips_y = |m: &Motion, f: usize| m.frame_translations(f)[0].y;
-        let to_floor = cleaned(RaiseLimit::Floor, &raw);
+        let to_floor = cleaned(Rig::Model, &raw);
         assert!(
             hips_y(&to_floor, 20) > 85.0 + 1.0,
             "{}",
             hips_y(&to_floor, 20)
         );
-        assert_eq!(cleaned(RaiseLimit::KeysLine, &raw), raw);
-        // Auto is Floor when clean_feet runs alone.
-        assert_eq!(cleaned(RaiseLimit::Auto, &raw), to_floor);
+        assert_eq!(cleaned(Rig::Retargeted, &raw), raw);
+        // Auto is Model when clean_feet runs alone.
+        assert_eq!(cleaned(Rig::Auto, &raw), to_floor);
         // A body that sinks below the keys' line is still raised, up to the line.
         let mut sunk = raw.clone();
         for f in 12..28 {
             sunk.translations_mut()[f * nj].y -= 1.5;
         }
-        let back = cleaned(RaiseLimit::KeysLine, &sunk);
+        let back = cleaned(Rig::Retargeted, &sunk);
         let fade = (FeetCleanup::default().fade_seconds / raw.frame_time()).round() as usize;
         for f in 12 + fade + 2..28 - fade - 2 {
             assert!(
@@ -1187,6 +1276,71 @@ mod tests {
                 hips_y(&back, f)
             );
         }
+    }
+
+    #[test]
+    fn at_120_fps_a_fill_leaves_its_keys_at_their_velocity() {
+        let s = skeleton();
+        let map = HumanoidMap::detect(&s, None).expect("test data");
+        let nj = s.len();
+        let (frames, gap) = (120, 40..80);
+        // The capture walks 1 cm a frame; the "fill" adds a bump, so it leaves the left key at
+        // 1.46 cm a frame and arrives at the right one at 0.54: a velocity jump at both keys.
+        let clip = |dt: f64| {
+            let mut m = rest(&s, frames, |f| DVec3::new(f as f64, 90.0, 0.0));
+            let mut pos = m.translations().to_vec();
+            for f in gap.clone() {
+                let u = (f + 1 - gap.start) as f64 / (gap.len() + 1) as f64;
+                pos[f * nj].x += 6.0 * (std::f64::consts::PI * u).sin();
+            }
+            m = Motion::new(nj, dt, m.rotations().to_vec(), pos).expect("test data");
+            m
+        };
+        let known = KnownFrames::from_gaps(frames, std::slice::from_ref(&gap)).expect("test data");
+        let blend_only = |rig| FeetCleanup {
+            boundaries: false,
+            lift: false,
+            glide: false,
+            pin: false,
+            rig,
+            ..FeetCleanup::default()
+        };
+        let cleaned = |m: &Motion, rig| {
+            let mut m = m.clone();
+            clean_feet(
+                &s,
+                &map,
+                &Ground::default(),
+                &mut m,
+                &known,
+                &blend_only(rig),
+            )
+            .expect("test data");
+            m
+        };
+        // The velocity change at each key (the hips' second difference there); the capture's
+        // is 0.
+        let jumps = |m: &Motion| {
+            let x = |f: usize| m.frame_translations(f)[0].x;
+            let at = |c: usize| (x(c + 1) - 2.0 * x(c) + x(c - 1)).abs();
+            [at(gap.start - 1), at(gap.end)]
+        };
+        let raw = clip(1.0 / 120.0);
+        let before = jumps(&raw);
+        for (rig, share) in [(Rig::Model, 0.2), (Rig::Retargeted, 0.02)] {
+            let after = jumps(&cleaned(&raw, rig));
+            for (b, a) in before.iter().zip(after) {
+                assert!(a < share * b, "{rig:?}: {b} → {a}");
+            }
+        }
+        // Known frames stay bit for bit.
+        let out = cleaned(&raw, Rig::Retargeted);
+        for f in (0..frames).filter(|&f| known.is_known(f)) {
+            assert_eq!(out.frame_translations(f), raw.frame_translations(f));
+        }
+        // At the model's 30 fps no frame is closer to a key than a model frame: unchanged.
+        let slow = clip(1.0 / 30.0);
+        assert_eq!(cleaned(&slow, Rig::Model), slow);
     }
 
     #[test]

@@ -47,7 +47,7 @@ pub mod skeleton;
 pub mod window;
 
 pub use bvh::{BvhClip, ChannelData, save_bvh, write_atomic, write_bvh_string};
-pub use cleanup::{Contacts, FeetCleanup, RaiseLimit, clean_feet};
+pub use cleanup::{Contacts, FeetCleanup, Rig, clean_feet};
 pub use error::{Error, Result};
 pub use fk::{GlobalPoses, forward_kinematics};
 pub use humanoid::{HumanoidMap, Role};

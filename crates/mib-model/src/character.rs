@@ -26,8 +26,8 @@ use mib_core::retarget::{
 };
 use mib_core::rotation::align_to_previous_frame;
 use mib_core::{
-    Contacts, FeetCleanup, FrameRange, GlobalPoses, Ground, KnownFrames, Motion, RaiseLimit,
-    Skeleton, baseline, clean_feet, forward_kinematics,
+    Contacts, FeetCleanup, FrameRange, GlobalPoses, Ground, KnownFrames, Motion, Rig, Skeleton,
+    baseline, clean_feet, forward_kinematics,
 };
 
 use crate::error::{Error, Result};
@@ -463,12 +463,11 @@ impl Inbetweener {
         cleanup: &FeetCleanup,
     ) -> Result<Contacts> {
         let ground = self.character_ground(character);
-        // A rig of other proportions than the model's: a sinking foot is more often the
-        // retargeted legs' shape than a low body (`RaiseLimit::Auto`).
+        // A rig of other proportions than the model's was retargeted to (`Rig::Auto`).
         let cleanup = FeetCleanup {
-            raise: match cleanup.raise {
-                RaiseLimit::Auto if self.has_model_proportions(character) => RaiseLimit::Floor,
-                RaiseLimit::Auto => RaiseLimit::KeysLine,
+            rig: match cleanup.rig {
+                Rig::Auto if self.has_model_proportions(character) => Rig::Model,
+                Rig::Auto => Rig::Retargeted,
                 chosen => chosen,
             },
             ..*cleanup
