@@ -1,7 +1,9 @@
 //! Clean-up of generated frames: the feet on the ground and no velocity jump at the keyframes.
 //!
 //! [`clean_feet`] runs after sampling, on the clip's own skeleton, and changes generated frames
-//! only (known frames stay bit for bit). Its stages, in order:
+//! only (known frames stay bit for bit). Its stages, in order (stage 6 runs right after stage 1,
+//! so that the lift, the glide and the pins, which keep the feet above the floor, work on the
+//! blended motion):
 //!
 //! 1. **Boundary continuity.** At each side of a gap, every joint's local rotation and
 //!    translation gets an offset that makes the first (last) generated frame continue the known
@@ -273,6 +275,14 @@ pub fn clean_feet(
         let shares = rotation_shares(skeleton, &legs);
         continue_boundaries(motion, known, &shares);
     }
+    // Stage 6 runs second: the lift, the glide and the pins work on the blended motion.
+    if opts.key_blend {
+        let seconds = match opts.rig {
+            Rig::Retargeted => RETARGETED_KEY_BLEND_SECONDS,
+            Rig::Model | Rig::Auto => KEY_BLEND_SECONDS,
+        };
+        blend_keys(motion, known, seconds);
+    }
     if opts.lift {
         lift_root(
             skeleton, map, &legs, ground, motion, known, floor, fade, opts,
@@ -292,13 +302,6 @@ pub fn clean_feet(
             opts,
             &mut contacts,
         )?;
-    }
-    if opts.key_blend {
-        let seconds = match opts.rig {
-            Rig::Retargeted => RETARGETED_KEY_BLEND_SECONDS,
-            Rig::Model | Rig::Auto => KEY_BLEND_SECONDS,
-        };
-        blend_keys(motion, known, seconds);
     }
     // Each rotation keeps the sign of the sampled one (q and −q are the same rotation; metrics
     // and blending compare components).
