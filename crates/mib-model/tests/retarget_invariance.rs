@@ -240,6 +240,66 @@ fn a_disguised_rig_at_60_fps_fills_to_the_same_world_motion() {
     assert!(worst < 0.1, "worst difference {worst} cm");
 }
 
+/// The same clip with Z up: the root turned +90° about X (+Y becomes +Z), in the root's rotation,
+/// translation and offset.
+fn z_up(skeleton: &Skeleton, motion: &Motion) -> (Skeleton, Motion) {
+    let w = DQuat::from_rotation_x(std::f64::consts::FRAC_PI_2);
+    let n = skeleton.len();
+    let roots: Vec<bool> = skeleton.parents().iter().map(Option::is_none).collect();
+    let offsets = (0..n)
+        .map(|j| {
+            if roots[j] {
+                w * skeleton.offsets()[j]
+            } else {
+                skeleton.offsets()[j]
+            }
+        })
+        .collect();
+    let turned = Skeleton::new(
+        skeleton.names().to_vec(),
+        skeleton.parents().to_vec(),
+        offsets,
+        skeleton.channels().to_vec(),
+        skeleton.end_sites().to_vec(),
+    )
+    .expect("valid");
+    let mut rot = motion.rotations().to_vec();
+    let mut pos = motion.translations().to_vec();
+    for f in 0..motion.frames() {
+        for j in (0..n).filter(|&j| roots[j]) {
+            rot[f * n + j] = w * rot[f * n + j];
+            pos[f * n + j] = w * pos[f * n + j];
+        }
+    }
+    let m = Motion::new(n, motion.frame_time(), rot, pos).expect("valid");
+    (turned, m)
+}
+
+/// A Z-up description of the clip fills, clean-up included, to the same world motion turned
+/// back: the up axis is detected, and the floor, contacts and lift follow it.
+#[test]
+fn a_z_up_clip_fills_to_the_same_world_motion() {
+    let model = Inbetweener::default_model().expect("default model");
+    let clip = sample();
+    let frames = clip.motion.frames();
+    let gap = frames / 2 - 7..frames / 2 + 8;
+    let known = KnownFrames::from_gaps(frames, std::slice::from_ref(&gap)).expect("mask");
+    let original = fill(&model, &clip.skeleton, &clip.motion, &known);
+    let (sk, m) = z_up(&clip.skeleton, &clip.motion);
+    let filled = fill(&model, &sk, &m, &known);
+    let a = forward_kinematics(&clip.skeleton, &original).expect("fk");
+    let b = forward_kinematics(&sk, &filled).expect("fk");
+    let back = DQuat::from_rotation_x(-std::f64::consts::FRAC_PI_2);
+    let mut worst: f64 = 0.0;
+    for f in gap {
+        for (p, q) in a.frame_positions(f).iter().zip(b.frame_positions(f)) {
+            worst = worst.max(p.distance(back * *q));
+        }
+    }
+    eprintln!("Z-up clip: worst world-position difference {worst:.3e} cm");
+    assert!(worst < 1e-3, "worst difference {worst} cm");
+}
+
 /// Largest distance (cm) between world joint positions of two motions of one skeleton, frame by
 /// frame.
 fn worst_same_skeleton(skeleton: &Skeleton, a: &Motion, b: &Motion) -> f64 {
