@@ -502,44 +502,44 @@ fn blend_keys(motion: &mut Motion, known: &KnownFrames, seconds: f64) {
             1.0 - u * u * (3.0 - 2.0 * u)
         }
     };
+    // Frames at most this many steps from a key get a weight above 0.
+    let reach = (seconds / dt).ceil() as usize;
     for gap in known.gaps() {
         let (a, b) = (gap.start, gap.end);
-        // (key, the keyframe before it, steps from the key) for each blended frame.
-        let mut sides: Vec<(usize, usize, usize, usize)> = Vec::new();
-        if a >= 2 && known.is_known(a - 2) {
-            sides.extend((a..b).map(|f| (f, a - 1, a - 2, f + 1 - a)));
-        }
-        if b + 1 < frames && known.is_known(b + 1) {
-            sides.extend((a..b).map(|f| (f, b, b + 1, b - f)));
-        }
-        for (f, key, prev, steps) in sides {
-            let w = weight(steps);
-            if w <= 0.0 {
-                continue;
-            }
-            for j in 0..nj {
-                let (rk, rp) = (
-                    motion.rotations()[key * nj + j],
-                    motion.rotations()[prev * nj + j],
-                );
-                let step = rk * rp.inverse();
-                let step = if step.w < 0.0 { -step } else { step };
-                let carried = (DQuat::from_scaled_axis(step.to_scaled_axis() * steps as f64) * rk)
-                    .normalize();
-                let i = f * nj + j;
-                let q = motion.rotations()[i];
-                let carried = if carried.dot(q) < 0.0 {
-                    -carried
-                } else {
-                    carried
-                };
-                motion.rotations_mut()[i] = q.slerp(carried, w).normalize();
-                let (tk, tp) = (
-                    motion.translations()[key * nj + j],
-                    motion.translations()[prev * nj + j],
-                );
-                let t = motion.translations()[i];
-                motion.translations_mut()[i] = t.lerp(tk + (tk - tp) * steps as f64, w);
+        // Each side with two keyframes: the key, the keyframe beyond it, and the gap frames
+        // within reach of the key with their steps from it.
+        let left = (a >= 2 && known.is_known(a - 2)).then(|| (a - 1, a - 2));
+        let right = (b + 1 < frames && known.is_known(b + 1)).then_some((b, b + 1));
+        for (key, prev) in left.into_iter().chain(right) {
+            let near: Vec<(usize, usize)> = if key < a {
+                (a..b.min(a + reach)).map(|f| (f, f - key)).collect()
+            } else {
+                (a.max(b.saturating_sub(reach))..b)
+                    .map(|f| (f, key - f))
+                    .collect()
+            };
+            for (f, steps) in near {
+                let w = weight(steps);
+                if w <= 0.0 {
+                    continue;
+                }
+                for j in 0..nj {
+                    let rk = motion.rotations()[key * nj + j];
+                    let step = log(rk * motion.rotations()[prev * nj + j].inverse());
+                    let carried = (DQuat::from_scaled_axis(step * steps as f64) * rk).normalize();
+                    let i = f * nj + j;
+                    let q = motion.rotations()[i];
+                    let carried = if carried.dot(q) < 0.0 {
+                        -carried
+                    } else {
+                        carried
+                    };
+                    motion.rotations_mut()[i] = q.slerp(carried, w).normalize();
+                    let tk = motion.translations()[key * nj + j];
+                    let tp = motion.translations()[prev * nj + j];
+                    let t = motion.translations()[i];
+                    motion.translations_mut()[i] = t.lerp(tk + (tk - tp) * steps as f64, w);
+                }
             }
         }
     }

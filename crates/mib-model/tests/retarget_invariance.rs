@@ -167,6 +167,13 @@ fn worst_difference(
     worst
 }
 
+/// A centred 15-frame gap of a `frames`-frame clip, and its mask.
+fn centred_gap(frames: usize) -> (std::ops::Range<usize>, KnownFrames) {
+    let gap = frames / 2 - 7..frames / 2 + 8;
+    let known = KnownFrames::from_gaps(frames, std::slice::from_ref(&gap)).expect("mask");
+    (gap, known)
+}
+
 fn sample() -> BvhClip {
     BvhClip::parse(SAMPLE.as_bytes(), Path::new("sample.bvh")).expect("the sample loads")
 }
@@ -178,9 +185,7 @@ fn sample() -> BvhClip {
 fn a_disguised_rig_fills_to_the_same_world_motion() {
     let model = Inbetweener::default_model().expect("default model");
     let clip = sample();
-    let frames = clip.motion.frames();
-    let gap = frames / 2 - 7..frames / 2 + 8;
-    let known = KnownFrames::from_gaps(frames, std::slice::from_ref(&gap)).expect("mask");
+    let (gap, known) = centred_gap(clip.motion.frames());
     let original = fill(&model, &clip.skeleton, &clip.motion, &known);
 
     let d = disguise(&clip.skeleton, &clip.motion);
@@ -218,9 +223,7 @@ fn a_disguised_rig_fills_to_the_same_world_motion() {
 fn a_disguised_rig_at_60_fps_fills_to_the_same_world_motion() {
     let model = Inbetweener::default_model().expect("default model");
     let clip = sample();
-    let frames = clip.motion.frames();
-    let gap = frames / 2 - 7..frames / 2 + 8;
-    let known = KnownFrames::from_gaps(frames, std::slice::from_ref(&gap)).expect("mask");
+    let (gap, known) = centred_gap(clip.motion.frames());
     // The retarget alone: the clean-up works at the clip's own rate (its blends, its velocity
     // estimates), so at another rate it is not the same function of the world motion.
     let raw = FillOptions {
@@ -281,9 +284,7 @@ fn z_up(skeleton: &Skeleton, motion: &Motion) -> (Skeleton, Motion) {
 fn a_z_up_clip_fills_to_the_same_world_motion() {
     let model = Inbetweener::default_model().expect("default model");
     let clip = sample();
-    let frames = clip.motion.frames();
-    let gap = frames / 2 - 7..frames / 2 + 8;
-    let known = KnownFrames::from_gaps(frames, std::slice::from_ref(&gap)).expect("mask");
+    let (gap, known) = centred_gap(clip.motion.frames());
     let original = fill(&model, &clip.skeleton, &clip.motion, &known);
     let (sk, m) = z_up(&clip.skeleton, &clip.motion);
     let filled = fill(&model, &sk, &m, &known);
