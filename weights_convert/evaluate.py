@@ -18,7 +18,7 @@ import torch
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 
 from mib_ref.bundle import read_bundle  # noqa: E402
-from mib_ref.data import (centred_mask, flat_cf, interpolate, lstm_terms, matrix_to_quat, ortho6d_to_matrix,  # noqa: E402
+from mib_ref.data import (centred_mask, flat_cf, hermite_rotations, interpolate, lstm_terms, matrix_to_quat, ortho6d_to_matrix,  # noqa: E402
                           unet_terms, unflat_cf)
 from mib_ref.diffusion import Schedule, ddpm_sample, generate  # noqa: E402
 from mib_ref.unet import assemble_input  # noqa: E402
@@ -100,7 +100,8 @@ def main(argv=None):
             Xm = torch.where(known[:, :, None, None], X, Xm)
         else:
             Xm = Xi
-        x0, pre, post, qi = unet_terms(cfg.variant, cfg.residual, Q, Xm, known, residual_scale=cfg.residual_scale)
+        x0, pre, post, qi = unet_terms(cfg.variant, cfg.residual, Q, Xm, known, residual_scale=cfg.residual_scale,
+                                       base=getattr(cfg, "base", "slerp"))
         z = torch.randn(x0.shape, generator=g)
 
         def fn(x, t):
@@ -112,8 +113,9 @@ def main(argv=None):
             else:
                 x = ddpm_sample(fn, sched, x0, known1, z, generator=g, prediction=cfg.prediction)
         Qm = unflat_cf(x / cfg.residual_scale + qi if cfg.residual else x, J)
-        for name, q6, xt in (("interp", Qi, Xi), ("model", Qm, Xm), ("model_rot+interp_pos", Qm, Xi),
-                             ("interp_rot+model_pos", Qi, Xm)):
+        Qh = hermite_rotations(Q, known)
+        for name, q6, xt in (("interp", Qi, Xi), ("hermite_rot+interp_pos", Qh, Xi), ("model", Qm, Xm),
+                             ("model_rot+interp_pos", Qm, Xi), ("interp_rot+model_pos", Qi, Xm)):
             l2q, l2p = metrics(q6, xt, Q, X, gen, parents, mean, std)
             rows.append({"gap": gap, "method": name, "l2q": round(l2q, 5), "l2p": round(l2p, 5)})
             print(json.dumps(rows[-1]), flush=True)

@@ -18,7 +18,7 @@ import torch
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 
 from mib_ref.bundle import make_meta, write_bundle  # noqa: E402
-from mib_ref.data import centred_mask, matrix_to_ortho6d, quat_to_matrix, unet_terms  # noqa: E402
+from mib_ref.data import centred_mask, matrix_to_ortho6d, quat_to_matrix, rotation_base, unet_terms  # noqa: E402
 from mib_ref.diffusion import Schedule, ddim_sample, ddpm_sample, q_sample  # noqa: E402
 from mib_ref.lstm import LstmConfig, PositionLSTM  # noqa: E402
 from mib_ref.unet import SimpleUnet, UnetConfig, assemble_input  # noqa: E402
@@ -78,11 +78,13 @@ def motion(seed: int, n: int = N):
     return Q, X
 
 
-def unet_case(out: str, name: str, cfg: UnetConfig, seed: int, desc: str, gaps=(15, 7)) -> None:
+def unet_case(out: str, name: str, cfg: UnetConfig, seed: int, desc: str, gaps=(15, 7), known=None) -> None:
     model = make_unet(cfg, seed)
     Q, X = motion(seed + 2, cfg.window)
-    known = torch.stack([centred_mask(cfg.window, g) for g in gaps])
-    x0, pre, post, _ = unet_terms(cfg.variant, cfg.residual, Q, X, known, residual_scale=cfg.residual_scale)
+    if known is None:
+        known = torch.stack([centred_mask(cfg.window, g) for g in gaps])
+    x0, pre, post, _ = unet_terms(cfg.variant, cfg.residual, Q, X, known, residual_scale=cfg.residual_scale,
+                                  base=cfg.base)
     g = torch.Generator().manual_seed(seed + 3)
     t = torch.tensor([7, 613])
     noise = torch.randn(x0.shape, generator=g)
@@ -93,6 +95,9 @@ def unet_case(out: str, name: str, cfg: UnetConfig, seed: int, desc: str, gaps=(
         model(inp, t.float(), trace)
     tensors = {"golden.input": inp, "golden.t": t.float()}
     tensors.update({f"golden.{k}": v for k, v in trace.items()})
+    if cfg.base != "slerp":  # the base itself, from the motion and mask that made the input
+        tensors.update({"golden.q": Q, "golden.known": known.float(),
+                        "golden.base": rotation_base(cfg.base, Q, known)})
     write_bundle(os.path.join(out, f"{name}.safetensors"), meta_for(cfg, None, Schedule(), name),
                  model.state_dict(), extra_tensors=tensors,
                  extra_meta={"mib_golden": {"format_version": 1, "case": name, "description": desc,
@@ -176,6 +181,7 @@ UNet down_channels [16, 32, 64], kernel 5, time_emb 32.
 | `unet_cond.safetensors` | variant `cond`, residual false (C_in 198) | same, X channels first |
 | `unet_residual.safetensors` | variant `angles`, residual true, residual_scale 32 (C_in 265) | same, with `Q_interp` and mask channels |
 | `unet_long.safetensors` | as `unet_residual`, prediction `x0`, but **N = 128** and **4 levels**, down_channels [16, 32, 64, 64] (model v2's shape) | same, `downs.{0,1,2}`, `ups.{0,1,2}`; centred gaps of 90 and 30 frames |
+| `unet_hermite.safetensors` | as `unet_residual`, prediction `x0`, **base `hermite`** | same forward; plus `golden.q` [2, 50, 22, 6], `golden.known` [2, 50] and `golden.base` (the Hermite rotations, ortho6D) for masks with one centred 15-frame gap and with gaps 1..4 and 20..46 (a key with no known frame before it; a 26-frame gap) |
 | `lstm.safetensors` | LSTM hidden 16, 2 layers, residual false (+ a small angles UNet) | `golden.input` [2, 66, 50] → `golden.output` |
 | `sampler_ddpm.safetensors` | variant `angles`, residual true, residual_scale 32, **prediction `x0`**; schedule 10 steps, betas 1e-3 → 0.3 | DDPM over all 10 steps with `z_init` and `z_steps` [9, 2, 132, 50]; `cond_post` present, `cond_pre` absent |
 | `sampler_ddim.safetensors` | variant `cond`, residual false, prediction `epsilon`; same schedule | DDIM η=0, 5 steps (t = 8, 6, 4, 2, 0); `cond_pre` present, `cond_post` absent, no `z_steps` |
@@ -190,25 +196,40 @@ In the residual cases `golden.input` / `golden.x0` already hold `residual_scale 
 def main(argv=None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--out", default="tests/golden", help="output folder")
+    ap.add_argument("--only", default="", help="comma-separated case names: write only these (e.g. a new case, "
+                                               "leaving the others' bytes as they are)")
     args = ap.parse_args(argv)
     torch.set_num_threads(1)  # one thread: reduction order (and so every bit) is fixed
     os.makedirs(args.out, exist_ok=True)
-    unet_case(args.out, "unet_angles", UnetConfig(variant="angles", **SMALL), 100,
-              "SimpleUnet 'angles' forward with intermediates")
-    unet_case(args.out, "unet_cond", UnetConfig(variant="cond", **SMALL), 200,
-              "SimpleUnet 'cond' (X then Q) forward with intermediates")
-    unet_case(args.out, "unet_residual", UnetConfig(variant="angles", residual=True, residual_scale=32.0, **SMALL), 300,
-              "SimpleUnet 'angles' residual (x_t, Q_interp, mask) forward with intermediates")
-    unet_case(args.out, "unet_long", UnetConfig(variant="angles", residual=True, residual_scale=32.0,
-                                                prediction="x0", **{**SMALL, "window": 128,
-                                                                     "down_channels": [16, 32, 64, 64]}), 700,
-              "SimpleUnet 'angles' residual, 4 levels over a 128-frame window (model v2's shape)", gaps=(90, 30))
-    lstm_case(args.out, 400)
-    sampler_case(args.out, "sampler_ddpm", UnetConfig(variant="angles", residual=True, residual_scale=32.0,
-                                                      prediction="x0", **SMALL), False, 500,
-                 "DDPM, 10-step schedule, residual angles UNet predicting x0, supplied noise")
-    sampler_case(args.out, "sampler_ddim", UnetConfig(variant="cond", **SMALL), True, 600,
-                 "DDIM eta=0, 5 of 10 steps, cond UNet")
+    only = {c for c in args.only.split(",") if c}
+    cases = {"unet_case": unet_case, "lstm_case": lstm_case, "sampler_case": sampler_case}
+
+    def case(kind: str, name: str, *a, **k):
+        if not only or name in only:
+            cases[kind](args.out, *([name] if kind != "lstm_case" else []), *a, **k)
+
+    case("unet_case", "unet_angles", UnetConfig(variant="angles", **SMALL), 100,
+         "SimpleUnet 'angles' forward with intermediates")
+    case("unet_case", "unet_cond", UnetConfig(variant="cond", **SMALL), 200,
+         "SimpleUnet 'cond' (X then Q) forward with intermediates")
+    case("unet_case", "unet_residual", UnetConfig(variant="angles", residual=True, residual_scale=32.0, **SMALL), 300,
+         "SimpleUnet 'angles' residual (x_t, Q_interp, mask) forward with intermediates")
+    case("unet_case", "unet_long", UnetConfig(variant="angles", residual=True, residual_scale=32.0, prediction="x0",
+                                              **{**SMALL, "window": 128, "down_channels": [16, 32, 64, 64]}), 700,
+         "SimpleUnet 'angles' residual, 4 levels over a 128-frame window (model v2's shape)", gaps=(90, 30))
+    two_gaps = torch.ones(N, dtype=torch.bool)
+    two_gaps[1:4] = False
+    two_gaps[20:46] = False
+    case("unet_case", "unet_hermite", UnetConfig(variant="angles", residual=True, residual_scale=32.0,
+                                                 prediction="x0", base="hermite", **SMALL), 800,
+         "SimpleUnet 'angles' residual on the Hermite base; the base itself from golden.q and golden.known",
+         known=torch.stack([centred_mask(N, 15), two_gaps]))
+    case("lstm_case", "lstm", 400)
+    case("sampler_case", "sampler_ddpm", UnetConfig(variant="angles", residual=True, residual_scale=32.0,
+                                                    prediction="x0", **SMALL), False, 500,
+         "DDPM, 10-step schedule, residual angles UNet predicting x0, supplied noise")
+    case("sampler_case", "sampler_ddim", UnetConfig(variant="cond", **SMALL), True, 600,
+         "DDIM eta=0, 5 of 10 steps, cond UNet")
     with open(os.path.join(args.out, "README.md"), "w") as f:
         f.write(README)
 

@@ -57,6 +57,9 @@ def parse_args(argv=None):
                     help="predict the difference from interpolation (ours; --no-residual = report)")
     ap.add_argument("--residual-scale", type=float, default=32.0,
                     help="residual only: x_0 = scale * (Q - Q_interp), so x_0 is not tiny next to unit noise")
+    ap.add_argument("--base", choices=["slerp", "hermite"], default="slerp",
+                    help="residual only: the rotation base the network corrects: SLERP between the keys, or the "
+                         "velocity-aware cubic Hermite (mib_ref.data.hermite_rotations)")
     ap.add_argument("--prediction", choices=["epsilon", "x0"], default="x0",
                     help="UNet output: the noise (report) or the clean x_0 (ours; loss on x_0)")
     ap.add_argument("--arch", choices=["unet", "transformer"], default="unet",
@@ -135,6 +138,8 @@ def unet_config(args, ex):
     """The rotation denoiser's config (a ``UnetConfig`` or, with ``--arch transformer``, a
     ``TransformerConfig``)."""
     if args.arch == "transformer":
+        if args.base != "slerp":
+            raise SystemExit("--arch transformer trains on the SLERP base only")
         if args.variant != "angles" or args.prediction != "x0" or not args.residual:
             raise SystemExit("--arch transformer needs --variant angles --prediction x0 --residual")
         return TransformerConfig(n_joints=ex.Q.shape[2], window=ex.Q.shape[1], d_model=args.d_model,
@@ -142,12 +147,14 @@ def unet_config(args, ex):
                                  residual=True, residual_scale=args.residual_scale, objective=args.objective)
     if args.objective != "diffusion" and (args.prediction != "x0" or not args.residual):
         raise SystemExit("--objective regress needs --prediction x0 --residual")
+    if args.base != "slerp" and not args.residual:
+        raise SystemExit(f"--base {args.base} needs --residual")
     return UnetConfig(variant=args.variant, n_joints=ex.Q.shape[2], window=ex.Q.shape[1],
                       time_emb_dim=args.time_emb_dim,
                       down_channels=[int(c) for c in str(args.down_channels).split(",")],
                       kernel_size=args.kernel_size, residual=args.residual,
                       residual_scale=args.residual_scale if args.residual else 1.0,
-                      prediction=args.prediction, objective=args.objective)
+                      prediction=args.prediction, objective=args.objective, base=args.base)
 
 
 def lstm_config(args, ex) -> LstmConfig:
@@ -221,7 +228,7 @@ class Trainer:
         with torch.autocast(device_type=self.dev.type, dtype=torch.bfloat16, enabled=a.bf16):
             if a.net == "unet":
                 x0, pre, post, _ = unet_terms(self.cfg.variant, self.cfg.residual, Q, X, known, quat,
-                                              self.cfg.residual_scale)
+                                              self.cfg.residual_scale, getattr(self.cfg, "base", "slerp"))
                 if self.cfg.objective == "regress":
                     t = torch.zeros((Q.shape[0],), dtype=torch.long, device=self.dev)
                     xt = torch.zeros_like(x0)
@@ -315,7 +322,8 @@ class Trainer:
             known1 = centred_mask(N, gap).to(self.dev)
             known = known1.expand(Q.shape[0], N)
             x0, pre, post, qi = unet_terms(self.cfg.variant, self.cfg.residual, Q, X, known,
-                                           residual_scale=self.cfg.residual_scale)
+                                           residual_scale=self.cfg.residual_scale,
+                                           base=getattr(self.cfg, "base", "slerp"))
             z = torch.randn(x0.shape, generator=g).to(self.dev)
 
             def fn(x, t):

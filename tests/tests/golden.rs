@@ -9,11 +9,14 @@
 //!
 //! Run with `cargo test -p mib-tests --test golden -- --nocapture` to see every max difference.
 
+use glam::DVec3;
+use mib_core::rotation::{ortho6d_to_quat, quat_to_ortho6d};
+use mib_core::{KnownFrames, Motion, baseline};
 use mib_model::burn::tensor::Tensor;
 use mib_model::lstm::{Gate, GateOrder, TORCH_GATE_ORDER};
 use mib_model::sampler::{self, Noise, SamplerKind};
 use mib_model::unet::assemble_input;
-use mib_model::{Backend, Kernels};
+use mib_model::{Backend, Kernels, ResidualBase};
 use mib_tests::{Golden, assert_close, compare, host};
 
 const FORWARD_ATOL: f32 = 1e-4;
@@ -71,6 +74,48 @@ fn unet_cond_forward_matches_pytorch() {
 #[test]
 fn unet_residual_forward_matches_pytorch() {
     unet_case("unet_residual");
+}
+
+/// A UNet trained on the Hermite base: its config reads, its forward matches, and
+/// `mib_core::baseline::hermite` gives the base the Python reference assembled its input from.
+#[test]
+fn unet_hermite_base_and_forward_match_pytorch() {
+    unet_case("unet_hermite");
+    let g = Golden::open("unet_hermite");
+    let bundle = g
+        .bundle(&Backend::Flex.device())
+        .expect("unet_hermite loads");
+    assert_eq!(bundle.unet.config().base, ResidualBase::Hermite);
+    let (q, known, want) = (g.host("q"), g.host("known"), g.host("base"));
+    let [b, n, j, _] = q.shape[..] else {
+        panic!("golden.q is [B, N, J, 6], got {:?}", q.shape)
+    };
+    let six = |t: &mib_model::weights::HostTensor, i: usize| -> [f64; 6] {
+        std::array::from_fn(|d| t.data[6 * i + d] as f64)
+    };
+    let mut got = mib_model::weights::HostTensor {
+        shape: want.shape.clone(),
+        data: vec![0.0; want.data.len()],
+    };
+    for bi in 0..b {
+        let rot = (0..n * j)
+            .map(|i| ortho6d_to_quat(six(&q, bi * n * j + i)))
+            .collect();
+        let motion = Motion::new(j, 1.0 / 30.0, rot, vec![DVec3::ZERO; n * j]).expect("motion");
+        let mask: Vec<bool> = known.data[bi * n..(bi + 1) * n]
+            .iter()
+            .map(|&k| k > 0.5)
+            .collect();
+        let out = baseline::hermite(&motion, &KnownFrames::from_mask(mask)).expect("hermite");
+        for i in 0..n * j {
+            let v = quat_to_ortho6d(out.rotations()[i]);
+            for d in 0..6 {
+                got.data[6 * (bi * n * j + i) + d] = v[d] as f32;
+            }
+        }
+    }
+    let d = assert_close("unet_hermite/base", &got, &want, 1e-5);
+    eprintln!("unet_hermite base (mib_core::baseline::hermite) max abs diff {d:.3e}");
 }
 
 /// Model v2's shape: four levels over a 128-frame window. Also each window alone, which mib's

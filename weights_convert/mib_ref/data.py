@@ -171,6 +171,95 @@ def interpolate(Q: torch.Tensor, X: torch.Tensor, known: torch.Tensor, quat: tor
     return torch.where(k4, Q, q_i.to(Q.dtype)), torch.where(k4, X, x_i.to(X.dtype))
 
 
+# The velocity-aware base: cubic Hermite between the keys in the tangent space at the left key.
+# Tangents come from the key and the known frame just outside it (the secant where that frame is
+# not known), blended toward the secant by ``min(1, HERMITE_REACH / gap)``: a short gap carries the
+# keys' velocity on in full, a long one only part of it (at 30 fps, 15 frames = 0.5 s).
+HERMITE_REACH = 15.0
+
+
+def _qmul(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
+    ax, ay, az, aw = a.unbind(-1)
+    bx, by, bz, bw = b.unbind(-1)
+    return torch.stack([aw * bx + ax * bw + ay * bz - az * by, aw * by - ax * bz + ay * bw + az * bx,
+                        aw * bz + ax * by - ay * bx + az * bw, aw * bw - ax * bx - ay * by - az * bz], -1)
+
+
+def _qconj(q: torch.Tensor) -> torch.Tensor:
+    return torch.cat([-q[..., :3], q[..., 3:]], -1)
+
+
+def _qlog(q: torch.Tensor) -> torch.Tensor:
+    """Rotation vector (axis × angle, angle in [0, π]) of unit quaternions ``[..., 4]``."""
+    q = torch.where(q[..., 3:] < 0, -q, q)
+    v = q[..., :3]
+    s = v.norm(dim=-1, keepdim=True)
+    angle = 2 * torch.atan2(s, q[..., 3:])
+    return torch.where(s > 1e-12, v / s.clamp(min=1e-12) * angle, 2 * v)
+
+
+def _qexp(r: torch.Tensor) -> torch.Tensor:
+    """Unit quaternion of rotation vectors ``[..., 3]``."""
+    a = r.norm(dim=-1, keepdim=True)
+    half = 0.5 * a
+    k = torch.where(a > 1e-12, torch.sin(half) / a.clamp(min=1e-12), torch.full_like(a, 0.5))
+    return torch.cat([r * k, torch.cos(half)], -1)
+
+
+def hermite_rotations(Q: torch.Tensor, known: torch.Tensor, quat: torch.Tensor | None = None,
+                      reach: float = HERMITE_REACH) -> torch.Tensor:
+    """The velocity-aware rotation base ``[B, N, J, 6]``: in a gap between known frames ``a < f < b``
+    with ``g = b - a - 1`` missing frames and ``w = (f - a) / (b - a)``, the rotation is
+    ``q_a · exp(h10(w)·(b−a)·m_a + h01(w)·L + h11(w)·(b−a)·m_b)`` with ``L = log(q_a⁻¹ q_b)``, the
+    cubic Hermite basis ``h``, and tangents ``m = s + λ (v − s)``: ``s = L / (b − a)`` the secant,
+    ``v`` the per-frame velocity at the key from the known frame outside it (``log(q_{a−1}⁻¹ q_a)``
+    and ``log(q_a⁻¹ q_{b+1}) − L``, in ``q_a``'s frame), ``λ = min(1, reach / g)``; where the frame
+    outside a key is not known, that tangent is the secant. With both tangents the secant this is
+    SLERP exactly. Frames that are known, or before the first / after the last known frame, are as
+    :func:`interpolate` gives them. Computed in f64."""
+    known = known.to(torch.bool)
+    prev, nxt, w = neighbours(known)
+    B, N, J, _ = Q.shape
+
+    def gather(a, ix):
+        return torch.gather(a, 1, ix.clamp(0, N - 1)[:, :, None, None].expand(B, N, J, a.shape[-1]))
+
+    q = matrix_to_quat(ortho6d_to_matrix(Q.double())) if quat is None else quat.double()
+    before, after = prev - 1, nxt + 1
+    ok_a = ((before >= 0) & torch.gather(known, 1, before.clamp(0, N - 1)))[:, :, None, None]
+    ok_b = ((after < N) & torch.gather(known, 1, after.clamp(0, N - 1)))[:, :, None, None]
+    span = (nxt - prev).to(torch.float64)[:, :, None, None]
+    lam = (reach / (span - 1).clamp(min=1)).clamp(max=1.0)
+    qa = gather(q, prev)
+    inv_a = _qconj(qa)
+    L = _qlog(_qmul(inv_a, gather(q, nxt)))
+    sec = L / span.clamp(min=1)
+    v_a = -_qlog(_qmul(inv_a, gather(q, before)))
+    v_b = _qlog(_qmul(inv_a, gather(q, after))) - L
+    m_a = torch.where(ok_a, sec + lam * (v_a - sec), sec)
+    m_b = torch.where(ok_b, sec + lam * (v_b - sec), sec)
+    t = w[:, :, None, None]
+    h10, h01, h11 = t * (1 - t) ** 2, t * t * (3 - 2 * t), t * t * (t - 1)
+    r = h10 * span * m_a + h01 * L + h11 * span * m_b
+    qh = matrix_to_ortho6d(quat_to_matrix(_qmul(qa, _qexp(r))))
+    inside = (~known)[:, :, None, None] & (span > 0)
+    Qi = interpolate(Q, torch.zeros_like(Q[..., :3]), known, quat)[0]
+    return torch.where(inside, qh.to(Q.dtype), Qi)
+
+
+BASES = ("slerp", "hermite")
+
+
+def rotation_base(base: str, Q: torch.Tensor, known: torch.Tensor, quat: torch.Tensor | None = None) -> torch.Tensor:
+    """The residual's rotation base: ``"slerp"`` (:func:`interpolate`) or ``"hermite"``
+    (:func:`hermite_rotations`)."""
+    if base == "slerp":
+        return interpolate(Q, torch.zeros_like(Q[..., :3]), known, quat)[0]
+    if base == "hermite":
+        return hermite_rotations(Q, known, quat)
+    raise ValueError(f"unknown residual base {base!r} (expected one of {BASES})")
+
+
 def interpolate_translation(X: torch.Tensor, known: torch.Tensor) -> torch.Tensor:
     """Translation LERP only (the same rule as :func:`interpolate`), ``X [B, N, J, 3]``."""
     known = known.to(torch.bool)
@@ -259,15 +348,15 @@ def unflat_cf(a: torch.Tensor, j: int) -> torch.Tensor:
 
 
 def unet_terms(variant: str, residual: bool, Q: torch.Tensor, X: torch.Tensor, known: torch.Tensor,
-               quat: torch.Tensor | None = None, residual_scale: float = 1.0):
+               quat: torch.Tensor | None = None, residual_scale: float = 1.0, base: str = "slerp"):
     """``(x0, cond_pre, cond_post, Q_interp_cf)`` for the rotation UNet (FORMATS.md "Input
     assembly"); ``cond_pre``/``cond_post`` are None when they have no channels. ``X`` is the
     translation input of the ``cond`` variant (ground truth in training). Residual:
-    ``x0 = residual_scale * (Q - Q_interp)``, so generated rotations are ``Q_interp + x0 / scale``."""
+    ``x0 = residual_scale * (Q - Q_interp)``, so generated rotations are ``Q_interp + x0 / scale``;
+    ``Q_interp`` is the rotation base ``base`` (:func:`rotation_base`)."""
     cond_pre = flat_cf(X) if variant == "cond" else None
     if residual:
-        Qi, _ = interpolate(Q, X, known, quat)
-        qi = flat_cf(Qi)
+        qi = flat_cf(rotation_base(base, Q, known, quat))
         x0 = (flat_cf(Q) - qi) * residual_scale
         x0 = torch.where(known[:, None, :].to(torch.bool), torch.zeros_like(x0), x0)
         mask = known.to(Q.dtype)[:, None, :]

@@ -32,6 +32,9 @@ class UnetConfig:
     # "diffusion", or "regress": a research control trained deterministically (x_t = 0, t = 0, one
     # pass; see transformer.py). Written only when not "diffusion", so bundles `mib` runs are unchanged.
     objective: str = "diffusion"
+    # residual only: the rotation base, "slerp" or "hermite" (data.rotation_base). Written only when
+    # not "slerp", so existing bundles are unchanged.
+    base: str = "slerp"
 
     def in_channels(self) -> int:
         """Channels of the assembled input ``[B, C_in, N]`` (FORMATS.md)."""
@@ -50,6 +53,8 @@ class UnetConfig:
         d = asdict(self)
         if d["objective"] == "diffusion":
             del d["objective"]
+        if d["base"] == "slerp":
+            del d["base"]
         return d
 
     @staticmethod
@@ -61,6 +66,7 @@ class UnetConfig:
             residual_scale=float(d.get("residual_scale", 1.0)),
             prediction=str(d.get("prediction", "epsilon")),
             objective=str(d.get("objective", "diffusion")),
+            base=str(d.get("base", "slerp")),
         )
 
 

@@ -6,8 +6,8 @@ import math
 import numpy as np
 import torch
 
-from mib_ref.data import (centred_mask, interpolate, matrix_to_ortho6d, matrix_to_quat, neighbours,
-                          ortho6d_to_matrix, quat_to_matrix, random_masks, slerp, unet_terms)
+from mib_ref.data import (centred_mask, hermite_rotations, interpolate, matrix_to_ortho6d, matrix_to_quat, neighbours,
+                          ortho6d_to_matrix, quat_to_matrix, random_masks, rotation_base, slerp, unet_terms)
 from mib_ref.diffusion import Schedule, ddim_sample, ddim_timesteps, ddpm_sample, q_sample
 
 
@@ -155,3 +155,45 @@ def test_random_masks():
         runs += [len(r) for r in s.split("0") if r]
     hist = np.bincount(runs, minlength=31)
     assert hist[1] > 0.5 * hist[15] and hist[30] > 0
+
+
+def _axis_angle_quats(axis: torch.Tensor, angles: torch.Tensor) -> torch.Tensor:
+    axis = axis / axis.norm()
+    return torch.cat([axis * torch.sin(angles / 2)[:, None], torch.cos(angles / 2)[:, None]], -1)
+
+
+def test_hermite_base_is_exact_on_a_steady_turn_and_keeps_known_frames():
+    # one joint turning at a constant rate about a fixed axis, over 12 frames: every tangent is the
+    # secant, so the Hermite base is the motion itself (and SLERP's)
+    n = 12
+    q = _axis_angle_quats(torch.tensor([0.3, -0.5, 0.8], dtype=torch.float64), 0.11 * torch.arange(n) - 0.4)
+    Q = matrix_to_ortho6d(quat_to_matrix(q)).reshape(1, n, 1, 6)
+    known = torch.ones(1, n, dtype=torch.bool)
+    known[0, 3:9] = False
+    H = hermite_rotations(Q, known)
+    assert (H - Q).abs().max() < 1e-6
+    assert torch.equal(rotation_base("slerp", Q, known), interpolate(Q, torch.zeros(1, n, 1, 3), known)[0])
+
+
+def test_hermite_base_carries_the_keys_velocity_and_falls_back_to_slerp():
+    # an accelerating turn: rate 0.02·f rad/frame; Hermite meets the keys' one-sided velocity, SLERP does not
+    n = 16
+    f = torch.arange(n, dtype=torch.float64)
+    q = _axis_angle_quats(torch.tensor([0.0, 1.0, 0.0], dtype=torch.float64), 0.01 * f * f)
+    Q = matrix_to_ortho6d(quat_to_matrix(q)).reshape(1, n, 1, 6)
+    known = torch.ones(1, n, dtype=torch.bool)
+    known[0, 5:11] = False  # keys 4 and 11, 6 missing frames (λ = 1)
+    angle = lambda Q6: 2 * torch.atan2(matrix_to_quat(ortho6d_to_matrix(Q6))[0, :, 0, 1],
+                                       matrix_to_quat(ortho6d_to_matrix(Q6))[0, :, 0, 3])
+    h, s = angle(hermite_rotations(Q, known)), angle(interpolate(Q, torch.zeros(1, n, 1, 3), known)[0])
+    truth = 0.01 * f * f
+    # on a quadratic angle the cubic through the keys with one-sided tangents is close; SLERP is not
+    assert (h - truth)[5:11].abs().max() < 0.25 * (s - truth)[5:11].abs().max()
+    # the first generated step continues the key's incoming step
+    assert abs((h[5] - h[4]) - (truth[4] - truth[3])) < abs((s[5] - s[4]) - (truth[4] - truth[3]))
+    # known frames are the inputs; with no known frame outside either key it is SLERP
+    assert torch.equal(hermite_rotations(Q, known)[known], Q[known])
+    alone = torch.zeros(1, n, dtype=torch.bool)
+    alone[0, 4], alone[0, 11] = True, True
+    Hs = hermite_rotations(Q, alone)
+    assert (Hs - interpolate(Q, torch.zeros(1, n, 1, 3), alone)[0]).abs().max() < 1e-9

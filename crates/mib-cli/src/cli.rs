@@ -170,8 +170,9 @@ pub struct EvalArgs {
     #[arg(long, value_delimiter = ',')]
     pub gaps: Option<Vec<usize>>,
     /// Methods, comma-separated: capture (the captured motion: the reference of the physical
-    /// measures), interp, zerovel, model (the model runs with --sampler/--steps and gives two
-    /// rows, -raw before the clean-up and cleaned, unless --cleanup none).
+    /// measures), interp, zerovel, hermite (interpolation whose rotations carry the keys'
+    /// angular velocity on), model (the model runs with --sampler/--steps and gives two rows,
+    /// -raw before the clean-up and cleaned, unless --cleanup none).
     #[arg(long, value_delimiter = ',', default_value = "capture,interp,zerovel")]
     pub methods: Vec<Method>,
     /// L2P statistics: an export .safetensors, a model bundle, or a JSON {"pos_mean", "pos_std"}

@@ -28,18 +28,23 @@ pub enum Method {
     Interpolation,
     /// The last known frame held ([`baseline::zero_velocity`]).
     ZeroVelocity,
+    /// The velocity-aware Hermite base ([`baseline::hermite`]): interpolation whose rotations
+    /// carry the keys' angular velocity on.
+    Hermite,
     /// The model, with the evaluation's [`FillOptions`]: its raw output, and when
     /// [`FillOptions::cleanup`] is set also the cleaned output of the same samples.
     Model,
 }
 
 impl Method {
-    /// The name used on command lines and in results: `capture`, `interp`, `zerovel`, `model`.
+    /// The name used on command lines and in results: `capture`, `interp`, `zerovel`,
+    /// `hermite`, `model`.
     pub fn name(self) -> &'static str {
         match self {
             Method::Capture => "capture",
             Method::Interpolation => "interp",
             Method::ZeroVelocity => "zerovel",
+            Method::Hermite => "hermite",
             Method::Model => "model",
         }
     }
@@ -54,17 +59,19 @@ impl fmt::Display for Method {
 impl FromStr for Method {
     type Err = Error;
 
-    /// `capture`, `interp` (or `interpolation`), `zerovel` (or `zero-velocity`), `model`.
+    /// `capture`, `interp` (or `interpolation`), `zerovel` (or `zero-velocity`), `hermite`,
+    /// `model`.
     fn from_str(s: &str) -> Result<Self> {
         match s.trim() {
             "capture" => Ok(Method::Capture),
             "interp" | "interpolation" => Ok(Method::Interpolation),
             "zerovel" | "zero-velocity" => Ok(Method::ZeroVelocity),
+            "hermite" => Ok(Method::Hermite),
             "model" => Ok(Method::Model),
             other => Err(Error::Config {
                 what: "evaluation",
                 message: format!(
-                    "unknown method {other:?} (expected capture, interp, zerovel or model)"
+                    "unknown method {other:?} (expected capture, interp, zerovel, hermite or model)"
                 ),
             }),
         }
@@ -206,6 +213,13 @@ impl Evaluation<'_> {
                         crops
                             .iter()
                             .map(|c| baseline::zero_velocity(c, &case.known))
+                            .collect::<mib_core::Result<_>>()?,
+                    )],
+                    (Method::Hermite, _) => vec![(
+                        method.name().into(),
+                        crops
+                            .iter()
+                            .map(|c| baseline::hermite(c, &case.known))
                             .collect::<mib_core::Result<_>>()?,
                     )],
                     (Method::Model, Some((m, opts))) => {
@@ -408,6 +422,7 @@ impl HumanoidEvaluation {
                         (Method::ZeroVelocity, _) => {
                             vec![baseline::zero_velocity(&window, &known)?]
                         }
+                        (Method::Hermite, _) => vec![baseline::hermite(&window, &known)?],
                         (Method::Model, Some((m, opts))) => {
                             // Calibrated on the clip without this gap.
                             let clip_known =

@@ -115,7 +115,7 @@ pub use lstm::{LstmConfig, PositionLstm};
 pub use sampler::{DEFAULT_DDIM_STEPS, Ddim, Ddpm, Noise, Sampler, SamplerKind};
 pub use schedule::{Schedule, ScheduleConfig};
 pub use transition::{Placement, RootPlacement, Transition, TransitionOptions};
-pub use unet::{Prediction, SimpleUnet, UnetConfig, UnetTrace, UnetVariant};
+pub use unet::{Prediction, ResidualBase, SimpleUnet, UnetConfig, UnetTrace, UnetVariant};
 
 /// burn, re-exported so that users name the same `Tensor` and `Device` types.
 pub use burn;

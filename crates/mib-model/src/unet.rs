@@ -78,6 +78,27 @@ impl Prediction {
     }
 }
 
+/// The rotations a residual UNet corrects (its `Q_interp`; FORMATS.md "Input assembly").
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize, Default)]
+#[serde(rename_all = "lowercase")]
+pub enum ResidualBase {
+    /// SLERP between the keys ([`mib_core::baseline::interpolate`]): every model before v3c.
+    #[default]
+    Slerp,
+    /// The velocity-aware cubic Hermite ([`mib_core::baseline::hermite`]).
+    Hermite,
+}
+
+impl ResidualBase {
+    /// The name used in bundle metadata (`slerp`, `hermite`).
+    pub fn name(self) -> &'static str {
+        match self {
+            ResidualBase::Slerp => "slerp",
+            ResidualBase::Hermite => "hermite",
+        }
+    }
+}
+
 /// Architecture of the rotation UNet. Defaults are the report's training configuration.
 #[derive(Config, Debug, PartialEq)]
 pub struct UnetConfig {
@@ -113,6 +134,9 @@ pub struct UnetConfig {
     /// What the output is: the noise ε (`epsilon`, the report) or the clean `x̂_0` (`x0`).
     #[config(default = "Prediction::Epsilon")]
     pub prediction: Prediction,
+    /// `residual` only: the rotations `Q_interp` is (SLERP unless the bundle says `hermite`).
+    #[config(default = "ResidualBase::Slerp")]
+    pub base: ResidualBase,
 }
 
 impl UnetConfig {
@@ -198,6 +222,12 @@ impl UnetConfig {
             return err(format!(
                 "residual_scale must be positive and finite, got {}",
                 self.residual_scale
+            ));
+        }
+        if self.base != ResidualBase::Slerp && !self.residual {
+            return err(format!(
+                "base {} needs a residual UNet (residual is false)",
+                self.base.name()
             ));
         }
         if self.kernel_size.is_multiple_of(2) {

@@ -20,7 +20,7 @@ use crate::error::Result;
 use crate::inbetweener::{FillOptions, RootSource};
 use crate::plan::Job;
 use crate::sampler::{self, Noise, Sampler};
-use crate::unet::{Prediction, UnetVariant, assemble_input};
+use crate::unet::{Prediction, ResidualBase, UnetVariant, assemble_input};
 use crate::weights::to_host;
 
 /// What every batch of one fill shares.
@@ -96,7 +96,10 @@ impl BatchContext<'_> {
             let mut win = base.slice(job.start..job.start + n)?;
             let t = canonicalize(self.skeleton, &mut win, self.canonical)?;
             let wk = known.slice(job.start..job.start + n);
-            interps.push(baseline::interpolate(&win, &wk)?);
+            interps.push(match self.bundle.unet.config().base {
+                ResidualBase::Slerp => baseline::interpolate(&win, &wk)?,
+                ResidualBase::Hermite => baseline::hermite(&win, &wk)?,
+            });
             masks.push(wk);
             wins.push(win);
             transforms.push(t);
