@@ -354,7 +354,10 @@ class Trainer:
         src = unet if self.args.net == "unet" else lstm
         if src is None:
             raise SystemExit(f"--init-from {path}: the bundle has no {self.args.net}")
-        if src.cfg.to_json() != self.cfg.to_json():
+        # The residual base may change (a SLERP-base model warm-starts a Hermite-base run: same
+        # layers, the inputs' meaning moves a little); nothing else may.
+        shape = lambda cfg: {k: v for k, v in cfg.to_json().items() if k != "base"}
+        if shape(src.cfg) != shape(self.cfg):
             raise SystemExit(f"--init-from {path}: its {self.args.net} config {src.cfg.to_json()} differs from the "
                              f"arguments' {self.cfg.to_json()}")
         self.model.load_state_dict(src.state_dict())

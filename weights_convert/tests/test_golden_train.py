@@ -179,6 +179,11 @@ def test_a_warm_start_begins_from_the_bundles_weights(tmp_path, exports, net):
     ck = torch.load(tmp_path / "warm" / f"{net}.ckpt.pt", weights_only=False)
     assert ck["step"] == 2 and ck["provenance"]["init_from"]["bundle"] == os.path.abspath(bundle)
 
+    if net == "unet":  # a SLERP-base bundle starts a Hermite-base run: only the base differs
+        herm = cmd(tmp_path / "herm", net, sizes[net], "--max-steps", "1", "--init-from", bundle, "--base", "hermite")
+        train.main(herm)
+        _, hu, _ = read_bundle(str(tmp_path / "herm" / "model.mib.safetensors"))
+        assert hu.cfg.base == "hermite" and unet.cfg.base == "slerp"
     other = {"unet": ["--down-channels", "8,16,16"], "lstm": ["--lstm-hidden", "8", "--lstm-layers", "1"]}[net]
     with pytest.raises(SystemExit, match="differs"):
         train.main(cmd(tmp_path / "bad", net, other, "--max-steps", "1", "--init-from", bundle))

@@ -243,9 +243,10 @@ pub struct ModelArgs {
     /// it, in overlapping pieces.
     #[arg(long)]
     pub any_gap: bool,
-    /// Share of the model's departure from interpolation that is kept, 0 to 1 (1: the model as
-    /// trained; lower guides the sampler toward interpolation, adding less motion than the
-    /// model would where the keyframes do not call for it).
+    /// Share of the model's departure from its base (interpolation, or the Hermite base for a
+    /// model trained on it) that is kept, 0 to 1 (1: the model as trained; lower guides the
+    /// sampler toward the base, adding less motion than the model would where the keyframes do
+    /// not call for it).
     #[arg(long, value_name = "G", default_value_t = FillOptions::default().residual_gain)]
     pub residual_gain: f32,
     /// Samples drawn per window, each from its own noise, and averaged into one fill (1 to 64).

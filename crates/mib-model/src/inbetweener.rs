@@ -144,9 +144,10 @@ pub struct FillOptions {
     pub max_batch: usize,
     /// Which gaps are accepted (default: those the model was trained for).
     pub gaps: GapPolicy,
-    /// How far the generated rotations depart from interpolation, as a share of what the
-    /// network predicts (default 1: the model as trained; 0: interpolation). Below 1 it guides
-    /// every denoising step toward the interpolation residual of zero — less motion than the
+    /// How far the generated rotations depart from the model's base (interpolation, or the
+    /// Hermite base of a model trained with `base: hermite`), as a share of what the network
+    /// predicts (default 1: the model as trained; 0: the base). Below 1 it guides every
+    /// denoising step toward the residual of zero — less motion than the
     /// model would add where the context does not call for it. Residual models only
     /// (`residual: true` in the bundle, as the default model), 0 to 1.
     pub residual_gain: f32,

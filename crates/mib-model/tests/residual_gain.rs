@@ -1,11 +1,13 @@
 //! `FillOptions::residual_gain` on the default model (a residual model) and the bundled
 //! Bandai-Namco sample: gain 0 gives the interpolation baseline exactly (up to the f32 storage of
 //! the interpolated ortho6D), gain 1 is the model as trained, gains outside 0..=1 are refused.
+//! A bundle whose UNet says `base: hermite` fills around `baseline::hermite` instead: gain 0 is
+//! that base exactly.
 
 use std::path::Path;
 
 use mib_core::{BvhClip, KnownFrames, baseline};
-use mib_model::{Error, FillOptions, Inbetweener, RootSource};
+use mib_model::{BundleMeta, Error, FillOptions, Inbetweener, ResidualBase, RootSource};
 
 const SAMPLE: &str = include_str!("../../mib-cli/assets/sample.bvh");
 
@@ -50,6 +52,40 @@ fn gain_zero_is_interpolation_and_one_is_the_model() {
         model.fill(&clip.motion, &known, &default).expect("default"),
         one
     );
+}
+
+/// Largest `1 − |cos(θ/2)|` between the rotations of `a` and `b` over frames `frames`.
+fn worst(a: &mib_core::Motion, b: &mib_core::Motion, frames: std::ops::Range<usize>) -> f64 {
+    frames
+        .flat_map(|f| (0..a.joints()).map(move |k| (f, k)))
+        .map(|(f, k)| 1.0 - a.rotation(f, k).dot(b.rotation(f, k)).abs().min(1.0))
+        .fold(0f64, f64::max)
+}
+
+#[test]
+fn a_hermite_base_bundle_fills_around_the_hermite_base() {
+    let bytes = mib_model::default_model::bytes();
+    let mut meta = BundleMeta::from_bundle_bytes(bytes).expect("meta");
+    meta.unet.base = ResidualBase::Hermite;
+    let model = Inbetweener::from_bytes(meta.rewrite_bundle(bytes).expect("rewritten"))
+        .expect("hermite bundle");
+    let clip = BvhClip::parse(SAMPLE.as_bytes(), Path::new("sample.bvh")).expect("sample");
+    let known = KnownFrames::from_gaps(clip.motion.frames(), &[40..52]).expect("mask");
+    let zero = FillOptions {
+        cleanup: None,
+        root: RootSource::Interpolation,
+        residual_gain: 0.0,
+        ..FillOptions::default()
+    };
+    let out = model.fill(&clip.motion, &known, &zero).expect("gain 0");
+    let hermite = baseline::hermite(&clip.motion, &known).expect("hermite");
+    let interp = baseline::interpolate(&clip.motion, &known).expect("interpolation");
+    assert!(
+        worst(&out, &hermite, 40..52) < 1e-9,
+        "gain 0 departs from the Hermite base"
+    );
+    // the two bases differ on this gap, so the test tells them apart
+    assert!(worst(&hermite, &interp, 40..52) > 1e-5);
 }
 
 #[test]
