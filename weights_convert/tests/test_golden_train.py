@@ -14,6 +14,7 @@ import convert
 import golden
 import train
 from mib_ref.bundle import read_bundle
+from mib_ref.data import rotation_base
 
 
 def test_golden_reproducible_and_consistent(tmp_path):
@@ -21,11 +22,11 @@ def test_golden_reproducible_and_consistent(tmp_path):
     golden.main(["--out", str(a)])
     golden.main(["--out", str(b)])
     names = sorted(os.listdir(a))
-    assert names == sorted(os.listdir(b)) and len(names) == 8
+    assert names == sorted(os.listdir(b)) and len(names) == 9
     for n in names:
         assert filecmp.cmp(a / n, b / n, shallow=False), n
-    assert sum(os.path.getsize(a / n) for n in names) < 7_000_000
-    for case in ("unet_angles", "unet_cond", "unet_residual", "unet_long"):
+    assert sum(os.path.getsize(a / n) for n in names) < 8_000_000
+    for case in ("unet_angles", "unet_cond", "unet_residual", "unet_long", "unet_hermite"):
         p = str(a / f"{case}.safetensors")
         t = load_file(p)
         _, unet, _ = read_bundle(p)
@@ -36,6 +37,13 @@ def test_golden_reproducible_and_consistent(tmp_path):
             assert json.loads(f.metadata()["mib_golden"])["case"] == case
         # a skipped BatchNorm would be visible: running stats are not the identity
         assert t["unet.downs.0.bnorm1.running_var"].sub(1).abs().max() > 0.1
+    t = load_file(str(a / "unet_hermite.safetensors"))
+    assert read_bundle(str(a / "unet_hermite.safetensors"))[1].cfg.base == "hermite"
+    assert torch.equal(t["golden.base"], rotation_base("hermite", t["golden.q"], t["golden.known"] > 0.5))
+    # --only writes the named case alone, with the same bytes
+    golden.main(["--out", str(tmp_path / "only"), "--only", "unet_hermite"])
+    assert sorted(os.listdir(tmp_path / "only")) == ["README.md", "unet_hermite.safetensors"]
+    assert filecmp.cmp(a / "unet_hermite.safetensors", tmp_path / "only" / "unet_hermite.safetensors", shallow=False)
     t = load_file(str(a / "lstm.safetensors"))
     _, _, lstm = read_bundle(str(a / "lstm.safetensors"))
     with torch.no_grad():
