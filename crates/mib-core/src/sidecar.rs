@@ -40,7 +40,7 @@ pub struct MaskSidecar {
     pub gaps: Vec<FrameRange>,
     /// The input clip, as the tool that filled it named it.
     pub input: String,
-    /// `"model"`, `"interpolation"` or `"zero-velocity"`.
+    /// `"model"`, `"interpolation"`, `"hermite"` or `"zero-velocity"`.
     pub method: String,
     /// For a model fill: its sampler settings and which model.
     #[serde(flatten, default, skip_serializing_if = "Option::is_none")]

@@ -16,7 +16,9 @@ use mib_core::{KnownFrames, Motion};
 use mib_model::burn::tensor::{Tensor, TensorData};
 use mib_model::rng::Rng;
 use mib_model::weights::to_host;
-use mib_model::{Backend, Bundle, FillOptions, Inbetweener, Kernels, SamplerKind};
+use mib_model::{
+    Backend, Bundle, BundleMeta, FillOptions, Inbetweener, Kernels, ResidualBase, SamplerKind,
+};
 
 const WINDOW: usize = 50;
 const GAP: std::ops::Range<usize> = 17..32;
@@ -149,6 +151,20 @@ fn fills(c: &mut Criterion) {
             b.iter(|| model.fill(&motion, &known, &opts).expect("fills"))
         });
     }
+    // The Hermite residual base (models/mib-v3c's): the same network relabelled `base:
+    // hermite`, so the difference from `ddim5/samples1` is the base's cost alone.
+    let bytes = mib_model::default_model::bytes();
+    let mut meta = BundleMeta::from_bundle_bytes(bytes).expect("meta");
+    meta.unet.base = ResidualBase::Hermite;
+    let hermite = Inbetweener::from_bytes(meta.rewrite_bundle(bytes).expect("rewritten"))
+        .expect("the relabelled bundle loads");
+    let opts = FillOptions {
+        seed: 7,
+        ..FillOptions::default()
+    };
+    g.bench_function("ddim5/base-hermite", |b| {
+        b.iter(|| hermite.fill(&motion, &known, &opts).expect("fills"))
+    });
     g.finish();
 }
 

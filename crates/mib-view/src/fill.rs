@@ -18,15 +18,19 @@ pub enum FillMethod {
     Interpolation,
     /// Each gap holds the last known frame before it.
     ZeroVelocity,
+    /// Interpolation whose rotations carry the keys' angular velocity on
+    /// (`mib_core::baseline::hermite`).
+    Hermite,
     /// The learned model (diffusion UNet for rotations, LSTM or interpolation for the root).
     Model,
 }
 
 impl FillMethod {
     /// Every method this build offers.
-    pub const ALL: [FillMethod; 3] = [
+    pub const ALL: [FillMethod; 4] = [
         FillMethod::Model,
         FillMethod::Interpolation,
+        FillMethod::Hermite,
         FillMethod::ZeroVelocity,
     ];
 
@@ -35,6 +39,7 @@ impl FillMethod {
         match self {
             FillMethod::Interpolation => "interpolation",
             FillMethod::ZeroVelocity => "zero-velocity",
+            FillMethod::Hermite => "hermite",
             FillMethod::Model => "model",
         }
     }
@@ -148,6 +153,7 @@ impl FillRequest {
         let out = match (self.method, &self.model) {
             (FillMethod::Interpolation, _) => baseline::interpolate(motion, known)?,
             (FillMethod::ZeroVelocity, _) => baseline::zero_velocity(motion, known)?,
+            (FillMethod::Hermite, _) => baseline::hermite(motion, known)?,
             (FillMethod::Model, Some(m)) => {
                 let opts = m.options();
                 let mut report = |p: Progress| {
@@ -336,6 +342,29 @@ mod tests {
             .translation(4, 0)
             .lerp(motion.translation(9, 0), 3.0 / 5.0);
         assert!(mid.abs_diff_eq(want, 1e-9), "{mid} vs {want}");
+    }
+
+    #[test]
+    fn the_hermite_baseline_fills_as_mib_core_does_and_parses_by_name() {
+        let (skeleton, motion) = fixture::walker(20, false).expect("fixture");
+        let (input, _) = fill_masks(&KnownFrames::all(20), 5..9).expect("valid range");
+        let job = FillJob::spawn(
+            FillRequest::baseline(FillMethod::Hermite),
+            skeleton,
+            motion.clone(),
+            input.clone(),
+            "t".into(),
+            || {},
+        )
+        .expect("thread");
+        let out = job.wait().expect("fills");
+        assert_eq!(out, baseline::hermite(&motion, &input).expect("hermite"));
+        let names: Vec<&str> = FillMethod::ALL.iter().map(|m| m.name()).collect();
+        assert!(names.contains(&"hermite"));
+        let mut unique = names.clone();
+        unique.sort();
+        unique.dedup();
+        assert_eq!(unique.len(), names.len(), "{names:?}");
     }
 
     fn default_model(sampler: SamplerKind) -> ModelFill {
