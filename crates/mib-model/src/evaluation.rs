@@ -50,6 +50,18 @@ impl Method {
     }
 }
 
+impl Method {
+    /// The baseline that fills for this method, `None` for `capture` and `model`.
+    fn baseline(self) -> Option<fn(&Motion, &mib_core::KnownFrames) -> mib_core::Result<Motion>> {
+        match self {
+            Method::Interpolation => Some(baseline::interpolate),
+            Method::ZeroVelocity => Some(baseline::zero_velocity),
+            Method::Hermite => Some(baseline::hermite),
+            Method::Capture | Method::Model => None,
+        }
+    }
+}
+
 impl fmt::Display for Method {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         f.write_str(self.name())
@@ -201,27 +213,16 @@ impl Evaluation<'_> {
             for &method in methods {
                 let outputs: Outputs = match (method, self.model) {
                     (Method::Capture, _) => vec![(method.name().into(), crops.clone())],
-                    (Method::Interpolation, _) => vec![(
-                        method.name().into(),
-                        crops
-                            .iter()
-                            .map(|c| baseline::interpolate(c, &case.known))
-                            .collect::<mib_core::Result<_>>()?,
-                    )],
-                    (Method::ZeroVelocity, _) => vec![(
-                        method.name().into(),
-                        crops
-                            .iter()
-                            .map(|c| baseline::zero_velocity(c, &case.known))
-                            .collect::<mib_core::Result<_>>()?,
-                    )],
-                    (Method::Hermite, _) => vec![(
-                        method.name().into(),
-                        crops
-                            .iter()
-                            .map(|c| baseline::hermite(c, &case.known))
-                            .collect::<mib_core::Result<_>>()?,
-                    )],
+                    (Method::Interpolation | Method::ZeroVelocity | Method::Hermite, _) => {
+                        let fill = method.baseline().expect("a baseline method");
+                        vec![(
+                            method.name().into(),
+                            crops
+                                .iter()
+                                .map(|c| fill(c, &case.known))
+                                .collect::<mib_core::Result<_>>()?,
+                        )]
+                    }
                     (Method::Model, Some((m, opts))) => {
                         let masks = vec![case.known.clone(); crops.len()];
                         let base = done;
@@ -418,11 +419,10 @@ impl HumanoidEvaluation {
                 for &method in methods {
                     let preds: Vec<Motion> = match (method, model) {
                         (Method::Capture, _) => vec![window.clone()],
-                        (Method::Interpolation, _) => vec![baseline::interpolate(&window, &known)?],
-                        (Method::ZeroVelocity, _) => {
-                            vec![baseline::zero_velocity(&window, &known)?]
+                        (Method::Interpolation | Method::ZeroVelocity | Method::Hermite, _) => {
+                            let fill = method.baseline().expect("a baseline method");
+                            vec![fill(&window, &known)?]
                         }
-                        (Method::Hermite, _) => vec![baseline::hermite(&window, &known)?],
                         (Method::Model, Some((m, opts))) => {
                             // Calibrated on the clip without this gap.
                             let clip_known =
