@@ -32,9 +32,14 @@
 //!    keyframe's position when the contact touches a keyframe (blended between the two when it
 //!    touches both), else at its mean position. Between holds (and between a hold and the
 //!    keyframes) the foot joint carries the difference from one to the next with a smooth step,
-//!    so that a foot let go of catches up with the sampled motion over its whole swing. No foot
-//!    joint of a generated frame goes below the floor. An analytic two-bone IK (hip, knee) puts
-//!    the ankle where it must be and turns the foot so that the toe follows.
+//!    so that a foot let go of catches up with the sampled motion over its whole swing; it
+//!    leaves a hold from rest and comes to rest at the next, over [`HOLD_EASE_SECONDS`]. No foot
+//!    joint of a generated frame goes below the floor, and one not in contact clears it
+//!    ([`SWING_CLEARANCE_CM`]; the contact height on a [`Rig::Retargeted`]), eased in from the
+//!    holds and the keyframes: a low foot joint too fast for a contact is a toe skimming the
+//!    floor or a foot sliding over it. An analytic two-bone IK (hip, knee) puts the ankle where
+//!    it must be and turns the foot so that the toe follows; a toe that must clear the floor
+//!    pitches the foot up about the ankle.
 //! 6. **Key blend.** Over the first and last moments of a gap, every joint's local rotation
 //!    and translation blends from the continuation of the two keyframes beside it (their
 //!    velocity, carried on) into the cleaned motion, with a smooth step, so that at the clip's
@@ -116,6 +121,23 @@ pub struct FeetCleanup {
     /// What the rig is to the model: stages 2 and 6 differ on a rig the fill was retargeted to.
     pub rig: Rig,
 }
+
+/// Stage 5's swing clearance on the model's skeleton, cm: a foot joint not in contact is raised
+/// to at least this far above the floor. On a [`Rig::Retargeted`] it is the contact height,
+/// [`FeetCleanup::contact_height_cm`]: a foot joint lower than that is held or clears it. Chosen
+/// on the Bandai-Namco val split (`cleanup_ablation`) and the CMU pool's train subjects
+/// (`cleanup_rigs`), MODEL_CARD.md "The clean-up on other rigs": on the model's skeleton 4 cm
+/// cost L2Q 2–3.5 % and NPSS 2–7 % (the toes pitched up where the capture's skim too), 2 cm
+/// stays within 1 %.
+pub const SWING_CLEARANCE_CM: f64 = 2.0;
+
+/// Time over which stage 5's swing clearance spreads a raise and eases it in from the frames
+/// the foot stays on, seconds.
+pub const SWING_CLEARANCE_SECONDS: f64 = 0.1;
+
+/// Time over which stage 5 brings a foot joint from rest when a hold lets it go, and to rest
+/// when one catches it, seconds.
+pub const HOLD_EASE_SECONDS: f64 = 0.1;
 
 /// Stage 6's time on the model's skeleton, seconds: the frame time of mib's models (30 fps).
 pub const KEY_BLEND_SECONDS: f64 = 1.0 / 30.0;
@@ -830,6 +852,7 @@ fn pin_feet(
     // zero) carries the offset from one anchor to the next with a smooth step, so that a foot
     // let go of catches up with the sampled motion over its whole swing, not in a few frames.
     let mut offset = vec![DVec3::ZERO; frames * nf];
+    let hold_ease = ((HOLD_EASE_SECONDS / dt).round() as usize).max(1);
     for gap in known.gaps() {
         let (a, b) = (gap.start, gap.end);
         for (k, &j) in feet.iter().enumerate() {
@@ -873,14 +896,27 @@ fn pin_feet(
             if b < frames {
                 anchors.push((b, DVec3::ZERO));
             }
+            let held = |g: usize| !known.is_known(g) && detected[g * nf + k];
             for w in anchors.windows(2) {
                 let ((f0, o0), (f1, o1)) = (w[0], w[1]);
+                // A foot let go of by a hold leaves it from rest, and one caught by a hold
+                // comes to rest: the sampled step there is taken back over `ease` frames.
+                let ease = hold_ease.min(f1 - f0);
+                let leave = held(f0).then(|| here(f0 + 1) - here(f0));
+                let land = held(f1).then(|| here(f1) - here(f1 - 1));
                 for g in f0 + 1..f1 {
                     if detected[g * nf + k] {
                         continue;
                     }
                     let (h0, _) = hermite((g - f0) as f64 / (f1 - f0) as f64);
-                    offset[g * nf + k] = o0 * h0 + o1 * (1.0 - h0);
+                    let mut o = o0 * h0 + o1 * (1.0 - h0);
+                    if let Some(v) = leave {
+                        o -= v * ease_bump(g - f0, ease);
+                    }
+                    if let Some(v) = land {
+                        o += v * ease_bump(f1 - g, ease);
+                    }
+                    offset[g * nf + k] = o;
                 }
             }
             // A free run at a clip end (no known frame beyond it) keeps the offset of its anchor.
@@ -901,6 +937,7 @@ fn pin_feet(
             contacts.flags[f * nf + k] = detected[f * nf + k];
         }
     }
+    let raise = swing_clearance(&poses, feet, ground, known, floor, dt, opts, &detected);
     // Leg IK per generated frame.
     let nj = motion.joints();
     let parents = skeleton.parents();
@@ -909,11 +946,21 @@ fn pin_feet(
     let eps = 1e-6 * cm;
     for f in known.generated() {
         for leg in legs {
+            let lift = |j: usize| {
+                feet.iter()
+                    .position(|&x| x == j)
+                    .map_or(0.0, |k| raise[f * nf + k])
+            };
+            // The ankle's goal includes its swing clearance; the toe's is reached by pitching
+            // the foot, below.
             let goal = |j: usize, g_pos: &[DVec3]| -> DVec3 {
                 let p = g_pos[j];
                 let mut t = p;
                 if let Some(k) = feet.iter().position(|&x| x == j) {
                     t += offset[f * nf + k];
+                }
+                if Some(j) != leg.toe {
+                    t += ground.up * lift(j);
                 }
                 let h = ground.height(t);
                 if h < floor {
@@ -934,7 +981,12 @@ fn pin_feet(
             let toe = leg.toe.map(|t| (g_pos[t], goal(t, &g_pos)));
             let moved_ankle = ankle_goal.distance(ankle) > eps;
             let moved_toe = toe.is_some_and(|(p, q)| p.distance(q) > eps);
-            if !moved_ankle && !moved_toe {
+            // The toe's clearance: at least this high.
+            let toe_lift = leg
+                .toe
+                .map(|t| (t, ground.height(g_pos[t]) + lift(t)))
+                .filter(|&(t, _)| lift(t) > 0.0);
+            if !moved_ankle && !moved_toe && toe_lift.is_none() {
                 continue;
             }
             let foot_rot = g_rot[leg.foot];
@@ -966,9 +1018,107 @@ fn pin_feet(
                 .map(|p| g_rot[p])
                 .unwrap_or(DQuat::IDENTITY);
             rot[leg.foot] = (parent.inverse() * foot_target).normalize();
+            if let Some((t, height)) = toe_lift {
+                // The foot pitched about the ankle, its heading kept, until the toe is as high.
+                forward_kinematics_frame(parents, rot, &trans, &mut g_rot, &mut g_pos);
+                let (ankle, toe) = (g_pos[leg.foot], g_pos[t]);
+                let (len, rise) = (toe.distance(ankle), height - ground.height(ankle));
+                let flat = ground.horizontal(toe - ankle).normalize_or_zero();
+                if ground.height(toe) < height && rise.abs() < len && flat != DVec3::ZERO {
+                    let to = ground.up * rise + flat * (len * len - rise * rise).sqrt();
+                    let arc = DQuat::from_rotation_arc(
+                        (toe - ankle).normalize_or_zero(),
+                        to.normalize_or_zero(),
+                    );
+                    rot[leg.foot] = (parent.inverse() * arc * g_rot[leg.foot]).normalize();
+                }
+            }
         }
     }
     Ok(())
+}
+
+/// `t (1 − t/n)²` for `t < n`, else 0: slope 1 at 0, back to 0 with slope 0 at `n`.
+fn ease_bump(t: usize, n: usize) -> f64 {
+    if t >= n {
+        return 0.0;
+    }
+    let (t, n) = (t as f64, n as f64);
+    t * (1.0 - t / n).powi(2)
+}
+
+/// Stage 5's swing clearance: per frame and foot joint (frame-major, as `detected`), how far up
+/// a generated frame's foot joint goes so that one not in contact (`detected`) clears the floor
+/// by [`SWING_CLEARANCE_CM`] on the model's skeleton and by [`FeetCleanup::contact_height_cm`]
+/// on a [`Rig::Retargeted`]. Such a low joint is moving faster than a contact (the toes of a
+/// swing skimming the floor, or the model's feet sliding over it); the
+/// raise is the upper envelope of what each frame needs, each spread over
+/// [`SWING_CLEARANCE_SECONDS`] with a smooth step, and it eases in from the frames held in
+/// contact and the keyframes over the same time, so that a foot leaves the floor, not jumps off
+/// it.
+#[allow(clippy::too_many_arguments)]
+fn swing_clearance(
+    poses: &crate::fk::GlobalPoses,
+    feet: &[usize],
+    ground: &Ground,
+    known: &KnownFrames,
+    floor: f64,
+    dt: f64,
+    opts: &FeetCleanup,
+    detected: &[bool],
+) -> Vec<f64> {
+    let frames = poses.frames();
+    let nf = feet.len();
+    let mut raise = vec![0.0; frames * nf];
+    let clear = match opts.rig {
+        Rig::Retargeted => opts.contact_height_cm,
+        Rig::Model | Rig::Auto => SWING_CLEARANCE_CM,
+    } * ground.units_per_cm;
+    let reach = (SWING_CLEARANCE_SECONDS / dt).ceil().max(1.0) as usize;
+    // 1 at no distance, 0 from `reach` frames on.
+    let fall = |d: usize| {
+        let u = d as f64 / reach as f64;
+        if u >= 1.0 {
+            0.0
+        } else {
+            1.0 - u * u * (3.0 - 2.0 * u)
+        }
+    };
+    for gap in known.gaps() {
+        let (a, b) = (gap.start, gap.end);
+        for (k, &j) in feet.iter().enumerate() {
+            let held = |f: usize| detected[f * nf + k];
+            let need: Vec<f64> = (a..b)
+                .map(|f| {
+                    if held(f) {
+                        0.0
+                    } else {
+                        (floor + clear - ground.height(poses.frame_positions(f)[j])).max(0.0)
+                    }
+                })
+                .collect();
+            if need.iter().all(|&n| n == 0.0) {
+                continue;
+            }
+            // Frames the foot stays on: held ones and the keyframes beside the gap.
+            let anchors: Vec<usize> = (a.saturating_sub(1)..(b + 1).min(frames))
+                .filter(|&f| !(a..b).contains(&f) || held(f))
+                .collect();
+            for (i, f) in (a..b).enumerate() {
+                if held(f) {
+                    continue;
+                }
+                let lo = i.saturating_sub(reach);
+                let envelope = (lo..(i + reach).min(need.len()))
+                    .map(|m| need[m] * fall(m.abs_diff(i)))
+                    .fold(0.0, f64::max);
+                let near = anchors.iter().map(|&g| g.abs_diff(f)).min();
+                let ease = near.map_or(1.0, |d| 1.0 - fall(d));
+                raise[f * nf + k] = envelope * ease;
+            }
+        }
+    }
+    raise
 }
 
 /// Analytic two-bone IK: turns the lower leg about the knee's hinge, then the upper leg about
@@ -1379,6 +1529,78 @@ mod tests {
         // 4 cm up with feet still: back on the floor. 10 cm up (over settle_cm): a hop, kept.
         assert!(lowest_after(4.0) < 1e-9);
         assert!((lowest_after(10.0) - 10.0).abs() < 1e-9);
+    }
+
+    #[test]
+    fn a_foot_let_go_of_leaves_from_rest_and_a_fast_foot_clears_the_floor() {
+        let s = skeleton();
+        let map = HumanoidMap::detect(&s, None).expect("test data");
+        let nj = s.len();
+        let (frames, gap) = (120, 40..90);
+        let dt = 1.0 / 120.0;
+        // At 120 fps the body stands until frame 59, then glides 2 cm a frame (240 cm/s, faster
+        // than a contact) with its toes on the floor: the raw fill's toes skim the floor from
+        // frame 60 on, 20 frames (1/6 s) after they were in contact.
+        let hips = |f: usize| DVec3::new(0.0, 90.0, 2.0 * f.saturating_sub(59) as f64);
+        let raw = {
+            let m = rest(&s, frames, hips);
+            Motion::new(nj, dt, m.rotations().to_vec(), m.translations().to_vec())
+                .expect("test data")
+        };
+        let known = KnownFrames::from_gaps(frames, std::slice::from_ref(&gap)).expect("test data");
+        for (rig, clear) in [
+            (Rig::Model, SWING_CLEARANCE_CM),
+            (Rig::Retargeted, FeetCleanup::default().contact_height_cm),
+        ] {
+            let pin_only = FeetCleanup {
+                boundaries: false,
+                lift: false,
+                glide: false,
+                key_blend: false,
+                rig,
+                ..FeetCleanup::default()
+            };
+            let ground = Ground::default();
+            let mut clean = raw.clone();
+            let contacts =
+                clean_feet(&s, &map, &ground, &mut clean, &known, &pin_only).expect("test data");
+            let poses = forward_kinematics(&s, &clean).expect("test data");
+            let toe = s.find("LeftToeBase").expect("test data");
+            let at = |f: usize| poses.frame_positions(f)[toe];
+            let floor = contacts.floor;
+            assert!((40..60).all(|f| contacts.is_contact(f, toe)));
+            assert!(!(60..90).any(|f| contacts.is_contact(f, toe)));
+            // Let go of at frame 59, the toe starts from rest: its first step is under a fifth of
+            // the sampled 2 cm, and its speed grows without a jump.
+            let step = |f: usize| ground.horizontal(at(f) - at(f - 1)).length();
+            assert!(step(60) < 0.4, "first step {} cm", step(60));
+            for f in 61..70 {
+                assert!(
+                    step(f) - step(f - 1) < 0.8,
+                    "step {f}: {} → {}",
+                    step(f - 1),
+                    step(f)
+                );
+            }
+            // 0.1 s after it was let go of and before the next keyframe, it clears the floor by the
+            // contact height, raised smoothly (no jump in height from one frame to the next).
+            for f in 72..78 {
+                let h = ground.height(at(f)) - floor;
+                assert!(
+                    h >= clear - 1e-6,
+                    "{rig:?}, frame {f}: {h} cm above the floor"
+                );
+            }
+            for f in 60..=90 {
+                let dh = (ground.height(at(f)) - ground.height(at(f - 1))).abs();
+                assert!(dh < 0.6, "frame {f}: {dh} cm up or down in a frame");
+            }
+            // Keyframes bit for bit.
+            for f in (0..frames).filter(|&f| known.is_known(f)) {
+                assert_eq!(clean.frame_rotations(f), raw.frame_rotations(f));
+                assert_eq!(clean.frame_translations(f), raw.frame_translations(f));
+            }
+        }
     }
 
     #[test]
