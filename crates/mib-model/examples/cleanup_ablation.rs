@@ -1,11 +1,12 @@
-//! Which stage of the feet clean-up moves which number: samples the default model once per gap on
+//! Which stage of the feet clean-up moves which number: samples the default model (or `--model`,
+//! with the default model's L2P statistics) once per gap on
 //! the seed protocol's windows of a directory of clips on the model's skeleton (the val split),
 //! then runs the clean-up with each set of stages on the same samples and prints L2Q, L2P, NPSS
 //! and the physical measures of each, with the capture and the raw output as reference rows.
 //!
 //! ```text
 //! cargo run --release -p mib-model --example cleanup_ablation -- DIR \
-//!     [--gaps 5,15,30] [--every 1] [--steps 5] [--seed 0] [--skate]
+//!     [--gaps 5,15,30] [--every 1] [--steps 5] [--seed 0] [--skate] [--model BUNDLE]
 //! ```
 //! `air` is the share of generated frames whose lowest foot joint is more than 3 cm above the
 //! capture's floor (both feet off the ground: a flight phase, or a floating body).
@@ -36,6 +37,7 @@ struct Args {
     steps: usize,
     seed: u64,
     skate: bool,
+    model: Option<PathBuf>,
 }
 
 fn parse_args() -> Result<Args, String> {
@@ -47,6 +49,7 @@ fn parse_args() -> Result<Args, String> {
         steps: DEFAULT_DDIM_STEPS,
         seed: 0,
         skate: false,
+        model: None,
     };
     let mut it = std::env::args().skip(1);
     while let Some(flag) = it.next() {
@@ -61,10 +64,11 @@ fn parse_args() -> Result<Args, String> {
             "--every" => a.every = value()?.parse().map_err(|e| format!("--every: {e}"))?,
             "--steps" => a.steps = value()?.parse().map_err(|e| format!("--steps: {e}"))?,
             "--seed" => a.seed = value()?.parse().map_err(|e| format!("--seed: {e}"))?,
+            "--model" => a.model = Some(value()?.into()),
             "--skate" => a.skate = true,
             "-h" | "--help" => {
                 println!(
-                    "cleanup_ablation DIR [--gaps 5,15,30] [--every N] [--steps N] [--seed N] [--skate]"
+                    "cleanup_ablation DIR [--gaps 5,15,30] [--every N] [--steps N] [--seed N] [--skate] [--model BUNDLE]"
                 );
                 std::process::exit(0);
             }
@@ -119,7 +123,10 @@ fn variants() -> Vec<(&'static str, FeetCleanup)> {
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {
     let args = parse_args()?;
-    let model = Inbetweener::default_model()?;
+    let model = match &args.model {
+        Some(p) => Inbetweener::from_bytes(std::fs::read(p)?)?,
+        None => Inbetweener::default_model()?,
+    };
     let mut paths = Vec::new();
     bvh_files(&args.dir, &mut paths)?;
     paths.sort();
@@ -151,7 +158,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let windows: Vec<Motion> = windows.into_iter().step_by(args.every).collect();
     let map = HumanoidMap::detect(&skeleton, None)?;
     let ground = model.ground();
-    let stats = model
+    let stats = Inbetweener::default_model()?
         .meta()
         .stats
         .clone()

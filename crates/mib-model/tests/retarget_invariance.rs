@@ -1,7 +1,7 @@
 //! Exact invariance of foreign-skeleton fills: the same world motion described on another
 //! skeleton — every joint's rest frame rotated and its channels compensated, Mixamo names,
-//! other Euler orders, inches instead of centimetres, 60 fps instead of 30 — must fill to the
-//! same world positions once the description is undone. A retarget that reads local axes, rest
+//! other Euler orders, inches or metres instead of centimetres, Z up, 60 fps instead of 30 —
+//! must fill to the same world positions once the description is undone. A retarget that reads local axes, rest
 //! poses, names, units or the frame rate fails this; one that works from what the bones do in
 //! the world passes, whatever the rest pose.
 //!
@@ -345,4 +345,52 @@ fn a_disguised_rig_at_60_fps_retargets_to_the_same_training_motion() {
     let worst = worst_same_skeleton(model.skeleton(), &original, &got);
     eprintln!("disguised rig at 60 fps, retargeted: worst difference {worst:.3e} cm");
     assert!(worst < 0.1, "worst difference {worst} cm");
+}
+
+/// The same clip in metres: every offset, end site and translation divided by 100.
+fn in_metres(skeleton: &Skeleton, motion: &Motion) -> (Skeleton, Motion) {
+    let scaled = Skeleton::new(
+        skeleton.names().to_vec(),
+        skeleton.parents().to_vec(),
+        skeleton.offsets().iter().map(|o| *o / 100.0).collect(),
+        skeleton.channels().to_vec(),
+        skeleton
+            .end_sites()
+            .iter()
+            .map(|e| e.map(|e| e / 100.0))
+            .collect(),
+    )
+    .expect("valid");
+    let pos = motion.translations().iter().map(|t| *t / 100.0).collect();
+    let m = Motion::new(
+        skeleton.len(),
+        motion.frame_time(),
+        motion.rotations().to_vec(),
+        pos,
+    )
+    .expect("valid");
+    (scaled, m)
+}
+
+/// A clip in metres fills, clean-up included, to the same world motion scaled by 100: the
+/// clean-up's heights, contact thresholds and floor clearance are in body-height units, not in
+/// the file's.
+#[test]
+fn a_clip_in_metres_fills_to_the_same_world_motion() {
+    let model = Inbetweener::default_model().expect("default model");
+    let clip = sample();
+    let (gap, known) = centred_gap(clip.motion.frames());
+    let original = fill(&model, &clip.skeleton, &clip.motion, &known);
+    let (sk, m) = in_metres(&clip.skeleton, &clip.motion);
+    let filled = fill(&model, &sk, &m, &known);
+    let a = forward_kinematics(&clip.skeleton, &original).expect("fk");
+    let b = forward_kinematics(&sk, &filled).expect("fk");
+    let mut worst: f64 = 0.0;
+    for f in gap {
+        for (p, q) in a.frame_positions(f).iter().zip(b.frame_positions(f)) {
+            worst = worst.max(p.distance(*q * 100.0));
+        }
+    }
+    eprintln!("clip in metres: worst world-position difference {worst:.3e} cm");
+    assert!(worst < 1e-3, "worst difference {worst} cm");
 }
