@@ -12,8 +12,11 @@
 //!    take a smaller share of their rotation offsets: their continuity comes mostly from the
 //!    pins of stage 5, which start at the keyframes' feet.
 //! 2. **Root height.** Where a foot joint is below the floor, the trajectory joint is raised
-//!    until the lowest one reaches it, so that the legs keep their sampled shape; where the
-//!    lowest foot joint is slow and a little above the floor (at most
+//!    until the lowest one reaches it, so that the legs keep their sampled shape; the same holds
+//!    for a joint that rests on the floor in the keyframes (the hips of a body sitting, a knee
+//!    kneeling, a back lying, a hand on the ground: [`RESTING_HEIGHT_CM`],
+//!    [`RESTING_SPEED_CM_S`]), over the height it rests at. Where the joint nearest its floor is
+//!    slow and a little above it (at most
 //!    [`FeetCleanup::settle_cm`]), the body is lowered onto it, so that a stance foot does not
 //!    float. Smoothed over time and faded in from the keyframes over
 //!    [`FeetCleanup::fade_seconds`]. On a [`Rig::Retargeted`] a raise never takes the hips
@@ -97,8 +100,9 @@ pub const GLIDE_MAX_SECONDS: f64 = 49.0 / 30.0;
 pub struct FeetCleanup {
     /// Stage 1: make the generated frames continue the keyframes' velocities.
     pub boundaries: bool,
-    /// Stage 2: raise the trajectory joint where a foot joint is below the floor, lower it onto a
-    /// slow foot a little above the floor.
+    /// Stage 2: raise the trajectory joint where a foot joint is below the floor (or a joint that
+    /// rests on the floor in the keyframes below the height it rests at), lower it onto a slow
+    /// one a little above it.
     pub lift: bool,
     /// Stage 4: move the trajectory joint against the common slide of the feet in contact.
     pub glide: bool,
@@ -138,6 +142,12 @@ pub const SWING_CLEARANCE_SECONDS: f64 = 0.1;
 /// Time over which stage 5 brings a foot joint from rest when a hold lets it go, and to rest
 /// when one catches it, seconds.
 pub const HOLD_EASE_SECONDS: f64 = 0.1;
+
+/// A joint other than the feet's that is at most this far above the floor (cm) in a known
+/// frame, and slower than [`RESTING_SPEED_CM_S`], rests on it (see [`FeetCleanup::lift`]).
+pub const RESTING_HEIGHT_CM: f64 = 15.0;
+/// Horizontal speed under which a low joint other than the feet's rests on the floor, cm/s.
+pub const RESTING_SPEED_CM_S: f64 = 30.0;
 
 /// Stage 6's time on the model's skeleton, seconds: the frame time of mib's models (30 fps).
 pub const KEY_BLEND_SECONDS: f64 = 1.0 / 30.0;
@@ -306,8 +316,17 @@ pub fn clean_feet(
         blend_keys(motion, known, seconds);
     }
     if opts.lift {
+        let resting = resting_joints(
+            &poses,
+            map,
+            &feet,
+            ground,
+            known,
+            floor,
+            motion.frame_time(),
+        );
         lift_root(
-            skeleton, map, &legs, ground, motion, known, floor, fade, opts,
+            skeleton, map, &legs, ground, motion, known, floor, &resting, fade, opts,
         );
     }
     if opts.glide {
@@ -598,6 +617,64 @@ fn trajectory_carrier(skeleton: &Skeleton, map: &HumanoidMap) -> Option<usize> {
     None
 }
 
+/// The mapped joints other than the feet's that rest on the floor in the known frames (a body
+/// sitting, kneeling or lying, a hand on the ground): at most [`RESTING_HEIGHT_CM`] above it, or
+/// below it, and slower than [`RESTING_SPEED_CM_S`]. Each comes with the lowest height it rests
+/// at, which stage 2 keeps it from going below.
+fn resting_joints(
+    poses: &crate::fk::GlobalPoses,
+    map: &HumanoidMap,
+    feet: &[usize],
+    ground: &Ground,
+    known: &KnownFrames,
+    floor: f64,
+    dt: f64,
+) -> Vec<(usize, f64)> {
+    let frames = poses.frames();
+    let cm = ground.units_per_cm;
+    let mut out = Vec::new();
+    for role in Role::ALL {
+        let Some(j) = map.joint(role) else { continue };
+        if feet.contains(&j) || out.iter().any(|&(k, _)| k == j) {
+            continue;
+        }
+        let mut level = f64::INFINITY;
+        for f in (0..frames).filter(|&f| known.is_known(f)) {
+            let h = ground.height(poses.frame_positions(f)[j]);
+            if h - floor > RESTING_HEIGHT_CM * cm {
+                continue;
+            }
+            // Its speed over the known frames beside it (none: not resting).
+            let (f0, f1) = (
+                if f > 0 && known.is_known(f - 1) {
+                    f - 1
+                } else {
+                    f
+                },
+                if f + 1 < frames && known.is_known(f + 1) {
+                    f + 1
+                } else {
+                    f
+                },
+            );
+            if f1 == f0 {
+                continue;
+            }
+            let step = ground
+                .horizontal(poses.frame_positions(f1)[j] - poses.frame_positions(f0)[j])
+                .length()
+                / (f1 - f0) as f64;
+            if step < RESTING_SPEED_CM_S * cm * dt {
+                level = level.min(h);
+            }
+        }
+        if level.is_finite() {
+            out.push((j, level));
+        }
+    }
+    out
+}
+
 /// Moves the trajectory joint `carrier` of frame `f` by `world` (a world-space displacement),
 /// through its parent's rotation in `poses`.
 fn shift_carrier(
@@ -615,10 +692,10 @@ fn shift_carrier(
     motion.translations_mut()[f * nj + carrier] += parent_rot.inverse() * world;
 }
 
-/// Stage 2: raise the trajectory where a foot joint is below the floor, until the lowest one
-/// reaches it, and lower it where the lowest foot joint is slow (under
-/// [`FeetCleanup::contact_speed_cm_s`]) and at most [`FeetCleanup::settle_cm`] above the floor,
-/// onto it: raises dilated over [`LIFT_DILATE_SECONDS`], then averaged over `fade` frames, and
+/// Stage 2: raise the trajectory where a foot joint is below the floor, or a `resting` joint
+/// below the height it rests at, until the lowest one (against its floor) reaches it, and lower
+/// it where that joint is slow (under [`FeetCleanup::contact_speed_cm_s`]) and at most
+/// [`FeetCleanup::settle_cm`] above it, onto it: raises dilated over [`LIFT_DILATE_SECONDS`], then averaged over `fade` frames, and
 /// faded in over as many from the keyframes on either side.
 #[allow(clippy::too_many_arguments)]
 fn lift_root(
@@ -629,6 +706,7 @@ fn lift_root(
     motion: &mut Motion,
     known: &KnownFrames,
     floor: f64,
+    resting: &[(usize, f64)],
     fade: usize,
     opts: &FeetCleanup,
 ) {
@@ -647,16 +725,19 @@ fn lift_root(
     // down onto it when it is slow and at most `settle_cm` above the floor.
     let need = |f: usize| -> f64 {
         let p = poses.frame_positions(f);
-        let (mut low, mut joint) = (f64::INFINITY, legs[0].foot);
-        for leg in legs {
-            for j in std::iter::once(leg.foot).chain(leg.toe) {
-                let h = ground.height(p[j]);
-                if h < low {
-                    (low, joint) = (h, j);
-                }
+        // The joint nearest its floor: a foot joint over the floor, or a joint resting on it
+        // in the keyframes over the height it rested at.
+        let (mut above, mut joint) = (f64::INFINITY, legs[0].foot);
+        let feet = legs
+            .iter()
+            .flat_map(|leg| std::iter::once(leg.foot).chain(leg.toe))
+            .map(|j| (j, floor));
+        for (j, level) in feet.chain(resting.iter().copied()) {
+            let h = ground.height(p[j]) - level;
+            if h < above {
+                (above, joint) = (h, j);
             }
         }
-        let above = low - floor;
         if above < 0.0 {
             return -above;
         }
@@ -1600,6 +1681,62 @@ mod tests {
                 assert_eq!(clean.frame_rotations(f), raw.frame_rotations(f));
                 assert_eq!(clean.frame_translations(f), raw.frame_translations(f));
             }
+        }
+    }
+
+    #[test]
+    fn a_seated_body_stays_on_the_floor() {
+        let s = skeleton();
+        let map = HumanoidMap::detect(&s, None).expect("test data");
+        let nj = s.len();
+        let hips = s.find("Hips").expect("test data");
+        let thighs = [
+            s.find("LeftUpLeg").expect("test data"),
+            s.find("RightUpLeg").expect("test data"),
+        ];
+        // Sitting on the floor, legs straight out in front: the hips at the heels' height.
+        let seated = |f: usize, dip: f64, tilt: f64, m: &mut Motion| {
+            m.translations_mut()[f * nj + hips] = DVec3::new(0.0, 10.0 - dip, 0.0);
+            for t in thighs {
+                m.rotations_mut()[f * nj + t] =
+                    DQuat::from_rotation_x(-std::f64::consts::FRAC_PI_2 - tilt);
+            }
+        };
+        let mut truth = rest(&s, 40, |_| DVec3::ZERO);
+        for f in 0..40 {
+            seated(f, 0.0, 0.0, &mut truth);
+        }
+        let known = KnownFrames::from_gaps(40, &[12..28]).expect("test data");
+        // A "model" that sinks the hips up to 4 cm through the floor while it lifts the legs
+        // (the heels up to 8 cm off it): no foot joint goes below the floor.
+        let mut raw = truth.clone();
+        let bump = |f: usize| ((f - 11) as f64 / 17.0 * std::f64::consts::PI).sin();
+        for f in 12..28 {
+            seated(f, 4.0 * bump(f), 0.15 * bump(f), &mut raw);
+        }
+        let ground = Ground::default();
+        let height = |m: &Motion, f: usize| {
+            let p = forward_kinematics(&s, m).expect("test data");
+            ground.height(p.frame_positions(f)[hips])
+        };
+        assert!(height(&raw, 20) < 6.5, "the raw hips sink");
+        let mut clean = raw.clone();
+        clean_feet(
+            &s,
+            &map,
+            &ground,
+            &mut clean,
+            &known,
+            &FeetCleanup::default(),
+        )
+        .expect("test data");
+        for f in 12..28 {
+            let h = height(&clean, f) - 10.0;
+            let tolerance = if (16..24).contains(&f) { 0.25 } else { 1.0 };
+            assert!(
+                h > -tolerance && h < 1.0,
+                "frame {f}: the hips {h} cm off the floor"
+            );
         }
     }
 
