@@ -30,7 +30,8 @@
 //! 4. **Glide.** The trajectory joint moves along the floor against the mean slide of the feet
 //!    in contact (smoothed, faded in from the keyframes, and handed back to the next keyframe
 //!    mostly over frames without a contact): a slide the stance feet share is the body's to
-//!    take, not the legs'.
+//!    take, not the legs'. Not on a [`Rig::Retargeted`]: there the slide is more often the
+//!    legs' other proportions, and moving the body moved every joint away from the capture.
 //! 5. **Foot pinning with leg IK.** A contact's horizontal position is held fixed: at the
 //!    keyframe's position when the contact touches a keyframe (blended between the two when it
 //!    touches both), else at its mean position. Between holds (and between a hold and the
@@ -104,7 +105,8 @@ pub struct FeetCleanup {
     /// rests on the floor in the keyframes below the height it rests at), lower it onto a slow
     /// one a little above it.
     pub lift: bool,
-    /// Stage 4: move the trajectory joint against the common slide of the feet in contact.
+    /// Stage 4: move the trajectory joint against the common slide of the feet in contact (not
+    /// on a [`Rig::Retargeted`]).
     pub glide: bool,
     /// Stage 4 leaves gaps longer than this alone, seconds between their known frames
     /// ([`GLIDE_MAX_SECONDS`]; infinity: every gap).
@@ -166,7 +168,8 @@ pub enum Rig {
     Model,
     /// A rig of other proportions the fill was retargeted to: stage 2 never raises the hips
     /// above the straight line between their heights at the gap's keyframes (its one keyframe's
-    /// height at a clip end), and stage 6 lasts [`RETARGETED_KEY_BLEND_SECONDS`].
+    /// height at a clip end), stage 4 stands aside, stage 5 lifts a foot joint not in contact
+    /// to the contact height, and stage 6 lasts [`RETARGETED_KEY_BLEND_SECONDS`].
     Retargeted,
     /// Chosen by the skeleton (the default): `mib_model` takes [`Rig::Model`] on a rig of the
     /// model skeleton's proportions and [`Rig::Retargeted`] on any other. [`clean_feet`] itself
@@ -329,7 +332,9 @@ pub fn clean_feet(
             skeleton, map, &legs, ground, motion, known, floor, &resting, fade, opts,
         );
     }
-    if opts.glide {
+    // On a retargeted rig the feet's common slide is more often the legs' other proportions
+    // than the body's: moving the body against it moved every joint away from the capture.
+    if opts.glide && opts.rig != Rig::Retargeted {
         glide_root(skeleton, map, &feet, ground, motion, known, floor, opts);
     }
     if opts.pin {
