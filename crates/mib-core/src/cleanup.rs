@@ -126,6 +126,10 @@ pub struct FeetCleanup {
     pub key_blend: bool,
     /// What the rig is to the model: stages 2 and 6 differ on a rig the fill was retargeted to.
     pub rig: Rig,
+    /// Scale of stage 1's rotation shares ([`ROTATION_SHARE`], [`LEG_ROTATION_SHARE`]); 1 by
+    /// default. `mib_model` multiplies it by its `HERMITE_ROTATION_SCALE` for a model whose
+    /// rotations already carry the keys' angular velocity (one trained on the Hermite base).
+    pub rotation_scale: f64,
 }
 
 /// Stage 5's swing clearance on the model's skeleton, cm: a foot joint not in contact is raised
@@ -192,6 +196,7 @@ impl Default for FeetCleanup {
             settle_cm: 6.0,
             key_blend: true,
             rig: Rig::Auto,
+            rotation_scale: 1.0,
         }
     }
 }
@@ -283,7 +288,9 @@ pub fn clean_feet(
         && opts.fade_seconds >= 0.0
         && opts.settle_cm.is_finite()
         && opts.settle_cm >= 0.0
-        && opts.glide_max_seconds >= 0.0)
+        && opts.glide_max_seconds >= 0.0
+        && opts.rotation_scale.is_finite()
+        && opts.rotation_scale >= 0.0)
     {
         return Err(Error::InvalidArgument(format!(
             "clean-up settings {opts:?}"
@@ -307,7 +314,10 @@ pub fn clean_feet(
     let fade = (opts.fade_seconds / motion.frame_time()).round() as usize;
     let sampled = motion.clone();
     if opts.boundaries {
-        let shares = rotation_shares(skeleton, &legs);
+        let shares: Vec<f64> = rotation_shares(skeleton, &legs)
+            .into_iter()
+            .map(|share| share * opts.rotation_scale)
+            .collect();
         continue_boundaries(motion, known, &shares);
     }
     // Stage 6 runs second: the lift, the glide and the pins work on the blended motion.

@@ -470,7 +470,7 @@ impl Inbetweener {
                 Rig::Auto => Rig::Retargeted,
                 chosen => chosen,
             },
-            ..*cleanup
+            ..self.for_base(cleanup)
         };
         Ok(clean_feet(
             &character.skeleton,

@@ -37,6 +37,7 @@ use crate::error::{Error, Result};
 use crate::kernels::Kernels;
 use crate::plan::{Job, Padded, in_pieces, pad_to_window, plan, root_plan};
 use crate::sampler::{Noise, SamplerKind};
+use crate::unet::ResidualBase;
 use crate::window_batch::BatchContext;
 
 /// Where the trajectory joint's translation on generated frames comes from.
@@ -126,6 +127,13 @@ pub(crate) fn check_gap_ends(gaps: &[mib_core::FrameRange], frames: usize) -> Re
 
 /// The most samples per window [`FillOptions::samples`] accepts.
 pub const MAX_SAMPLES: usize = 64;
+
+/// Share of the clean-up's boundary rotation offsets (stage 1, `FeetCleanup::rotation_scale`)
+/// kept for a model trained on the Hermite base, whose rotations already carry the keys'
+/// angular velocity. Chosen on the val split with `models/mib-v3c` (MODEL_CARD.md, "Sixth
+/// session"): at 1, cleaned L2Q at gap 5 was 11 % above the raw output's; at 0.5 it is 3 %
+/// above, with L2P halved and the pop at most 1.25× the capture's.
+pub const HERMITE_ROTATION_SCALE: f64 = 0.5;
 
 /// Options of one fill.
 #[derive(Debug, Clone, PartialEq)]
@@ -446,8 +454,22 @@ impl Inbetweener {
         let Some(map) = &self.humanoid else {
             return Ok(None);
         };
-        let contacts = clean_feet(&self.skeleton, map, &self.ground(), motion, known, cleanup)?;
+        let cleanup = self.for_base(cleanup);
+        let contacts = clean_feet(&self.skeleton, map, &self.ground(), motion, known, &cleanup)?;
         Ok(Some(contacts))
+    }
+
+    /// `cleanup` for this model's fills: a model trained on the Hermite base continues the
+    /// keys' angular velocity itself, and stage 1 of the clean-up takes
+    /// [`HERMITE_ROTATION_SCALE`] of its rotation shares.
+    pub(crate) fn for_base(&self, cleanup: &FeetCleanup) -> FeetCleanup {
+        match self.meta.unet.base {
+            ResidualBase::Slerp => *cleanup,
+            ResidualBase::Hermite => FeetCleanup {
+                rotation_scale: cleanup.rotation_scale * HERMITE_ROTATION_SCALE,
+                ..*cleanup
+            },
+        }
     }
 
     /// Fills every motion of `motions` (generated frames: those not known in the matching entry

@@ -109,7 +109,9 @@ pub use character::{Character, GapLimit};
 pub use error::{Error, Result};
 pub use evaluation::{EvalResult, Evaluation, HumanoidEvaluation, HumanoidResult, Method};
 pub use export::{ExportSettings, ExportSummary, TrainingExport};
-pub use inbetweener::{FillOptions, GapPolicy, Inbetweener, MAX_SAMPLES, Progress, RootSource};
+pub use inbetweener::{
+    FillOptions, GapPolicy, HERMITE_ROTATION_SCALE, Inbetweener, MAX_SAMPLES, Progress, RootSource,
+};
 pub use kernels::Kernels;
 pub use lstm::{LstmConfig, PositionLstm};
 pub use sampler::{DEFAULT_DDIM_STEPS, Ddim, Ddpm, Noise, Sampler, SamplerKind};

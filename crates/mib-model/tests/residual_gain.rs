@@ -2,11 +2,11 @@
 //! Bandai-Namco sample: gain 0 gives the interpolation baseline exactly (up to the f32 storage of
 //! the interpolated ortho6D), gain 1 is the model as trained, gains outside 0..=1 are refused.
 //! A bundle whose UNet says `base: hermite` fills around `baseline::hermite` instead: gain 0 is
-//! that base exactly.
+//! that base exactly, and its clean-up scales the boundary rotation offsets.
 
 use std::path::Path;
 
-use mib_core::{BvhClip, KnownFrames, baseline};
+use mib_core::{BvhClip, FeetCleanup, KnownFrames, baseline};
 use mib_model::{BundleMeta, Error, FillOptions, Inbetweener, ResidualBase, RootSource};
 
 const SAMPLE: &str = include_str!("../../mib-cli/assets/sample.bvh");
@@ -86,6 +86,28 @@ fn a_hermite_base_bundle_fills_around_the_hermite_base() {
     );
     // the two bases differ on this gap, so the test tells them apart
     assert!(worst(&hermite, &interp, 40..52) > 1e-5);
+
+    // Its clean-up takes HERMITE_ROTATION_SCALE of the boundary rotation offsets: the same as
+    // the default model's clean-up told so, and not the same as the default model's own.
+    let default = Inbetweener::default_model().expect("default model");
+    let cleaned = |m: &Inbetweener, cleanup: &FeetCleanup| {
+        let mut c = out.clone();
+        m.clean_up(&mut c, &known, cleanup).expect("clean-up");
+        c
+    };
+    let scaled = FeetCleanup {
+        rotation_scale: mib_model::HERMITE_ROTATION_SCALE,
+        ..FeetCleanup::default()
+    };
+    let hermite_cleaned = cleaned(&model, &FeetCleanup::default());
+    assert_eq!(hermite_cleaned, cleaned(&default, &scaled));
+    assert!(
+        worst(
+            &hermite_cleaned,
+            &cleaned(&default, &FeetCleanup::default()),
+            40..52
+        ) > 1e-9
+    );
 }
 
 #[test]
