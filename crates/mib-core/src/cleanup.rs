@@ -128,7 +128,8 @@ pub struct FeetCleanup {
     pub rig: Rig,
     /// Scale of stage 1's rotation shares ([`ROTATION_SHARE`], [`LEG_ROTATION_SHARE`]); 1 by
     /// default. `mib_model` multiplies it by its `HERMITE_ROTATION_SCALE` for a model whose
-    /// rotations already carry the keys' angular velocity (one trained on the Hermite base).
+    /// rotations already carry the keys' angular velocity (one trained on the Hermite base), on
+    /// a rig of the model's proportions.
     pub rotation_scale: f64,
 }
 

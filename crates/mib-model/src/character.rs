@@ -464,13 +464,14 @@ impl Inbetweener {
     ) -> Result<Contacts> {
         let ground = self.character_ground(character);
         // A rig of other proportions than the model's was retargeted to (`Rig::Auto`).
+        let rig = match cleanup.rig {
+            Rig::Auto if self.has_model_proportions(character) => Rig::Model,
+            Rig::Auto => Rig::Retargeted,
+            chosen => chosen,
+        };
         let cleanup = FeetCleanup {
-            rig: match cleanup.rig {
-                Rig::Auto if self.has_model_proportions(character) => Rig::Model,
-                Rig::Auto => Rig::Retargeted,
-                chosen => chosen,
-            },
-            ..self.for_base(cleanup)
+            rig,
+            ..self.for_base(cleanup, rig)
         };
         Ok(clean_feet(
             &character.skeleton,

@@ -28,7 +28,8 @@ use glam::DVec3;
 use mib_core::rotation::align_to_previous_frame;
 use mib_core::window::ResolvedCanonical;
 use mib_core::{
-    Contacts, FeetCleanup, Ground, HumanoidMap, KnownFrames, Motion, Skeleton, baseline, clean_feet,
+    Contacts, FeetCleanup, Ground, HumanoidMap, KnownFrames, Motion, Rig, Skeleton, baseline,
+    clean_feet,
 };
 
 use crate::backend::Backend;
@@ -130,9 +131,10 @@ pub const MAX_SAMPLES: usize = 64;
 
 /// Share of the clean-up's boundary rotation offsets (stage 1, `FeetCleanup::rotation_scale`)
 /// kept for a model trained on the Hermite base, whose rotations already carry the keys'
-/// angular velocity. Chosen on the val split with `models/mib-v3c` (MODEL_CARD.md, "Sixth
-/// session"): at 1, cleaned L2Q at gap 5 was 11 % above the raw output's; at 0.5 it is 3 %
-/// above, with L2P halved and the pop at most 1.25× the capture's.
+/// angular velocity, on a rig of the model's proportions. Chosen on the val split with
+/// `models/mib-v3c` (MODEL_CARD.md, "Sixth session"): at 1, cleaned L2Q at gap 5 was 11 % above
+/// the raw output's; at 0.5 it is 3 % above, with L2P halved and the pop at most 1.25× the
+/// capture's. On retargeted rigs the whole shares did better on every clip family.
 pub const HERMITE_ROTATION_SCALE: f64 = 0.5;
 
 /// Options of one fill.
@@ -454,18 +456,20 @@ impl Inbetweener {
         let Some(map) = &self.humanoid else {
             return Ok(None);
         };
-        let cleanup = self.for_base(cleanup);
+        let cleanup = self.for_base(cleanup, Rig::Model);
         let contacts = clean_feet(&self.skeleton, map, &self.ground(), motion, known, &cleanup)?;
         Ok(Some(contacts))
     }
 
-    /// `cleanup` for this model's fills: a model trained on the Hermite base continues the
-    /// keys' angular velocity itself, and stage 1 of the clean-up takes
-    /// [`HERMITE_ROTATION_SCALE`] of its rotation shares.
-    pub(crate) fn for_base(&self, cleanup: &FeetCleanup) -> FeetCleanup {
-        match self.meta.unet.base {
-            ResidualBase::Slerp => *cleanup,
-            ResidualBase::Hermite => FeetCleanup {
+    /// `cleanup` for this model's fills on a `rig`: on the model's own proportions, a model
+    /// trained on the Hermite base continues the keys' angular velocity itself, and stage 1 of
+    /// the clean-up takes [`HERMITE_ROTATION_SCALE`] of its rotation shares. On a retargeted
+    /// rig the keys' velocity is a better guess near them than the retargeted fill's, and the
+    /// shares stay whole (MODEL_CARD.md, "Sixth session").
+    pub(crate) fn for_base(&self, cleanup: &FeetCleanup, rig: Rig) -> FeetCleanup {
+        match (self.meta.unet.base, rig) {
+            (ResidualBase::Slerp, _) | (_, Rig::Retargeted) => *cleanup,
+            (ResidualBase::Hermite, Rig::Model | Rig::Auto) => FeetCleanup {
                 rotation_scale: cleanup.rotation_scale * HERMITE_ROTATION_SCALE,
                 ..*cleanup
             },
