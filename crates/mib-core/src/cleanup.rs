@@ -711,7 +711,8 @@ fn shift_carrier(
 /// Stage 2: raise the trajectory where a foot joint is below the floor, or a `resting` joint
 /// below the height it rests at, until the lowest one (against its floor) reaches it, and lower
 /// it where that joint is slow (under [`FeetCleanup::contact_speed_cm_s`]) and at most
-/// [`FeetCleanup::settle_cm`] above it, onto it: raises dilated over [`LIFT_DILATE_SECONDS`], then averaged over `fade` frames, and
+/// [`FeetCleanup::settle_cm`] above it, onto it: raises dilated over [`LIFT_DILATE_SECONDS`],
+/// then averaged over `fade` frames, and
 /// faded in over as many from the keyframes on either side.
 #[allow(clippy::too_many_arguments)]
 fn lift_root(
@@ -1148,8 +1149,8 @@ fn ease_bump(t: usize, n: usize) -> f64 {
 /// a generated frame's foot joint goes so that one not in contact (`detected`) clears the floor
 /// by [`SWING_CLEARANCE_CM`] on the model's skeleton and by [`FeetCleanup::contact_height_cm`]
 /// on a [`Rig::Retargeted`]. Such a low joint is moving faster than a contact (the toes of a
-/// swing skimming the floor, or the model's feet sliding over it); the
-/// raise is the upper envelope of what each frame needs, each spread over
+/// swing skimming the floor, or the model's feet sliding over it); the raise is the upper
+/// envelope of what each frame needs, each spread over
 /// [`SWING_CLEARANCE_SECONDS`] with a smooth step, and it eases in from the frames held in
 /// contact and the keyframes over the same time, so that a foot leaves the floor, not jumps off
 /// it.

@@ -1,9 +1,9 @@
 //! Exact invariance of foreign-skeleton fills: the same world motion described on another
 //! skeleton — every joint's rest frame rotated and its channels compensated, Mixamo names,
 //! other Euler orders, inches or metres instead of centimetres, Z up, 60 fps instead of 30 —
-//! must fill to the same world positions once the description is undone. A retarget that reads local axes, rest
-//! poses, names, units or the frame rate fails this; one that works from what the bones do in
-//! the world passes, whatever the rest pose.
+//! must fill to the same world positions once the description is undone. A retarget that
+//! reads local axes, rest poses, names, units or the frame rate fails this; one that works from
+//! what the bones do in the world passes, whatever the rest pose.
 //!
 //! The clip is the Bandai-Namco sample bundled with the CLI (the model's own skeleton), filled
 //! through the foreign-skeleton path ([`Inbetweener::fill_character`]) in both descriptions.
