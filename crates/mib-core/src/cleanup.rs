@@ -18,8 +18,9 @@
 //!    [`RESTING_SPEED_CM_S`]), over the height it rests at. Where the joint nearest its floor is
 //!    slow and a little above it (at most
 //!    [`FeetCleanup::settle_cm`]), the body is lowered onto it, so that a stance foot does not
-//!    float. Smoothed over time and faded in from the keyframes over
-//!    [`FeetCleanup::fade_seconds`]. On a [`Rig::Retargeted`] a raise never takes the hips
+//!    float: on the model's proportions fully, where it floats for at least
+//!    [`SETTLE_MIN_SECONDS`], and smoothly around. Smoothed over time and faded in from the
+//!    keyframes over [`FeetCleanup::fade_seconds`]. On a [`Rig::Retargeted`] a raise never takes the hips
 //!    above the straight line between their heights at the gap's keyframes: on a rig the
 //!    motion was retargeted to, a sinking foot is more often the legs' shape than a low body,
 //!    and stage 5's leg IK takes it up instead.
@@ -149,6 +150,13 @@ pub const SWING_CLEARANCE_SECONDS: f64 = 0.1;
 /// Time over which stage 5 brings a foot joint from rest when a hold lets it go, and to rest
 /// when one catches it, seconds.
 pub const HOLD_EASE_SECONDS: f64 = 0.1;
+
+/// On the model's proportions, stage 2 lowers a body that floats over a slow foot joint (at
+/// most [`FeetCleanup::settle_cm`] above the floor) for at least this long, seconds, fully onto
+/// it. Chosen on the val split (`cleanup_ablation`; MODEL_CARD.md, "Sixth session"): frames
+/// with both feet up fell to the capture's share at gaps 10–30 and L2P by 9–11 %, with L2Q and
+/// NPSS within 0.7 %; lowering shorter floats too cost L2P 2.6 % at gap 5.
+pub const SETTLE_MIN_SECONDS: f64 = 0.1;
 
 /// A joint other than the feet's that is at most this far above the floor (cm) in a known
 /// frame, and slower than [`RESTING_SPEED_CM_S`], rests on it (see [`FeetCleanup::lift`]).
@@ -740,10 +748,10 @@ fn lift_root(
     let cm = ground.units_per_cm;
     // Signed height change a frame needs: up until the lowest foot joint is on the floor, or
     // down onto it when it is slow and at most `settle_cm` above the floor.
-    let need = |f: usize| -> f64 {
+    // The joint nearest its floor, and how far above it: a foot joint over the floor, or a
+    // joint resting on it in the keyframes over the height it rested at.
+    let nearest = |f: usize| -> (f64, usize) {
         let p = poses.frame_positions(f);
-        // The joint nearest its floor: a foot joint over the floor, or a joint resting on it
-        // in the keyframes over the height it rested at.
         let (mut above, mut joint) = (f64::INFINITY, legs[0].foot);
         let feet = legs
             .iter()
@@ -755,6 +763,10 @@ fn lift_root(
                 (above, joint) = (h, j);
             }
         }
+        (above, joint)
+    };
+    let need = |f: usize| -> f64 {
+        let (above, joint) = nearest(f);
         if above < 0.0 {
             return -above;
         }
@@ -791,19 +803,28 @@ fn lift_root(
         if need.iter().all(|&n| n == 0.0) {
             continue;
         }
-        // Raises dilated over `dilate` frames (a lowering stays as it is where no raise is near),
-        // then averaged over `r`: at least the raise, smooth in time.
+        // Raises dilated over `dilate` frames, then averaged over `r`: at least the raise,
+        // smooth in time. On a retargeted rig a lowering stays as it is where no raise is near
+        // and goes through the same average; on the model's proportions it is `settled`.
         let n = need.len();
+        let settle = opts.rig != Rig::Retargeted;
         let dilated: Vec<f64> = (0..n)
             .map(|i| {
+                let start = if settle { 0.0 } else { need[i].min(0.0) };
                 need[i.saturating_sub(dilate)..(i + dilate + 1).min(n)]
                     .iter()
-                    .fold(need[i].min(0.0), |m: f64, &v| m.max(v))
+                    .fold(start, |m: f64, &v| m.max(v))
             })
             .collect();
+        let settled = if settle {
+            let room: Vec<f64> = (a..b).map(|f| nearest(f).0.max(0.0)).collect();
+            settle_floats(&need, &room, r, (SETTLE_MIN_SECONDS / dt).round() as usize)
+        } else {
+            vec![0.0; n]
+        };
         for (i, f) in (a..b).enumerate() {
             let w = &dilated[i.saturating_sub(r)..(i + r + 1).min(n)];
-            let mut lift = w.iter().sum::<f64>() / w.len() as f64;
+            let mut lift = w.iter().sum::<f64>() / w.len() as f64 + settled[i];
             // Faded in from the keyframes on either side (none at a clip end).
             let from_left = if a > 0 { i + 1 } else { usize::MAX };
             let from_right = if b < frames { n - i } else { usize::MAX };
@@ -824,6 +845,43 @@ fn lift_root(
             shift_carrier(skeleton, &poses, motion, carrier, f, ground.up * lift);
         }
     }
+}
+
+/// Stage 2's settling on the model's proportions: the lower envelope of the lowerings `need`
+/// asks for (its negative values) over stretches of at least `min_run` frames, each spread over
+/// `r` frames on either side with a smooth step, and never more at a frame than its `room` (how
+/// far its nearest joint is above its floor). A body that floats over a slow foot for that long
+/// comes down onto it, and its neighbours follow smoothly without going below the floor; a
+/// shorter float (a hop, or one frame's noise) is left alone.
+fn settle_floats(need: &[f64], room: &[f64], r: usize, min_run: usize) -> Vec<f64> {
+    let n = need.len();
+    let mut lowering = vec![0.0; n];
+    let mut i0 = 0;
+    while i0 < n {
+        if need[i0] >= 0.0 {
+            i0 += 1;
+            continue;
+        }
+        let mut i1 = i0;
+        while i1 < n && need[i1] < 0.0 {
+            i1 += 1;
+        }
+        if i1 - i0 >= min_run {
+            lowering[i0..i1].copy_from_slice(&need[i0..i1]);
+        }
+        i0 = i1;
+    }
+    (0..n)
+        .map(|i| {
+            (i.saturating_sub(r)..(i + r + 1).min(n))
+                .map(|m| {
+                    let x = m.abs_diff(i) as f64 / (r + 1) as f64;
+                    lowering[m] * (1.0 - x * x * (3.0 - 2.0 * x))
+                })
+                .fold(0.0, f64::min)
+                .max(-room[i])
+        })
+        .collect()
 }
 
 /// Stage 4: move the trajectory joint along the floor against the mean slide of the foot joints
@@ -1755,6 +1813,44 @@ mod tests {
                 "frame {f}: the hips {h} cm off the floor"
             );
         }
+    }
+
+    #[test]
+    fn a_short_float_comes_down_onto_the_floor_and_a_shorter_one_stays() {
+        let s = skeleton();
+        let map = HumanoidMap::detect(&s, None).expect("test data");
+        let nj = s.len();
+        let truth = rest(&s, 40, |_| DVec3::new(0.0, 90.0, 0.0));
+        let known = KnownFrames::from_gaps(40, &[10..30]).expect("test data");
+        let ground = Ground::default();
+        let feet = foot_joints(&map);
+        let lift_only = FeetCleanup {
+            boundaries: false,
+            glide: false,
+            pin: false,
+            ..FeetCleanup::default()
+        };
+        // The standing body raised 4 cm (under settle_cm, with still feet) over `frames`;
+        // each generated frame's lowest foot joint above the floor after the lift.
+        let after = |frames: std::ops::Range<usize>| {
+            let mut m = truth.clone();
+            for f in frames {
+                m.translations_mut()[f * nj].y += 4.0;
+            }
+            clean_feet(&s, &map, &ground, &mut m, &known, &lift_only).expect("test data");
+            let poses = forward_kinematics(&s, &m).expect("test data");
+            let floor = floor_height(&poses, &feet, &ground, 0..10).expect("test data");
+            (0..40)
+                .map(|f| floor_height(&poses, &feet, &ground, [f]).expect("test data") - floor)
+                .collect::<Vec<f64>>()
+        };
+        // 0.2 s afloat (6 frames): down onto the floor, and no frame around it goes below.
+        let h = after(17..23);
+        assert!((17..23).all(|f| h[f].abs() < 1e-9), "{h:?}");
+        assert!(h.iter().all(|&x| x > -1e-9), "{h:?}");
+        // 2 frames (under SETTLE_MIN_SECONDS): a hop, left as it is.
+        let h = after(19..21);
+        assert!((19..21).all(|f| (h[f] - 4.0).abs() < 1e-9), "{h:?}");
     }
 
     #[test]

@@ -6,13 +6,15 @@
 //!
 //! ```text
 //! cargo run --release -p mib-model --example cleanup_ablation -- DIR \
-//!     [--gaps 5,15,30] [--every 1] [--steps 5] [--seed 0] [--skate] [--model BUNDLE]
+//!     [--gaps 5,15,30] [--every 1] [--steps 5] [--seed 0] [--skate] [--model BUNDLE] \
+//!     [--variant NAME:key=value,...]...
 //! ```
 //! `air` is the share of generated frames whose lowest foot joint is more than 3 cm above the
 //! capture's floor (both feet off the ground: a flight phase, or a floating body).
 //!
 //! The rows are the capture, the raw output, each stage alone, the stages after the boundary
-//! pass added one by one, and the default clean-up (every stage).
+//! pass added one by one, the default clean-up (every stage), and each `--variant` (settings
+//! from the default's, `examples/common/variant.rs`).
 //!
 //! `--skate` also splits the cleaned output's foot skate by where it comes from: (joint, frame)
 //! pairs held in contact at both ends of the step, at one end (blending in or out), or at none.
@@ -30,6 +32,10 @@ use mib_core::{
 };
 use mib_model::{DEFAULT_DDIM_STEPS, FillOptions, Inbetweener, SamplerKind};
 
+#[path = "common/variant.rs"]
+mod variant;
+use variant::variant;
+
 struct Args {
     dir: PathBuf,
     gaps: Vec<usize>,
@@ -38,6 +44,7 @@ struct Args {
     seed: u64,
     skate: bool,
     model: Option<PathBuf>,
+    variants: Vec<(String, FeetCleanup)>,
 }
 
 fn parse_args() -> Result<Args, String> {
@@ -50,6 +57,7 @@ fn parse_args() -> Result<Args, String> {
         seed: 0,
         skate: false,
         model: None,
+        variants: Vec::new(),
     };
     let mut it = std::env::args().skip(1);
     while let Some(flag) = it.next() {
@@ -65,10 +73,13 @@ fn parse_args() -> Result<Args, String> {
             "--steps" => a.steps = value()?.parse().map_err(|e| format!("--steps: {e}"))?,
             "--seed" => a.seed = value()?.parse().map_err(|e| format!("--seed: {e}"))?,
             "--model" => a.model = Some(value()?.into()),
+            "--variant" => a
+                .variants
+                .push(variant(&value()?).map_err(|e| e.to_string())?),
             "--skate" => a.skate = true,
             "-h" | "--help" => {
                 println!(
-                    "cleanup_ablation DIR [--gaps 5,15,30] [--every N] [--steps N] [--seed N] [--skate] [--model BUNDLE]"
+                    "cleanup_ablation DIR [--gaps 5,15,30] [--every N] [--steps N] [--seed N] [--skate] [--model BUNDLE] [--variant NAME:key=value,...]"
                 );
                 std::process::exit(0);
             }
@@ -96,7 +107,7 @@ fn bvh_files(dir: &Path, out: &mut Vec<PathBuf>) -> std::io::Result<()> {
 }
 
 /// The stages of each row: each stage alone where it makes sense alone, then added one by one.
-fn variants() -> Vec<(&'static str, FeetCleanup)> {
+fn variants() -> Vec<(String, FeetCleanup)> {
     let none = FeetCleanup {
         boundaries: false,
         lift: false,
@@ -111,7 +122,7 @@ fn variants() -> Vec<(&'static str, FeetCleanup)> {
         pin,
         ..none
     };
-    vec![
+    [
         ("boundaries", with(true, false, false, false)),
         ("lift", with(false, true, false, false)),
         ("pin", with(false, false, false, true)),
@@ -119,6 +130,9 @@ fn variants() -> Vec<(&'static str, FeetCleanup)> {
         ("lift+glide+pin", with(false, true, true, true)),
         ("all (default)", FeetCleanup::default()),
     ]
+    .into_iter()
+    .map(|(name, c)| (name.to_string(), c))
+    .collect()
 }
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {
@@ -220,7 +234,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         };
         row("capture", &windows)?;
         row("raw", &raw)?;
-        for (label, cleanup) in variants() {
+        for (label, cleanup) in variants().into_iter().chain(args.variants.iter().cloned()) {
             let mut cleaned = raw.clone();
             let mut contacts = Vec::with_capacity(cleaned.len());
             let start = Instant::now();
@@ -228,7 +242,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                 contacts.push(model.clean_up(c, &case.known, &cleanup)?);
             }
             let ms = start.elapsed().as_secs_f64() * 1e3 / cleaned.len() as f64;
-            row(label, &cleaned)?;
+            row(&label, &cleaned)?;
             if cleanup == FeetCleanup::default() {
                 println!("{:<14} {:>4} clean-up {ms:.3} ms per window", "", case.gap);
                 if args.skate {

@@ -12,8 +12,7 @@
 //!     [--seconds 0.5,1.0] [--model BUNDLE] [--variant NAME:key=value,...]...
 //! ```
 //! A variant starts from the default clean-up; its keys are the [`FeetCleanup`] fields
-//! (`boundaries`, `lift`, `glide`, `pin`, `key_blend` as true/false; `contact_height_cm`,
-//! `contact_speed_cm_s`, `fade_seconds`, `settle_cm` as numbers; `rig` as model/retargeted/auto).
+//! (`examples/common/variant.rs`).
 //! A clip's family is its file name, or `pool SUBJECT` for the CMU pool's `SUBJECT_TAKE.bvh`.
 
 use std::collections::BTreeMap;
@@ -22,49 +21,22 @@ use std::time::Instant;
 
 use mib_core::physics::{CONTACT_HEIGHT_CM, floor_height, foot_joints};
 use mib_core::{
-    BvhClip, FeetCleanup, HumanoidMap, KnownFrames, Motion, PhysicsAccumulator, Rig, Role,
+    BvhClip, FeetCleanup, HumanoidMap, KnownFrames, Motion, PhysicsAccumulator, Role,
     forward_kinematics,
 };
 use mib_model::{Character, FillOptions, Inbetweener};
 
 type Res<T> = Result<T, Box<dyn std::error::Error>>;
 
+#[path = "common/variant.rs"]
+mod variant;
+use variant::variant;
+
 struct Args {
     paths: Vec<PathBuf>,
     seconds: Vec<f64>,
     model: Option<PathBuf>,
     variants: Vec<(String, FeetCleanup)>,
-}
-
-fn variant(spec: &str) -> Res<(String, FeetCleanup)> {
-    let (name, keys) = spec.split_once(':').unwrap_or((spec, ""));
-    let mut c = FeetCleanup::default();
-    for kv in keys.split(',').filter(|s| !s.is_empty()) {
-        let (k, v) = kv.split_once('=').ok_or(format!("{kv:?}: key=value"))?;
-        let flag = || -> Res<bool> { Ok(v.parse::<bool>()?) };
-        let num = || -> Res<f64> { Ok(v.parse::<f64>()?) };
-        match k {
-            "boundaries" => c.boundaries = flag()?,
-            "lift" => c.lift = flag()?,
-            "glide" => c.glide = flag()?,
-            "pin" => c.pin = flag()?,
-            "key_blend" => c.key_blend = flag()?,
-            "contact_height_cm" => c.contact_height_cm = num()?,
-            "contact_speed_cm_s" => c.contact_speed_cm_s = num()?,
-            "fade_seconds" => c.fade_seconds = num()?,
-            "settle_cm" => c.settle_cm = num()?,
-            "rig" => {
-                c.rig = match v {
-                    "model" => Rig::Model,
-                    "retargeted" => Rig::Retargeted,
-                    "auto" => Rig::Auto,
-                    _ => return Err(format!("rig {v:?}").into()),
-                }
-            }
-            _ => return Err(format!("unknown clean-up key {k:?}").into()),
-        }
-    }
-    Ok((name.to_string(), c))
 }
 
 fn parse_args() -> Res<Args> {
