@@ -163,6 +163,8 @@ pub const SETTLE_MIN_SECONDS: f64 = 0.1;
 pub const RESTING_HEIGHT_CM: f64 = 15.0;
 /// Horizontal speed under which a low joint other than the feet's rests on the floor, cm/s.
 pub const RESTING_SPEED_CM_S: f64 = 30.0;
+/// Stage 2 looks for joints resting on the floor in the keyframes this close to a gap, seconds.
+pub const RESTING_SECONDS: f64 = 1.0;
 
 /// Stage 6's time on the model's skeleton, seconds: the frame time of mib's models (30 fps).
 pub const KEY_BLEND_SECONDS: f64 = 1.0 / 30.0;
@@ -338,15 +340,19 @@ pub fn clean_feet(
         blend_keys(motion, known, seconds);
     }
     if opts.lift {
-        let resting = resting_joints(
-            &poses,
-            map,
-            &feet,
-            ground,
-            known,
-            floor,
-            motion.frame_time(),
-        );
+        // Per gap, the joints resting on the floor in the keyframes within RESTING_SECONDS of
+        // it: sitting, kneeling or lying is a state of the moment, not of the whole clip.
+        let dt = motion.frame_time();
+        let reach = (RESTING_SECONDS / dt).round() as usize;
+        let resting: Vec<Vec<(usize, f64)>> = known
+            .gaps()
+            .into_iter()
+            .map(|gap| {
+                let near = (gap.start.saturating_sub(reach)..gap.start)
+                    .chain(gap.end..(gap.end + reach).min(frames));
+                resting_joints(&poses, map, &feet, ground, known, floor, dt, near)
+            })
+            .collect();
         lift_root(
             skeleton, map, &legs, ground, motion, known, floor, &resting, fade, opts,
         );
@@ -641,10 +647,11 @@ fn trajectory_carrier(skeleton: &Skeleton, map: &HumanoidMap) -> Option<usize> {
     None
 }
 
-/// The mapped joints other than the feet's that rest on the floor in the known frames (a body
-/// sitting, kneeling or lying, a hand on the ground): at most [`RESTING_HEIGHT_CM`] above it, or
-/// below it, and slower than [`RESTING_SPEED_CM_S`]. Each comes with the lowest height it rests
-/// at, which stage 2 keeps it from going below.
+/// The mapped joints other than the feet's that rest on the floor in the known ones of `near`
+/// (a body sitting, kneeling or lying, a hand on the ground): at most [`RESTING_HEIGHT_CM`] above
+/// it, or below it, and slower than [`RESTING_SPEED_CM_S`]. Each comes with the lowest height it
+/// rests at, which stage 2 keeps it from going below.
+#[allow(clippy::too_many_arguments)]
 fn resting_joints(
     poses: &crate::fk::GlobalPoses,
     map: &HumanoidMap,
@@ -653,6 +660,7 @@ fn resting_joints(
     known: &KnownFrames,
     floor: f64,
     dt: f64,
+    near: impl Iterator<Item = usize> + Clone,
 ) -> Vec<(usize, f64)> {
     let frames = poses.frames();
     let cm = ground.units_per_cm;
@@ -663,7 +671,7 @@ fn resting_joints(
             continue;
         }
         let mut level = f64::INFINITY;
-        for f in (0..frames).filter(|&f| known.is_known(f)) {
+        for f in near.clone().filter(|&f| known.is_known(f)) {
             let h = ground.height(poses.frame_positions(f)[j]);
             if h - floor > RESTING_HEIGHT_CM * cm {
                 continue;
@@ -731,7 +739,7 @@ fn lift_root(
     motion: &mut Motion,
     known: &KnownFrames,
     floor: f64,
-    resting: &[(usize, f64)],
+    resting: &[Vec<(usize, f64)>],
     fade: usize,
     opts: &FeetCleanup,
 ) {
@@ -750,7 +758,7 @@ fn lift_root(
     // down onto it when it is slow and at most `settle_cm` above the floor.
     // The joint nearest its floor, and how far above it: a foot joint over the floor, or a
     // joint resting on it in the keyframes over the height it rested at.
-    let nearest = |f: usize| -> (f64, usize) {
+    let nearest = |f: usize, resting: &[(usize, f64)]| -> (f64, usize) {
         let p = poses.frame_positions(f);
         let (mut above, mut joint) = (f64::INFINITY, legs[0].foot);
         let feet = legs
@@ -765,8 +773,8 @@ fn lift_root(
         }
         (above, joint)
     };
-    let need = |f: usize| -> f64 {
-        let (above, joint) = nearest(f);
+    let need = |f: usize, resting: &[(usize, f64)]| -> f64 {
+        let (above, joint) = nearest(f, resting);
         if above < 0.0 {
             return -above;
         }
@@ -781,7 +789,7 @@ fn lift_root(
             0.0
         }
     };
-    for gap in known.gaps() {
+    for (gap, resting) in known.gaps().into_iter().zip(resting) {
         let (a, b) = (gap.start, gap.end);
         // The hips' height, and its straight line between the gap's keyframes.
         let hips = map.joint(Role::Hips);
@@ -799,7 +807,7 @@ fn lift_root(
                 (false, false) => None,
             }
         };
-        let need: Vec<f64> = (a..b).map(need).collect();
+        let need: Vec<f64> = (a..b).map(|f| need(f, resting)).collect();
         if need.iter().all(|&n| n == 0.0) {
             continue;
         }
@@ -817,7 +825,7 @@ fn lift_root(
             })
             .collect();
         let settled = if settle {
-            let room: Vec<f64> = (a..b).map(|f| nearest(f).0.max(0.0)).collect();
+            let room: Vec<f64> = (a..b).map(|f| nearest(f, resting).0.max(0.0)).collect();
             settle_floats(&need, &room, r, (SETTLE_MIN_SECONDS / dt).round() as usize)
         } else {
             vec![0.0; n]
