@@ -1238,7 +1238,9 @@ fn swing_clearance(
         Rig::Retargeted => opts.contact_height_cm,
         Rig::Model | Rig::Auto => SWING_CLEARANCE_CM,
     } * ground.units_per_cm;
-    let reach = (SWING_CLEARANCE_SECONDS / dt).ceil().max(1.0) as usize;
+    // Rounded, not ceiled: 0.1 s at a frame time of 1/30 s is 3.0 frames, at a file's 0.033333 s
+    // 3.00003, and a ceiling would give the same clip two different clean-ups.
+    let reach = (SWING_CLEARANCE_SECONDS / dt).round().max(1.0) as usize;
     // 1 at no distance, 0 from `reach` frames on.
     let fall = |d: usize| {
         let u = d as f64 / reach as f64;
