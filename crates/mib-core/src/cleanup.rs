@@ -1360,6 +1360,37 @@ mod tests {
         acc.finish()
     }
 
+    /// The standing `truth` raised by `dy` over `raised` and cleaned with stage 2 alone: each
+    /// frame's lowest foot joint above the floor of the known frames.
+    fn lowest_after_lift(
+        truth: &Motion,
+        known: &KnownFrames,
+        raised: std::ops::Range<usize>,
+        dy: f64,
+    ) -> Vec<f64> {
+        let s = skeleton();
+        let map = HumanoidMap::detect(&s, None).expect("test data");
+        let (ground, feet, nj) = (Ground::default(), foot_joints(&map), s.len());
+        let lift_only = FeetCleanup {
+            boundaries: false,
+            lift: true,
+            glide: false,
+            pin: false,
+            ..FeetCleanup::default()
+        };
+        let mut m = truth.clone();
+        for f in raised {
+            m.translations_mut()[f * nj].y += dy;
+        }
+        clean_feet(&s, &map, &ground, &mut m, known, &lift_only).expect("test data");
+        let poses = forward_kinematics(&s, &m).expect("test data");
+        let keys = (0..m.frames()).filter(|&f| known.is_known(f));
+        let floor = floor_height(&poses, &feet, &ground, keys).expect("test data");
+        (0..m.frames())
+            .map(|f| floor_height(&poses, &feet, &ground, [f]).expect("test data") - floor)
+            .collect()
+    }
+
     #[test]
     fn sliding_sinking_feet_are_pinned_above_the_floor_and_keyframes_kept() {
         let s = skeleton();
@@ -1665,31 +1696,13 @@ mod tests {
     #[test]
     fn a_floating_body_with_slow_feet_settles_and_a_hop_stays() {
         let s = skeleton();
-        let map = HumanoidMap::detect(&s, None).expect("test data");
-        let nj = s.len();
         let truth = rest(&s, 40, |_| DVec3::new(0.0, 90.0, 0.0));
         let known = KnownFrames::from_gaps(40, &[12..28]).expect("test data");
-        let ground = Ground::default();
-        let feet = foot_joints(&map);
-        let lift_only = FeetCleanup {
-            boundaries: false,
-            lift: true,
-            glide: false,
-            pin: false,
-            ..FeetCleanup::default()
-        };
-        let fade = (lift_only.fade_seconds / truth.frame_time()).round() as usize;
+        let fade = (FeetCleanup::default().fade_seconds / truth.frame_time()).round() as usize;
         // The standing body raised by `dy` over the gap; the lowest foot joint after the lift.
         let lowest_after = |dy: f64| {
-            let mut m = truth.clone();
-            for f in 12..28 {
-                m.translations_mut()[f * nj].y += dy;
-            }
-            clean_feet(&s, &map, &ground, &mut m, &known, &lift_only).expect("test data");
-            let poses = forward_kinematics(&s, &m).expect("test data");
-            let floor = floor_height(&poses, &feet, &ground, 0..12).expect("test data");
-            (12 + fade + 1..28 - fade - 1)
-                .map(|f| floor_height(&poses, &feet, &ground, [f]).expect("test data") - floor)
+            lowest_after_lift(&truth, &known, 12..28, dy)[12 + fade + 1..28 - fade - 1]
+                .iter()
                 .fold(0.0f64, |a, b| a.max(b.abs()))
         };
         // 4 cm up with feet still: back on the floor. 10 cm up (over settle_cm): a hop, kept.
@@ -1828,32 +1841,11 @@ mod tests {
     #[test]
     fn a_short_float_comes_down_onto_the_floor_and_a_shorter_one_stays() {
         let s = skeleton();
-        let map = HumanoidMap::detect(&s, None).expect("test data");
-        let nj = s.len();
         let truth = rest(&s, 40, |_| DVec3::new(0.0, 90.0, 0.0));
         let known = KnownFrames::from_gaps(40, &[10..30]).expect("test data");
-        let ground = Ground::default();
-        let feet = foot_joints(&map);
-        let lift_only = FeetCleanup {
-            boundaries: false,
-            glide: false,
-            pin: false,
-            ..FeetCleanup::default()
-        };
         // The standing body raised 4 cm (under settle_cm, with still feet) over `frames`;
-        // each generated frame's lowest foot joint above the floor after the lift.
-        let after = |frames: std::ops::Range<usize>| {
-            let mut m = truth.clone();
-            for f in frames {
-                m.translations_mut()[f * nj].y += 4.0;
-            }
-            clean_feet(&s, &map, &ground, &mut m, &known, &lift_only).expect("test data");
-            let poses = forward_kinematics(&s, &m).expect("test data");
-            let floor = floor_height(&poses, &feet, &ground, 0..10).expect("test data");
-            (0..40)
-                .map(|f| floor_height(&poses, &feet, &ground, [f]).expect("test data") - floor)
-                .collect::<Vec<f64>>()
-        };
+        // each frame's lowest foot joint above the floor after the lift.
+        let after = |frames: std::ops::Range<usize>| lowest_after_lift(&truth, &known, frames, 4.0);
         // 0.2 s afloat (6 frames): down onto the floor, and no frame around it goes below.
         let h = after(17..23);
         assert!((17..23).all(|f| h[f].abs() < 1e-9), "{h:?}");
