@@ -3,7 +3,10 @@
 Not the benchmark (that is ``mib eval`` in Rust): a proxy for model selection and sanity checks.
 Reports, per gap, for the model (DDIM or DDPM sampling, LSTM or interpolated translations) and for
 interpolation: L2Q on global quaternions (sign-aligned per joint, so the proxy does not depend on
-the quaternion sign convention) and L2P on global positions normalised by the bundle's stats.
+the quaternion sign convention), L2P on global positions normalised by the bundle's stats, and NPSS
+on the same sign-aligned quaternions of the generated frames (REFERENCE's rule: the real part of the
+DFT squared, normalised per window and dimension, EMD of the cumulative spectra weighted by the
+ground truth's power).
 """
 
 from __future__ import annotations
@@ -46,7 +49,18 @@ def metrics(Q6, Xt, Qgt, Xgt, gen, parents, mean, std):
     pn = (p.flatten(-2) - mean) / std
     pgn = (pg.flatten(-2) - mean) / std
     l2p = (pn - pgn).norm(dim=-1)[:, gen].mean()
-    return float(l2q), float(l2p)
+    return float(l2q), float(l2p), npss((q * sign)[:, gen].flatten(-2), qg[:, gen].flatten(-2))
+
+
+def npss(x: torch.Tensor, gt: torch.Tensor) -> float:
+    """NPSS of ``x`` against ``gt``, both ``[W, n, D]`` (windows, generated frames, dimensions)."""
+    p = torch.fft.fft(x, dim=1).real ** 2
+    pg = torch.fft.fft(gt, dim=1).real ** 2
+    tot, tot_g = p.sum(1, keepdim=True), pg.sum(1, keepdim=True)
+    emd = (torch.cumsum(p / tot.clamp(min=1e-300), 1) - torch.cumsum(pg / tot_g.clamp(min=1e-300), 1)).abs().sum(1)
+    w = tot_g[:, 0]
+    ok = w > 0
+    return float((emd[ok] * w[ok]).sum() / w[ok].sum())
 
 
 def main(argv=None):
@@ -116,8 +130,9 @@ def main(argv=None):
         Qh = hermite_rotations(Q, known)
         for name, q6, xt in (("interp", Qi, Xi), ("hermite_rot+interp_pos", Qh, Xi), ("model", Qm, Xm),
                              ("model_rot+interp_pos", Qm, Xi), ("interp_rot+model_pos", Qi, Xm)):
-            l2q, l2p = metrics(q6, xt, Q, X, gen, parents, mean, std)
-            rows.append({"gap": gap, "method": name, "l2q": round(l2q, 5), "l2p": round(l2p, 5)})
+            l2q, l2p, npss_ = metrics(q6, xt, Q, X, gen, parents, mean, std)
+            rows.append({"gap": gap, "method": name, "l2q": round(l2q, 5), "l2p": round(l2p, 5),
+                         "npss": round(npss_, 6)})
             print(json.dumps(rows[-1]), flush=True)
     return rows
 

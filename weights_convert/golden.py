@@ -10,10 +10,12 @@ identical bytes (torch's kernels on another CPU, e.g. AVX2 instead of AVX-512, m
 from __future__ import annotations
 
 import argparse
+import json
 import os
 import sys
 
 import torch
+from safetensors.torch import save_file
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 
@@ -104,6 +106,15 @@ def unet_case(out: str, name: str, cfg: UnetConfig, seed: int, desc: str, gaps=(
                                             "seeds": {"weights": seed, "motion": seed + 2, "noise": seed + 3}}})
 
 
+def base_case(out: str, name: str, base: str, seed: int, desc: str, known: torch.Tensor) -> None:
+    """A residual base alone (no network: its forward is the other cases')."""
+    Q, _ = motion(seed, known.shape[1])
+    tensors = {"golden.q": Q, "golden.known": known.float(), "golden.base": rotation_base(base, Q, known)}
+    meta = {"mib_golden": json.dumps({"format_version": 1, "case": name, "description": desc, "base": base,
+                                      "seeds": {"motion": seed}}, sort_keys=True)}
+    save_file({k: v.contiguous() for k, v in tensors.items()}, os.path.join(out, f"{name}.safetensors"), meta)
+
+
 def lstm_case(out: str, seed: int) -> None:
     lcfg = LstmConfig(n_joints=J, window=N, hidden=16, num_layers=2, residual=False)
     ucfg = UnetConfig(variant="angles", **SMALL)
@@ -182,6 +193,7 @@ UNet down_channels [16, 32, 64], kernel 5, time_emb 32.
 | `unet_residual.safetensors` | variant `angles`, residual true, residual_scale 32 (C_in 265) | same, with `Q_interp` and mask channels |
 | `unet_long.safetensors` | as `unet_residual`, prediction `x0`, but **N = 128** and **4 levels**, down_channels [16, 32, 64, 64] (model v2's shape) | same, `downs.{0,1,2}`, `ups.{0,1,2}`; centred gaps of 90 and 30 frames |
 | `unet_hermite.safetensors` | as `unet_residual`, prediction `x0`, **base `hermite`** | same forward; plus `golden.q` [2, 50, 22, 6], `golden.known` [2, 50] and `golden.base` (the Hermite rotations, ortho6D) for masks with one centred 15-frame gap and with gaps 1..4 and 20..46 (a key with no known frame before it; a 26-frame gap) |
+| `base_hermite2.safetensors` | no network: the **`hermite2`** base alone | `golden.q` [2, 50, 22, 6], `golden.known` [2, 50] and `golden.base` for masks with one centred 30-frame gap (λ = 1/4, against `hermite`'s 1/2) and with gaps 1..4 and 20..46 |
 | `lstm.safetensors` | LSTM hidden 16, 2 layers, residual false (+ a small angles UNet) | `golden.input` [2, 66, 50] → `golden.output` |
 | `sampler_ddpm.safetensors` | variant `angles`, residual true, residual_scale 32, **prediction `x0`**; schedule 10 steps, betas 1e-3 → 0.3 | DDPM over all 10 steps with `z_init` and `z_steps` [9, 2, 132, 50]; `cond_post` present, `cond_pre` absent |
 | `sampler_ddim.safetensors` | variant `cond`, residual false, prediction `epsilon`; same schedule | DDIM η=0, 5 steps (t = 8, 6, 4, 2, 0); `cond_pre` present, `cond_post` absent, no `z_steps` |
@@ -202,7 +214,7 @@ def main(argv=None) -> None:
     torch.set_num_threads(1)  # one thread: reduction order (and so every bit) is fixed
     os.makedirs(args.out, exist_ok=True)
     only = {c for c in args.only.split(",") if c}
-    cases = {"unet_case": unet_case, "lstm_case": lstm_case, "sampler_case": sampler_case}
+    cases = {"unet_case": unet_case, "lstm_case": lstm_case, "sampler_case": sampler_case, "base_case": base_case}
 
     def case(kind: str, name: str, *a, **k):
         if not only or name in only:
@@ -224,6 +236,9 @@ def main(argv=None) -> None:
                                                  prediction="x0", base="hermite", **SMALL), 800,
          "SimpleUnet 'angles' residual on the Hermite base; the base itself from golden.q and golden.known",
          known=torch.stack([centred_mask(N, 15), two_gaps]))
+    case("base_case", "base_hermite2", "hermite2", 900,
+         "the hermite2 residual base (the Hermite blend squared) from golden.q and golden.known",
+         torch.stack([centred_mask(N, 30), two_gaps]))
     case("lstm_case", "lstm", 400)
     case("sampler_case", "sampler_ddpm", UnetConfig(variant="angles", residual=True, residual_scale=32.0,
                                                     prediction="x0", **SMALL), False, 500,

@@ -29,7 +29,7 @@ sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 
 from mib_ref.augment import Augment, Mirror  # noqa: E402
 from mib_ref.bundle import make_meta, read_bundle, write_bundle  # noqa: E402
-from mib_ref.data import (ReportCurriculum, centred_mask, load_export, lstm_terms, ortho6d_to_matrix,  # noqa: E402
+from mib_ref.data import (BASES, ReportCurriculum, centred_mask, load_export, lstm_terms, ortho6d_to_matrix,  # noqa: E402
                           ortho6d_to_quat, matrix_to_ortho6d, random_masks, unet_terms, unflat_cf)
 from mib_ref.diffusion import Schedule, generate, q_sample  # noqa: E402
 from mib_ref.lstm import LstmConfig, PositionLSTM  # noqa: E402
@@ -57,9 +57,10 @@ def parse_args(argv=None):
                     help="predict the difference from interpolation (ours; --no-residual = report)")
     ap.add_argument("--residual-scale", type=float, default=32.0,
                     help="residual only: x_0 = scale * (Q - Q_interp), so x_0 is not tiny next to unit noise")
-    ap.add_argument("--base", choices=["slerp", "hermite"], default="slerp",
-                    help="residual only: the rotation base the network corrects: SLERP between the keys, or the "
-                         "velocity-aware cubic Hermite (mib_ref.data.hermite_rotations)")
+    ap.add_argument("--base", choices=list(BASES), default="slerp",
+                    help="residual only: the rotation base the network corrects: SLERP between the keys, the "
+                         "velocity-aware cubic Hermite (mib_ref.data.hermite_rotations), or hermite2, whose share "
+                         "of the keys' velocity falls with the square of the gap beyond 15 frames")
     ap.add_argument("--prediction", choices=["epsilon", "x0"], default="x0",
                     help="UNet output: the noise (report) or the clean x_0 (ours; loss on x_0)")
     ap.add_argument("--arch", choices=["unet", "transformer"], default="unet",

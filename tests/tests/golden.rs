@@ -1,15 +1,17 @@
 //! Golden tests: mib-model against tensors written by the seeded PyTorch reference
 //! (`weights_convert/golden.py`, FORMATS.md §3), on both burn backends.
 //!
-//! - UNet forward (`unet_angles`, `unet_cond`, `unet_residual`, `unet_long`): the time embedding, every
-//!   intermediate and the output within 1e-4 max abs, with mib's fused kernels and with burn's
-//!   own ops.
+//! - UNet forward (`unet_angles`, `unet_cond`, `unet_residual`, `unet_long`, `unet_hermite`): the
+//!   time embedding, every intermediate and the output within 1e-4 max abs, with mib's fused
+//!   kernels and with burn's own ops.
+//! - The Hermite residual bases (`unet_hermite`'s, and `base_hermite2` alone) within 1e-5.
 //! - LSTM forward within 1e-4, and every wrong gate order detected.
 //! - DDPM and DDIM with the supplied noise: the first step and the final sample within 1e-3.
 //!
 //! Run with `cargo test -p mib-tests --test golden -- --nocapture` to see every max difference.
 
 use glam::DVec3;
+use mib_core::baseline::HermiteFalloff;
 use mib_core::rotation::{ortho6d_to_quat, quat_to_ortho6d};
 use mib_core::{KnownFrames, Motion, baseline};
 use mib_model::burn::tensor::Tensor;
@@ -86,6 +88,19 @@ fn unet_hermite_base_and_forward_match_pytorch() {
         .bundle(&Backend::Flex.device())
         .expect("unet_hermite loads");
     assert_eq!(bundle.unet.config().base, ResidualBase::Hermite);
+    base_matches(&g, HermiteFalloff::Linear);
+}
+
+/// The `hermite2` base alone (its network's forward is `unet_hermite`'s): the share of the keys'
+/// velocity falls with the square of the gap, and the golden masks have a 30-frame and a
+/// 26-frame gap, where it differs from `hermite`.
+#[test]
+fn hermite2_base_matches_pytorch() {
+    base_matches(&Golden::open("base_hermite2"), HermiteFalloff::Squared);
+}
+
+/// `mib_core::baseline::hermite_with` on `golden.q` and `golden.known` against `golden.base`.
+fn base_matches(g: &Golden, falloff: HermiteFalloff) {
     let (q, known, want) = (g.host("q"), g.host("known"), g.host("base"));
     let [b, n, j, _] = q.shape[..] else {
         panic!("golden.q is [B, N, J, 6], got {:?}", q.shape)
@@ -106,7 +121,8 @@ fn unet_hermite_base_and_forward_match_pytorch() {
             .iter()
             .map(|&k| k > 0.5)
             .collect();
-        let out = baseline::hermite(&motion, &KnownFrames::from_mask(mask)).expect("hermite");
+        let out = baseline::hermite_with(&motion, &KnownFrames::from_mask(mask), falloff)
+            .expect("hermite");
         for i in 0..n * j {
             let v = quat_to_ortho6d(out.rotations()[i]);
             for d in 0..6 {
@@ -114,8 +130,11 @@ fn unet_hermite_base_and_forward_match_pytorch() {
             }
         }
     }
-    let d = assert_close("unet_hermite/base", &got, &want, 1e-5);
-    eprintln!("unet_hermite base (mib_core::baseline::hermite) max abs diff {d:.3e}");
+    let d = assert_close(&format!("{}/base", g.name), &got, &want, 1e-5);
+    eprintln!(
+        "{} base (hermite_with, {falloff:?}) max abs diff {d:.3e}",
+        g.name
+    );
 }
 
 /// Model v2's shape: four levels over a 128-frame window. Also each window alone, which mib's

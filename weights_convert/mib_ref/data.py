@@ -174,7 +174,9 @@ def interpolate(Q: torch.Tensor, X: torch.Tensor, known: torch.Tensor, quat: tor
 # The velocity-aware base: cubic Hermite between the keys in the tangent space at the left key.
 # Tangents come from the key and the known frame just outside it (the secant where that frame is
 # not known), blended toward the secant by ``min(1, HERMITE_REACH / gap)``: a short gap carries the
-# keys' velocity on in full, a long one only part of it (at 30 fps, 15 frames = 0.5 s).
+# keys' velocity on in full, a long one only part of it (at 30 fps, 15 frames = 0.5 s). The base
+# ``"hermite2"`` squares that blend, ``min(1, HERMITE_REACH / gap)²``: the same up to 15 frames,
+# a quarter of the keys' velocity at 30 and a ninth at 45.
 HERMITE_REACH = 15.0
 
 
@@ -207,13 +209,13 @@ def _qexp(r: torch.Tensor) -> torch.Tensor:
 
 
 def hermite_rotations(Q: torch.Tensor, known: torch.Tensor, quat: torch.Tensor | None = None,
-                      reach: float = HERMITE_REACH) -> torch.Tensor:
+                      reach: float = HERMITE_REACH, falloff: int = 1) -> torch.Tensor:
     """The velocity-aware rotation base ``[B, N, J, 6]``: in a gap between known frames ``a < f < b``
     with ``g = b - a - 1`` missing frames and ``w = (f - a) / (b - a)``, the rotation is
     ``q_a · exp(h10(w)·(b−a)·m_a + h01(w)·L + h11(w)·(b−a)·m_b)`` with ``L = log(q_a⁻¹ q_b)``, the
     cubic Hermite basis ``h``, and tangents ``m = s + λ (v − s)``: ``s = L / (b − a)`` the secant,
     ``v`` the per-frame velocity at the key from the known frame outside it (``log(q_{a−1}⁻¹ q_a)``
-    and ``log(q_a⁻¹ q_{b+1}) − L``, in ``q_a``'s frame), ``λ = min(1, reach / g)``; where the frame
+    and ``log(q_a⁻¹ q_{b+1}) − L``, in ``q_a``'s frame), ``λ = min(1, reach / g) ** falloff``; where the frame
     outside a key is not known, that tangent is the secant. With both tangents the secant this is
     SLERP exactly. Frames that are known, or before the first / after the last known frame, are as
     :func:`interpolate` gives them. Computed in f64."""
@@ -229,7 +231,7 @@ def hermite_rotations(Q: torch.Tensor, known: torch.Tensor, quat: torch.Tensor |
     ok_a = ((before >= 0) & torch.gather(known, 1, before.clamp(0, N - 1)))[:, :, None, None]
     ok_b = ((after < N) & torch.gather(known, 1, after.clamp(0, N - 1)))[:, :, None, None]
     span = (nxt - prev).to(torch.float64)[:, :, None, None]
-    lam = (reach / (span - 1).clamp(min=1)).clamp(max=1.0)
+    lam = (reach / (span - 1).clamp(min=1)).clamp(max=1.0) ** falloff
     qa = gather(q, prev)
     inv_a = _qconj(qa)
     L = _qlog(_qmul(inv_a, gather(q, nxt)))
@@ -247,16 +249,18 @@ def hermite_rotations(Q: torch.Tensor, known: torch.Tensor, quat: torch.Tensor |
     return torch.where(inside, qh.to(Q.dtype), Qi)
 
 
-BASES = ("slerp", "hermite")
+BASES = ("slerp", "hermite", "hermite2")
 
 
 def rotation_base(base: str, Q: torch.Tensor, known: torch.Tensor, quat: torch.Tensor | None = None) -> torch.Tensor:
-    """The residual's rotation base: ``"slerp"`` (:func:`interpolate`) or ``"hermite"``
-    (:func:`hermite_rotations`)."""
+    """The residual's rotation base: ``"slerp"`` (:func:`interpolate`), ``"hermite"``
+    (:func:`hermite_rotations`) or ``"hermite2"`` (the same with the blend squared)."""
     if base == "slerp":
         return interpolate(Q, torch.zeros_like(Q[..., :3]), known, quat)[0]
     if base == "hermite":
         return hermite_rotations(Q, known, quat)
+    if base == "hermite2":
+        return hermite_rotations(Q, known, quat, falloff=2)
     raise ValueError(f"unknown residual base {base!r} (expected one of {BASES})")
 
 

@@ -32,7 +32,7 @@ class UnetConfig:
     # "diffusion", or "regress": a research control trained deterministically (x_t = 0, t = 0, one
     # pass; see transformer.py). Written only when not "diffusion", so bundles `mib` runs are unchanged.
     objective: str = "diffusion"
-    # residual only: the rotation base, "slerp" or "hermite" (data.rotation_base). Written only when
+    # residual only: the rotation base, "slerp", "hermite" or "hermite2" (data.rotation_base). Written only when
     # not "slerp", so existing bundles are unchanged.
     base: str = "slerp"
 

@@ -197,3 +197,19 @@ def test_hermite_base_carries_the_keys_velocity_and_falls_back_to_slerp():
     alone[0, 4], alone[0, 11] = True, True
     Hs = hermite_rotations(Q, alone)
     assert (Hs - interpolate(Q, torch.zeros(1, n, 1, 3), alone)[0]).abs().max() < 1e-9
+
+
+def test_hermite2_squares_the_blend_beyond_the_reach():
+    # an accelerating turn with a 10-frame gap (λ = 1 either way) and a 30-frame gap: there the squared
+    # blend, (15/30)² = 1/4, is the plain blend with half the reach, 7.5/30 = 1/4, exactly
+    n = 50
+    f = torch.arange(n, dtype=torch.float64)
+    q = _axis_angle_quats(torch.tensor([0.2, 1.0, -0.1], dtype=torch.float64), 0.002 * f * f)
+    Q = matrix_to_ortho6d(quat_to_matrix(q)).reshape(1, n, 1, 6)
+    short = torch.ones(1, n, dtype=torch.bool)
+    short[0, 20:30] = False
+    assert torch.equal(rotation_base("hermite2", Q, short), rotation_base("hermite", Q, short))
+    long = torch.ones(1, n, dtype=torch.bool)
+    long[0, 10:40] = False
+    assert torch.equal(rotation_base("hermite2", Q, long), hermite_rotations(Q, long, reach=7.5))
+    assert not torch.equal(rotation_base("hermite2", Q, long), rotation_base("hermite", Q, long))

@@ -22,7 +22,7 @@ def test_golden_reproducible_and_consistent(tmp_path):
     golden.main(["--out", str(a)])
     golden.main(["--out", str(b)])
     names = sorted(os.listdir(a))
-    assert names == sorted(os.listdir(b)) and len(names) == 9
+    assert names == sorted(os.listdir(b)) and len(names) == 10
     for n in names:
         assert filecmp.cmp(a / n, b / n, shallow=False), n
     assert sum(os.path.getsize(a / n) for n in names) < 8_000_000
@@ -40,6 +40,9 @@ def test_golden_reproducible_and_consistent(tmp_path):
     t = load_file(str(a / "unet_hermite.safetensors"))
     assert read_bundle(str(a / "unet_hermite.safetensors"))[1].cfg.base == "hermite"
     assert torch.equal(t["golden.base"], rotation_base("hermite", t["golden.q"], t["golden.known"] > 0.5))
+    t = load_file(str(a / "base_hermite2.safetensors"))
+    assert torch.equal(t["golden.base"], rotation_base("hermite2", t["golden.q"], t["golden.known"] > 0.5))
+    assert not torch.equal(t["golden.base"], rotation_base("hermite", t["golden.q"], t["golden.known"] > 0.5))
     # --only writes the named case alone, with the same bytes
     golden.main(["--out", str(tmp_path / "only"), "--only", "unet_hermite"])
     assert sorted(os.listdir(tmp_path / "only")) == ["README.md", "unet_hermite.safetensors"]
@@ -279,3 +282,23 @@ def test_evaluate_selects_windows_by_clip_name(tmp_path, exports):
     assert evaluate.main([b, "--data", va, "--gaps", "5", "--windows", "2", "--steps", "2", "--only", "synthetic"])
     with pytest.raises(SystemExit, match="no window left"):
         evaluate.main([b, "--data", va, "--gaps", "5", "--steps", "2", "--skip", "synthetic"])
+
+
+def test_evaluate_npss_is_the_reference_rule():
+    """The proxy's NPSS: the real part of the DFT squared (not |X|²), zero for identical signals, and a
+    by-hand value: a truth whose power is flat against a constant prediction (all power at k = 0)."""
+    import evaluate
+
+    x = torch.tensor([0.0, 1.0, 0.0, 0.0], dtype=torch.float64)[None, :, None]
+    assert evaluate.npss(x, x) == 0.0
+    flat = torch.tensor([1.0, 0.0, 0.0, 0.0], dtype=torch.float64)[None, :, None]
+    const = torch.ones(1, 4, 1, dtype=torch.float64)
+    # Truth [1, 0, 0, 0]: every bin has power 1, so its cumulative spectrum is 1/4, 1/2, 3/4, 1.
+    # A constant's spectrum is all at k = 0: 1, 1, 1, 1. EMD = 3/4 + 1/2 + 1/4 = 1.5.
+    assert abs(evaluate.npss(const, flat) - 1.5) < 1e-12
+    # Truth [0, 1, 0, 0]: real parts 1, 0, −1, 0, so power 1, 0, 1, 0 (|X|² would be flat): 1/2, 1/2, 1, 1.
+    # Against the constant: 1/2 + 1/2 = 1.
+    assert abs(evaluate.npss(const, x) - 1.0) < 1e-12
+    # A dimension with no power in the truth has no weight.
+    two = torch.cat([x, torch.zeros_like(x)], -1)
+    assert abs(evaluate.npss(torch.cat([const, const], -1), two) - 1.0) < 1e-12

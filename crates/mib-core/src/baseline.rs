@@ -79,6 +79,29 @@ pub fn interpolate(motion: &Motion, known: &KnownFrames) -> Result<Motion> {
 /// velocity, with `reach` this many seconds in frames (15 at 30 fps).
 pub const HERMITE_REACH_SECONDS: f64 = 0.5;
 
+/// How the share of the keys' velocity that [`hermite_with`] carries on, `λ`, falls with a gap of
+/// `g` missing frames, for a reach of `r` frames ([`HERMITE_REACH_SECONDS`] in frames).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Default)]
+pub enum HermiteFalloff {
+    /// `λ = min(1, r/g)`: the base of models trained with `--base hermite` ([`hermite`]).
+    #[default]
+    Linear,
+    /// `λ = min(1, r/g)²`: the base of models trained with `--base hermite2`. The same up to the
+    /// reach, a quarter of the keys' velocity at twice the reach and a ninth at three times.
+    Squared,
+}
+
+impl HermiteFalloff {
+    /// `λ` for a gap of `gap` missing frames and a reach of `reach` frames.
+    fn share(self, reach: f64, gap: f64) -> f64 {
+        let linear = (reach / gap.max(1.0)).min(1.0);
+        match self {
+            HermiteFalloff::Linear => linear,
+            HermiteFalloff::Squared => linear * linear,
+        }
+    }
+}
+
 /// Rotation vector (axis × angle, angle in `[0, π]`) of a unit quaternion.
 fn log(q: DQuat) -> DVec3 {
     let q = if q.w < 0.0 { -q } else { q };
@@ -109,8 +132,17 @@ fn exp(r: DVec3) -> DQuat {
 /// is the secant; with both tangents the secant, this is SLERP. A steady turn is reproduced
 /// exactly, and a short gap starts and ends at the keys' angular velocity. The same rule as
 /// `weights_convert`'s `hermite_rotations`, the residual base of models trained with
-/// `--base hermite`.
+/// `--base hermite`; [`hermite_with`] takes the other falloffs of `λ`.
 pub fn hermite(motion: &Motion, known: &KnownFrames) -> Result<Motion> {
+    hermite_with(motion, known, HermiteFalloff::Linear)
+}
+
+/// [`hermite`] with `λ` falling with the gap as `falloff` says.
+pub fn hermite_with(
+    motion: &Motion,
+    known: &KnownFrames,
+    falloff: HermiteFalloff,
+) -> Result<Motion> {
     let mut out = interpolate(motion, known)?;
     let (before, after) = neighbours(known);
     let j = motion.joints();
@@ -125,7 +157,7 @@ pub fn hermite(motion: &Motion, known: &KnownFrames) -> Result<Motion> {
             continue;
         }
         let span = (b - a) as f64;
-        let lambda = (reach / (span - 1.0).max(1.0)).min(1.0);
+        let lambda = falloff.share(reach, span - 1.0);
         let w = (f - a) as f64 / span;
         let (h10, h01, h11) = (
             w * (1.0 - w) * (1.0 - w),
@@ -306,5 +338,29 @@ mod tests {
             );
         }
         assert!(hermite(&m, &KnownFrames::from_gaps(16, &[0..16]).expect("valid")).is_err());
+    }
+    #[test]
+    fn hermite_squared_falloff_is_linear_up_to_the_reach_and_slower_beyond() {
+        // an accelerating turn at 30 fps: a 12-frame gap (λ = 1 either way) and a 30-frame one
+        let frames = 60;
+        let rot = (0..frames)
+            .map(|f| DQuat::from_rotation_y(0.001 * (f * f) as f64))
+            .collect();
+        let m = Motion::new(1, 1.0 / 30.0, rot, vec![DVec3::ZERO; frames]).expect("valid");
+        let short = KnownFrames::from_gaps(frames, &[20..32]).expect("short");
+        assert_eq!(
+            hermite_with(&m, &short, HermiteFalloff::Squared).expect("squared"),
+            hermite(&m, &short).expect("linear")
+        );
+        let long = KnownFrames::from_gaps(frames, &[15..45]).expect("long");
+        let (lin, sq) = (
+            hermite(&m, &long).expect("linear"),
+            hermite_with(&m, &long, HermiteFalloff::Squared).expect("squared"),
+        );
+        let slerp = interpolate(&m, &long).expect("slerp");
+        // the first generated step: the squared share (1/4) lies between SLERP's (0) and the
+        // linear one's (1/2); here the key turns slower than the secant, so the order is falling
+        let step = |o: &Motion| o.rotation(15, 0).angle_between(m.rotation(14, 0));
+        assert!(step(&lin) < step(&sq) && step(&sq) < step(&slerp));
     }
 }

@@ -469,10 +469,12 @@ impl Inbetweener {
     pub(crate) fn for_base(&self, cleanup: &FeetCleanup, rig: Rig) -> FeetCleanup {
         match (self.meta.unet.base, rig) {
             (ResidualBase::Slerp, _) | (_, Rig::Retargeted) => *cleanup,
-            (ResidualBase::Hermite, Rig::Model | Rig::Auto) => FeetCleanup {
-                rotation_scale: cleanup.rotation_scale * HERMITE_ROTATION_SCALE,
-                ..*cleanup
-            },
+            (ResidualBase::Hermite | ResidualBase::Hermite2, Rig::Model | Rig::Auto) => {
+                FeetCleanup {
+                    rotation_scale: cleanup.rotation_scale * HERMITE_ROTATION_SCALE,
+                    ..*cleanup
+                }
+            }
         }
     }
 

@@ -87,14 +87,18 @@ pub enum ResidualBase {
     Slerp,
     /// The velocity-aware cubic Hermite ([`mib_core::baseline::hermite`]).
     Hermite,
+    /// The same, with the share of the keys' velocity falling with the square of the gap
+    /// beyond the reach ([`mib_core::baseline::HermiteFalloff::Squared`]).
+    Hermite2,
 }
 
 impl ResidualBase {
-    /// The name used in bundle metadata (`slerp`, `hermite`).
+    /// The name used in bundle metadata (`slerp`, `hermite`, `hermite2`).
     pub fn name(self) -> &'static str {
         match self {
             ResidualBase::Slerp => "slerp",
             ResidualBase::Hermite => "hermite",
+            ResidualBase::Hermite2 => "hermite2",
         }
     }
 }
@@ -134,7 +138,8 @@ pub struct UnetConfig {
     /// What the output is: the noise ε (`epsilon`, the report) or the clean `x̂_0` (`x0`).
     #[config(default = "Prediction::Epsilon")]
     pub prediction: Prediction,
-    /// `residual` only: the rotations `Q_interp` is (SLERP unless the bundle says `hermite`).
+    /// `residual` only: the rotations `Q_interp` is (SLERP unless the bundle says `hermite` or
+    /// `hermite2`).
     #[config(default = "ResidualBase::Slerp")]
     pub base: ResidualBase,
 }

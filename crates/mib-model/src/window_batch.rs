@@ -99,6 +99,9 @@ impl BatchContext<'_> {
             interps.push(match self.bundle.unet.config().base {
                 ResidualBase::Slerp => baseline::interpolate(&win, &wk)?,
                 ResidualBase::Hermite => baseline::hermite(&win, &wk)?,
+                ResidualBase::Hermite2 => {
+                    baseline::hermite_with(&win, &wk, baseline::HermiteFalloff::Squared)?
+                }
             });
             masks.push(wk);
             wins.push(win);
