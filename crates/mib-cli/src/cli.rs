@@ -249,6 +249,13 @@ pub struct ModelArgs {
     /// not call for it).
     #[arg(long, value_name = "G", default_value_t = FillOptions::default().residual_gain)]
     pub residual_gain: f32,
+    /// On a rig other than the model's own, choose the residual gain on the clip itself: test
+    /// gaps hidden in its known frames are filled with the base alone, half the model's
+    /// departure from it and the whole, and the one nearest the clip's own poses there fills
+    /// the real gaps (overrides --residual-gain; `mib eval` takes each window's gain from the
+    /// test windows away from its gap).
+    #[arg(long)]
+    pub gain_check: bool,
     /// Samples drawn per window, each from its own noise, and averaged into one fill (1 to 64).
     /// More samples lie nearer the mean motion the keyframes call for; the network runs on that
     /// many times the windows.

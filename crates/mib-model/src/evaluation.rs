@@ -319,6 +319,11 @@ pub struct HumanoidEvaluation {
     /// The clip's up direction and units, for the physical measures (see
     /// [`Inbetweener::character_ground`]).
     pub ground: Ground,
+    /// Choose the model's residual gain for each window with a gain check on the clip
+    /// ([`Inbetweener::check_gain`]), from the test windows that do not overlap the window's gap
+    /// ([`crate::GainCheck::gain_away_from`]), instead of [`FillOptions::residual_gain`]. The
+    /// model's rows are labelled `-gauto`.
+    pub gain_check: bool,
 }
 
 impl Default for HumanoidEvaluation {
@@ -327,6 +332,7 @@ impl Default for HumanoidEvaluation {
             window: 50.0 / 30.0,
             stride: 20.0 / 30.0,
             ground: Ground::default(),
+            gain_check: false,
         }
     }
 }
@@ -389,23 +395,57 @@ impl HumanoidEvaluation {
         let total: usize = plan.iter().map(|p| p.4.len() * methods.len()).sum();
         let mut done = 0;
         // One row per label: the model's raw and cleaned outputs are two rows.
+        let checked = model.map(|(m, opts)| {
+            (
+                m,
+                FillOptions {
+                    residual_gain: 1.0,
+                    ..opts.clone()
+                },
+            )
+        });
+        let label_model = match (&checked, self.gain_check) {
+            (Some((m, opts)), true) => Some((*m, opts)),
+            _ => model,
+        };
+        let label = |method: Method, raw: bool| {
+            let l = method_label(method, label_model, raw);
+            match label_model {
+                Some((m, opts)) if self.gain_check && method == Method::Model => {
+                    let head = format!(
+                        "model-{}{}",
+                        opts.sampler.name(),
+                        m.sampler_steps(opts.sampler)
+                    );
+                    l.replacen(&head, &format!("{head}-gauto"), 1)
+                }
+                _ => l,
+            }
+        };
         let labels: Vec<(usize, String)> = methods
             .iter()
             .enumerate()
             .flat_map(|(mi, &method)| {
                 let ev = match model {
-                    Some((m, opts)) if opts.cleanup.is_some() && method == Method::Model => {
-                        vec![
-                            method_label(method, Some((m, opts)), true),
-                            method_label(method, Some((m, opts)), false),
-                        ]
+                    Some((_, opts)) if opts.cleanup.is_some() && method == Method::Model => {
+                        vec![label(method, true), label(method, false)]
                     }
-                    _ => vec![method_label(method, model, method == Method::Model)],
+                    _ => vec![label(method, method == Method::Model)],
                 };
                 ev.into_iter().map(move |l| (mi, l))
             })
             .collect();
         for (gs, gap, w, ctx, starts) in plan {
+            // The gain check sees the whole clip; each window takes its gain from the test
+            // windows away from its own gap.
+            let check = match model {
+                Some((m, opts)) if self.gain_check && methods.contains(&Method::Model) => {
+                    let all = KnownFrames::all(frames);
+                    let ch = crate::Character::with_map(skeleton, map.clone(), motion, &all)?;
+                    Some(m.check_gain(&ch, motion, &all, gs, opts)?)
+                }
+                _ => None,
+            };
             let mut per_method: Vec<Vec<WindowPoses>> =
                 (0..labels.len()).map(|_| Vec::new()).collect();
             let mut physics: Vec<PhysicsAccumulator> = (0..labels.len())
@@ -433,8 +473,15 @@ impl HumanoidEvaluation {
                                 motion,
                                 &clip_known,
                             )?;
+                            let residual_gain = match &check {
+                                Some(c) => c.gain_away_from(
+                                    (s + ctx) as f64 * dt..(s + ctx + gap) as f64 * dt,
+                                ),
+                                None => opts.residual_gain,
+                            };
                             let sampled = FillOptions {
                                 cleanup: None,
+                                residual_gain,
                                 ..opts.clone()
                             };
                             let raw =

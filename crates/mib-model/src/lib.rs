@@ -85,6 +85,7 @@ pub mod default_model;
 pub mod error;
 pub mod evaluation;
 pub mod export;
+pub mod gain_check;
 pub mod inbetweener;
 mod kernels;
 pub mod lstm;
@@ -109,6 +110,7 @@ pub use character::{Character, GapLimit};
 pub use error::{Error, Result};
 pub use evaluation::{EvalResult, Evaluation, HumanoidEvaluation, HumanoidResult, Method};
 pub use export::{ExportSettings, ExportSummary, TrainingExport};
+pub use gain_check::{GAIN_CANDIDATES, GainCheck};
 pub use inbetweener::{
     FillOptions, GapPolicy, HERMITE_ROTATION_SCALE, Inbetweener, MAX_SAMPLES, Progress, RootSource,
 };

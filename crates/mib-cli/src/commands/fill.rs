@@ -81,7 +81,7 @@ pub fn run(args: FillArgs) -> Result<()> {
         bail!("the sample clip is too short");
     }
     let known = mask(&args, frames, demo)?;
-    let opts = model::options(&args.model);
+    let mut opts = model::options(&args.model);
     let character =
         model::character(&model, &clip, &known, &args.map).with_context(|| input_name.clone())?;
     // Every rule of the model, before anything runs or is written.
@@ -99,6 +99,20 @@ pub fn run(args: FillArgs) -> Result<()> {
             limit.seconds
         );
     }
+    // The residual gain judged on the clip's own known frames, at its longest gap.
+    let check = if args.model.gain_check {
+        let dt = clip.motion.frame_time();
+        let longest = known.ranges().iter().map(|g| g.len()).max().unwrap_or(1);
+        let seconds = longest as f64 * dt;
+        let check = match &character {
+            Some(ch) => model.check_gain(ch, &clip.motion, &known, seconds, &opts)?,
+            None => model.check_gain_on_model(&clip.motion, &known, seconds, &opts)?,
+        };
+        opts.residual_gain = check.gain();
+        Some(check)
+    } else {
+        None
+    };
     let sampler = opts.sampler.name();
     let steps = model.sampler_steps(opts.sampler);
 
@@ -161,6 +175,12 @@ pub fn run(args: FillArgs) -> Result<()> {
             "sampler": sampler, "steps": steps, "seed": opts.seed, "root": root,
             "backend": opts.backend.name(),
             "kernels": opts.kernels.name(),
+            "residual_gain": opts.residual_gain,
+            "gain_check": check.as_ref().map(|c| json!({
+                "test_windows": c.windows(),
+                "candidates": mib_model::GAIN_CANDIDATES,
+                "mean_errors": c.mean_errors(),
+            })),
             "retargeted": character.is_some(),
             "fill_seconds": fill_seconds,
             "seconds": seconds,
@@ -202,6 +222,24 @@ pub fn run(args: FillArgs) -> Result<()> {
              interpolated; `mib info --humanoid` shows the map){rate}",
             ch.map().unmapped().len()
         );
+    }
+    if let Some(c) = &check {
+        match c.mean_errors() {
+            Some(e) => println!(
+                "  gain:      {} (checked on {} test gaps hidden in the clip's known frames; mean \
+                 joint error {:.2} / {:.2} / {:.2} for gains {:?})",
+                opts.residual_gain,
+                c.windows(),
+                e[0],
+                e[1],
+                e[2],
+                mib_model::GAIN_CANDIDATES
+            ),
+            None => println!(
+                "  gain:      {} (no known stretch of one model window to check on)",
+                opts.residual_gain
+            ),
+        }
     }
     println!("  time:      {fill_seconds:.2} s sampling, {seconds:.2} s in all");
     println!(
