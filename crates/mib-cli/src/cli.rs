@@ -246,16 +246,17 @@ pub struct ModelArgs {
     /// Share of the model's departure from its base (interpolation, or the Hermite base for a
     /// model trained on it) that is kept, 0 to 1 (1: the model as trained; lower guides the
     /// sampler toward the base, adding less motion than the model would where the keyframes do
-    /// not call for it).
-    #[arg(long, value_name = "G", default_value_t = FillOptions::default().residual_gain)]
-    pub residual_gain: f32,
-    /// On a rig other than the model's own, choose the residual gain on the clip itself: test
-    /// gaps hidden in its known frames are filled with the base alone, half the model's
-    /// departure from it and the whole, and the one nearest the clip's own poses there fills
-    /// the real gaps (overrides --residual-gain; `mib eval` takes each window's gain from the
-    /// test windows away from its gap).
-    #[arg(long)]
-    pub gain_check: bool,
+    /// not call for it). Given, it is used as it is, with no gain check (default: 1, or what
+    /// the gain check chooses).
+    #[arg(long, value_name = "G")]
+    pub residual_gain: Option<f32>,
+    /// Choose the residual gain on the clip itself: test gaps hidden in its known frames are
+    /// filled with the base alone, half the model's departure from it and the whole, and the
+    /// one nearest the clip's own poses there fills the real gaps (`mib eval` takes each
+    /// window's gain from the test windows away from its gap). auto: on a rig other than the
+    /// model's own, where the network may know the motion less well than its base does.
+    #[arg(long, value_enum, default_value_t = GainCheck::Auto)]
+    pub gain_check: GainCheck,
     /// Samples drawn per window, each from its own noise, and averaged into one fill (1 to 64).
     /// More samples lie nearer the mean motion the keyframes call for; the network runs on that
     /// many times the windows.
@@ -265,6 +266,30 @@ pub struct ModelArgs {
     /// floor, continue the keyframes' velocities) or none (the model's raw output).
     #[arg(long, value_enum, default_value_t = Cleanup::Feet)]
     pub cleanup: Cleanup,
+}
+
+/// `--gain-check` values.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum GainCheck {
+    /// On clips retargeted from another rig; off on the model's own skeleton.
+    Auto,
+    /// On every clip.
+    On,
+    /// Never: the residual gain is --residual-gain (default 1).
+    Off,
+}
+
+impl ModelArgs {
+    /// Whether a fill of a clip (`retargeted` from another rig, or on the model's skeleton)
+    /// runs the gain check.
+    pub fn checks_gain(&self, retargeted: bool) -> bool {
+        self.residual_gain.is_none()
+            && match self.gain_check {
+                GainCheck::Auto => retargeted,
+                GainCheck::On => true,
+                GainCheck::Off => false,
+            }
+    }
 }
 
 /// `--cleanup` values.

@@ -40,7 +40,9 @@ pub fn options(args: &ModelArgs) -> FillOptions {
         } else {
             GapPolicy::Long
         },
-        residual_gain: args.residual_gain,
+        residual_gain: args
+            .residual_gain
+            .unwrap_or(FillOptions::default().residual_gain),
         samples: args.samples,
         cleanup: match args.cleanup {
             crate::cli::Cleanup::Feet => Some(FeetCleanup::default()),

@@ -367,3 +367,48 @@ fn eval_runs_the_model_method() {
     let depth = results[2]["penetration"].as_f64().expect("number");
     assert!(depth < 1e-9, "{}", results[2]);
 }
+
+/// A clip on another rig gets the gain check by default, reported in the JSON summary; an
+/// explicit `--residual-gain` or `--gain-check off` fills without it.
+#[test]
+fn fill_checks_the_gain_on_another_rig_unless_told_otherwise() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let input = Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("../mib-core/tests/data/test_mocapbank.bvh")
+        .canonicalize()
+        .expect("the MocapBank fixture");
+    let fill = |extra: &[&str]| -> serde_json::Value {
+        let input = input.to_str().expect("utf-8 path");
+        let mut args = vec!["fill", input, "--gap", "200..219", "-o", "o.bvh", "--force"];
+        args.extend(["--json"].iter().chain(extra));
+        let out = run_in(dir.path(), &args);
+        assert!(
+            out.status.success(),
+            "{}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        serde_json::from_slice(&out.stdout).expect("JSON summary")
+    };
+    let checked = fill(&[]);
+    assert_eq!(checked["retargeted"], true);
+    let check = &checked["gain_check"];
+    assert!(
+        check["test_windows"].as_u64().expect("count") >= 2,
+        "{check}"
+    );
+    let gain = checked["residual_gain"].as_f64().expect("gain");
+    assert!(
+        mib_model::GAIN_CANDIDATES.contains(&(gain as f32)),
+        "{gain}"
+    );
+    let errors = check["mean_errors"].as_array().expect("errors");
+    assert_eq!(errors.len(), mib_model::GAIN_CANDIDATES.len());
+    for (extra, want) in [
+        (&["--gain-check", "off"][..], 1.0),
+        (&["--residual-gain", "0.5"], 0.5),
+    ] {
+        let plain = fill(extra);
+        assert!(plain["gain_check"].is_null(), "{extra:?}: {plain}");
+        assert_eq!(plain["residual_gain"].as_f64(), Some(want), "{extra:?}");
+    }
+}

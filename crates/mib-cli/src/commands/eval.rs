@@ -271,7 +271,7 @@ fn run_humanoid(args: &EvalArgs, clips: &[BvhClip], paths: &[std::path::PathBuf]
         };
         let eval = HumanoidEvaluation {
             ground,
-            gain_check: args.model.gain_check,
+            gain_check: args.model.checks_gain(true),
             ..HumanoidEvaluation::default()
         };
         let pb = progress(1, "eval");

@@ -100,7 +100,7 @@ pub fn run(args: FillArgs) -> Result<()> {
         );
     }
     // The residual gain judged on the clip's own known frames, at its longest gap.
-    let check = if args.model.gain_check {
+    let check = if args.model.checks_gain(character.is_some()) {
         let dt = clip.motion.frame_time();
         let longest = known.ranges().iter().map(|g| g.len()).max().unwrap_or(1);
         let seconds = longest as f64 * dt;
