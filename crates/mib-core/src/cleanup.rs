@@ -147,6 +147,14 @@ pub const SWING_CLEARANCE_CM: f64 = 2.0;
 /// the foot stays on, seconds.
 pub const SWING_CLEARANCE_SECONDS: f64 = 0.1;
 
+/// A toe goal this share of the foot's length nearer or farther from the ankle's goal than the
+/// foot is long is followed in full; twice as far off, not at all (`toe_goal_trust`).
+pub const TOE_REACH_TOLERANCE: f64 = 0.25;
+
+/// A toe goal reached by turning the foot at most this many degrees is followed in full; one
+/// that needs 1.5 times as much, not at all (`toe_goal_trust`).
+pub const TOE_TURN_DEGREES: f64 = 60.0;
+
 /// Time over which stage 5 brings a foot joint from rest when a hold lets it go, and to rest
 /// when one catches it, seconds.
 pub const HOLD_EASE_SECONDS: f64 = 0.1;
@@ -1170,7 +1178,8 @@ fn pin_feet(
                         (p - ankle).normalize_or_zero(),
                         (toe_at - ankle_goal).normalize_or_zero(),
                     );
-                    (ankle_goal, arc * foot_rot)
+                    let trust = toe_goal_trust(q.distance(ankle_goal) / len.max(eps), arc);
+                    (ankle_goal, DQuat::IDENTITY.slerp(arc, trust) * foot_rot)
                 }
                 _ => (ankle_goal, foot_rot),
             };
@@ -1200,6 +1209,21 @@ fn pin_feet(
         }
     }
     Ok(())
+}
+
+/// How far the foot turns toward a toe goal, 0 to 1, from the goal's distance to the ankle's
+/// goal as a share of the foot's length (`reach`) and the turn it asks for (`arc`). A toe held
+/// where the ankle's goal cannot be a foot's length from it (the ankle has gone on past a toe
+/// hold) or that only a turn past [`TOE_TURN_DEGREES`] reaches is a stale hold: following it
+/// would spin the foot about the ankle (seen: 170° on a 120 fps walk). The trust fades out
+/// between [`TOE_REACH_TOLERANCE`] and twice it off the foot's length, and between the turn
+/// limit and 1.5 times it, so that it changes smoothly from frame to frame.
+fn toe_goal_trust(reach: f64, arc: DQuat) -> f64 {
+    let fade = |x: f64, start: f64, end: f64| ((end - x) / (end - start)).clamp(0.0, 1.0);
+    let off = (reach - 1.0).abs();
+    let turn = arc.angle_between(DQuat::IDENTITY).to_degrees();
+    fade(off, TOE_REACH_TOLERANCE, 2.0 * TOE_REACH_TOLERANCE)
+        * fade(turn, TOE_TURN_DEGREES, 1.5 * TOE_TURN_DEGREES)
 }
 
 /// `t (1 − t/n)²` for `t < n`, else 0: slope 1 at 0, back to 0 with slope 0 at `n`.
@@ -1389,6 +1413,31 @@ mod tests {
         (0..m.frames())
             .map(|f| floor_height(&poses, &feet, &ground, [f]).expect("test data") - floor)
             .collect()
+    }
+
+    #[test]
+    fn a_stale_toe_hold_does_not_spin_the_foot() {
+        let turn = |deg: f64| DQuat::from_rotation_y(deg.to_radians());
+        // a toe goal a foot's length away, a small turn: followed in full
+        assert_eq!(toe_goal_trust(1.0, turn(20.0)), 1.0);
+        assert_eq!(
+            toe_goal_trust(1.0 + TOE_REACH_TOLERANCE, turn(TOE_TURN_DEGREES)),
+            1.0
+        );
+        // the ankle gone on past the toe (seen: 2.7 foot lengths, a 168° turn): not at all
+        assert_eq!(toe_goal_trust(2.7, turn(168.0)), 0.0);
+        assert_eq!(toe_goal_trust(1.0, turn(1.5 * TOE_TURN_DEGREES)), 0.0);
+        assert_eq!(
+            toe_goal_trust(1.0 - 2.0 * TOE_REACH_TOLERANCE, turn(0.0)),
+            0.0
+        );
+        // in between it fades, without a step
+        let mut last = 1.0;
+        for i in 0..=100 {
+            let t = toe_goal_trust(1.0, turn(TOE_TURN_DEGREES + 0.3 * i as f64));
+            assert!(t <= last && last - t < 0.02, "{i}: {t} after {last}");
+            last = t;
+        }
     }
 
     #[test]
