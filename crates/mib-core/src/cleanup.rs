@@ -1191,7 +1191,13 @@ fn pin_feet(
                 .map(|p| g_rot[p])
                 .unwrap_or(DQuat::IDENTITY);
             rot[leg.foot] = (parent.inverse() * foot_target).normalize();
-            if let Some((t, height)) = toe_lift {
+            // The toe at least as high as its clearance, and never below the floor (a toe goal
+            // faded out by `toe_goal_trust` leaves the toe where the foot's turn puts it).
+            let toe_floor = leg.toe.map(|t| {
+                let lifted = toe_lift.map_or(floor, |(_, h)| h.max(floor));
+                (t, lifted)
+            });
+            if let Some((t, height)) = toe_floor {
                 // The foot pitched about the ankle, its heading kept, until the toe is as high.
                 forward_kinematics_frame(parents, rot, &trans, &mut g_rot, &mut g_pos);
                 let (ankle, toe) = (g_pos[leg.foot], g_pos[t]);
