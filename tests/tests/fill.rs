@@ -185,6 +185,10 @@ fn model_v3_candidates_fill_with_the_default_models_guarantees() {
         "mib-v3.mib.safetensors",
         "mib-v3-leftout.mib.safetensors",
         "mib-v3b.mib.safetensors",
+        "mib-v3c.mib.safetensors",
+        "mib-v3c-leftout.mib.safetensors",
+        "mib-v3d.mib.safetensors",
+        "mib-v3d-leftout.mib.safetensors",
     ] {
         let model = models_bundle(name);
         assert_eq!((model.window(), model.max_gap()), (50, 30), "{name}");
