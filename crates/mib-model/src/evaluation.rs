@@ -111,13 +111,26 @@ pub struct EvalResult {
 /// when more than 1 (`model-ddim50-s4`), with `-raw` for the output before the clean-up
 /// (`model-ddim50-raw`).
 fn method_label(method: Method, model: Option<(&Inbetweener, &FillOptions)>, raw: bool) -> String {
+    method_label_checked(method, model, raw, false)
+}
+
+/// [`method_label`], with `-gauto` in place of the gain where each window's gain came from the
+/// gain check.
+fn method_label_checked(
+    method: Method,
+    model: Option<(&Inbetweener, &FillOptions)>,
+    raw: bool,
+    gain_check: bool,
+) -> String {
     match (method, model) {
         (Method::Model, Some((m, opts))) => {
             format!(
                 "model-{}{}{}{}{}",
                 opts.sampler.name(),
                 m.sampler_steps(opts.sampler),
-                if opts.residual_gain == 1.0 {
+                if gain_check {
+                    "-gauto".to_string()
+                } else if opts.residual_gain == 1.0 {
                     String::new()
                 } else {
                     format!("-g{}", opts.residual_gain)
@@ -395,33 +408,8 @@ impl HumanoidEvaluation {
         let total: usize = plan.iter().map(|p| p.4.len() * methods.len()).sum();
         let mut done = 0;
         // One row per label: the model's raw and cleaned outputs are two rows.
-        let checked = model.map(|(m, opts)| {
-            (
-                m,
-                FillOptions {
-                    residual_gain: 1.0,
-                    ..opts.clone()
-                },
-            )
-        });
-        let label_model = match (&checked, self.gain_check) {
-            (Some((m, opts)), true) => Some((*m, opts)),
-            _ => model,
-        };
-        let label = |method: Method, raw: bool| {
-            let l = method_label(method, label_model, raw);
-            match label_model {
-                Some((m, opts)) if self.gain_check && method == Method::Model => {
-                    let head = format!(
-                        "model-{}{}",
-                        opts.sampler.name(),
-                        m.sampler_steps(opts.sampler)
-                    );
-                    l.replacen(&head, &format!("{head}-gauto"), 1)
-                }
-                _ => l,
-            }
-        };
+        let label =
+            |method: Method, raw: bool| method_label_checked(method, model, raw, self.gain_check);
         let labels: Vec<(usize, String)> = methods
             .iter()
             .enumerate()
@@ -435,14 +423,21 @@ impl HumanoidEvaluation {
                 ev.into_iter().map(move |l| (mi, l))
             })
             .collect();
+        // The gain check's character, calibrated once on the whole clip.
+        let check_character = match model {
+            Some(_) if self.gain_check && methods.contains(&Method::Model) => {
+                let all = KnownFrames::all(frames);
+                let ch = crate::Character::with_map(skeleton, map.clone(), motion, &all)?;
+                Some((ch, all))
+            }
+            _ => None,
+        };
         for (gs, gap, w, ctx, starts) in plan {
             // The gain check sees the whole clip; each window takes its gain from the test
             // windows away from its own gap.
-            let check = match model {
-                Some((m, opts)) if self.gain_check && methods.contains(&Method::Model) => {
-                    let all = KnownFrames::all(frames);
-                    let ch = crate::Character::with_map(skeleton, map.clone(), motion, &all)?;
-                    Some(m.check_gain(&ch, motion, &all, gs, opts)?)
+            let check = match (model, &check_character) {
+                (Some((m, opts)), Some((ch, all))) => {
+                    Some(m.check_gain(ch, motion, all, gs, opts)?)
                 }
                 _ => None,
             };
