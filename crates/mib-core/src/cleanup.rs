@@ -44,7 +44,14 @@
 //!    holds and the keyframes: a low foot joint too fast for a contact is a toe skimming the
 //!    floor or a foot sliding over it. An analytic two-bone IK (hip, knee) puts the ankle where
 //!    it must be and turns the foot so that the toe follows; a toe that must clear the floor
-//!    pitches the foot up about the ankle.
+//!    pitches the foot up about the ankle. On a [`Rig::Retargeted`] (the model's motion on other
+//!    legs, often at another frame rate, where the sampled feet touch and leave the floor from
+//!    frame to frame): a touch shorter than [`MIN_HOLD_SECONDS`] inside a gap is not held but
+//!    lifted as a swing; a toe held while its ankle is free puts the ankle a foot's length from
+//!    the toe's pin, so that the toe stands and the heel turns about it; and a toe hold ends
+//!    where the ankle has gone on more than [`TOE_REACH_TOLERANCE`] past a foot's length from
+//!    it. On the model's skeleton the three together cost L2Q 14–17 % and NPSS 5–7 % on the val
+//!    split, whose skate is the capture's without them.
 //! 6. **Key blend.** Over the first and last moments of a gap, every joint's local rotation
 //!    and translation blends from the continuation of the two keyframes beside it (their
 //!    velocity, carried on) into the cleaned motion, with a smooth step, so that at the clip's
@@ -154,6 +161,12 @@ pub const TOE_REACH_TOLERANCE: f64 = 0.25;
 /// A toe goal reached by turning the foot at most this many degrees is followed in full; one
 /// that needs 1.5 times as much, not at all (`toe_goal_trust`).
 pub const TOE_TURN_DEGREES: f64 = 60.0;
+
+/// Stage 5 holds a foot joint only for contacts at least this long, seconds, or touching a
+/// keyframe: a shorter touch inside a gap is the sampled foot skimming the floor in its swing,
+/// and the swing clearance lifts it (on a 60 fps walk the toes flickered between held and free
+/// every two or three frames, each switch a jump).
+pub const MIN_HOLD_SECONDS: f64 = 0.1;
 
 /// Time over which stage 5 brings a foot joint from rest when a hold lets it go, and to rest
 /// when one catches it, seconds.
@@ -1017,90 +1030,82 @@ fn pin_feet(
     let dt = motion.frame_time();
     let poses = forward_kinematics(skeleton, motion)?;
     let pos = |f: usize, j: usize| poses.frame_positions(f)[j];
-    let detected = contact_flags(&poses, feet, ground, floor, dt, opts);
+    let mut detected = contact_flags(&poses, feet, ground, floor, dt, opts);
     // Per generated frame and foot joint: the horizontal offset from where the sampled foot
     // joint is to where it goes. Held frames get the offset to their pin; a free run between
     // two anchors (held frames, or the known frames on either side of the gap, whose offset is
     // zero) carries the offset from one anchor to the next with a smooth step, so that a foot
     // let go of catches up with the sampled motion over its whole swing, not in a few frames.
     let mut offset = vec![DVec3::ZERO; frames * nf];
-    let hold_ease = ((HOLD_EASE_SECONDS / dt).round() as usize).max(1);
+    // On a retargeted rig a touch shorter than MIN_HOLD_SECONDS inside a gap is a foot skimming
+    // the floor, not a step: it is let go of, and the swing clearance lifts it; and a toe hold
+    // the ankle has left behind ends (the module's stage 5).
+    let retargeted = opts.rig == Rig::Retargeted;
+    let min_hold = match retargeted {
+        true => (MIN_HOLD_SECONDS / dt).round() as usize,
+        false => 0,
+    };
     for gap in known.gaps() {
-        let (a, b) = (gap.start, gap.end);
-        for (k, &j) in feet.iter().enumerate() {
-            let here = |g: usize| ground.horizontal(pos(g, j));
-            // Anchors: (frame, offset) in frame order; the known frames around the gap first
-            // and last (where they exist).
-            let mut anchors: Vec<(usize, DVec3)> = Vec::new();
-            if a > 0 {
-                anchors.push((a - 1, DVec3::ZERO));
-            }
-            let mut f = a;
-            while f < b {
-                if !detected[f * nf + k] {
-                    f += 1;
+        for k in 0..nf {
+            drop_short_holds(&mut detected, gap.clone(), k, nf, min_hold);
+        }
+    }
+    let here = |f: usize, k: usize| ground.horizontal(pos(f, feet[k]));
+    let holds = Holds {
+        known,
+        nf,
+        frames,
+        ease: ((HOLD_EASE_SECONDS / dt).round() as usize).max(1),
+    };
+    for gap in known.gaps() {
+        for k in 0..nf {
+            holds.offsets(
+                gap.clone(),
+                k,
+                &here,
+                &detected,
+                &mut offset,
+                &mut contacts.flags,
+            );
+        }
+        // A toe held where the ankle's goal has gone on past a foot's reach is a toe dragged
+        // over the floor, not one standing on it: its hold ends there, and the toe clears the
+        // floor as in a swing.
+        for leg in legs.iter().filter(|_| retargeted) {
+            let (Some(t), Some(ka)) = (leg.toe, feet.iter().position(|&x| x == leg.foot)) else {
+                continue;
+            };
+            let Some(kt) = feet.iter().position(|&x| x == t) else {
+                continue;
+            };
+            let mut released = false;
+            for f in gap.clone() {
+                if !detected[f * nf + kt] {
                     continue;
                 }
-                let start = f;
-                while f < b && detected[f * nf + k] {
-                    f += 1;
-                }
-                let end = f; // exclusive
-                let before =
-                    (start == a && a > 0 && detected[(a - 1) * nf + k]).then(|| here(a - 1));
-                let after = (end == b && b < frames && detected[b * nf + k]).then(|| here(b));
-                let mean = (start..end).map(here).sum::<DVec3>() / (end - start) as f64;
-                let pin = |g: usize| match (before, after) {
-                    (Some(p), Some(q)) => p.lerp(q, (g + 1 - a) as f64 / (b + 1 - a) as f64),
-                    (Some(p), None) => p,
-                    (None, Some(q)) => q,
-                    (None, None) => mean,
-                };
-                for g in start..end {
-                    offset[g * nf + k] = pin(g) - here(g);
-                    contacts.flags[g * nf + k] = true;
-                }
-                anchors.push((start, offset[start * nf + k]));
-                if end - 1 > start {
-                    anchors.push((end - 1, offset[(end - 1) * nf + k]));
+                let len = pos(f, t).distance(pos(f, leg.foot));
+                let ankle = pos(f, leg.foot) + offset[f * nf + ka];
+                let toe = pos(f, t) + offset[f * nf + kt];
+                let toe = toe + ground.up * (floor - ground.height(toe)).max(0.0);
+                if toe.distance(ankle) > len * (1.0 + TOE_REACH_TOLERANCE) {
+                    detected[f * nf + kt] = false;
+                    released = true;
                 }
             }
-            if b < frames {
-                anchors.push((b, DVec3::ZERO));
-            }
-            let held = |g: usize| !known.is_known(g) && detected[g * nf + k];
-            for w in anchors.windows(2) {
-                let ((f0, o0), (f1, o1)) = (w[0], w[1]);
-                // A foot let go of by a hold leaves it from rest, and one caught by a hold
-                // comes to rest: the sampled step there is taken back over `ease` frames.
-                let ease = hold_ease.min(f1 - f0);
-                let leave = held(f0).then(|| here(f0 + 1) - here(f0));
-                let land = held(f1).then(|| here(f1) - here(f1 - 1));
-                for g in f0 + 1..f1 {
-                    if detected[g * nf + k] {
-                        continue;
-                    }
-                    let (h0, _) = hermite((g - f0) as f64 / (f1 - f0) as f64);
-                    let mut o = o0 * h0 + o1 * (1.0 - h0);
-                    if let Some(v) = leave {
-                        o -= v * ease_bump(g - f0, ease);
-                    }
-                    if let Some(v) = land {
-                        o += v * ease_bump(f1 - g, ease);
-                    }
-                    offset[g * nf + k] = o;
+            if released {
+                // What is left of a hold cut short is a touch like any other.
+                drop_short_holds(&mut detected, gap.clone(), kt, nf, min_hold);
+                for f in gap.clone() {
+                    contacts.flags[f * nf + kt] = false;
                 }
-            }
-            // A free run at a clip end (no known frame beyond it) keeps the offset of its anchor.
-            if let (Some(&(f0, o0)), true) = (anchors.last(), b == frames) {
-                for g in f0 + 1..b {
-                    offset[g * nf + k] = o0;
-                }
-            }
-            if let (Some(&(f1, o1)), true) = (anchors.first(), a == 0) {
-                for g in a..f1 {
-                    offset[g * nf + k] = o1;
-                }
+                holds.offsets(
+                    gap.clone(),
+                    kt,
+                    &here,
+                    &detected,
+                    &mut offset,
+                    &mut contacts.flags,
+                );
             }
         }
     }
@@ -1149,8 +1154,31 @@ fn pin_feet(
                 &mut g_pos,
             );
             let ankle = g_pos[leg.foot];
-            let ankle_goal = goal(leg.foot, &g_pos);
+            let held = |j: usize| {
+                feet.iter()
+                    .position(|&x| x == j)
+                    .is_some_and(|k| detected[f * nf + k])
+            };
+            let mut ankle_goal = goal(leg.foot, &g_pos);
             let toe = leg.toe.map(|t| (g_pos[t], goal(t, &g_pos)));
+            // A toe held while its ankle is free: the ankle goes a foot's length from the toe's
+            // pin (it is at most TOE_REACH_TOLERANCE of that off, or the hold was released), so
+            // that the toe stands where it is held and the foot turns about it.
+            if let (Some(t), Some((p, q))) = (leg.toe, toe)
+                && retargeted
+                && held(t)
+                && !held(leg.foot)
+            {
+                let len = p.distance(ankle);
+                let along = (ankle_goal - q).normalize_or_zero();
+                if along != DVec3::ZERO {
+                    ankle_goal = q + along * len;
+                    let h = ground.height(ankle_goal);
+                    if h < floor {
+                        ankle_goal += ground.up * (floor - h);
+                    }
+                }
+            }
             let moved_ankle = ankle_goal.distance(ankle) > eps;
             let moved_toe = toe.is_some_and(|(p, q)| p.distance(q) > eps);
             // The toe's clearance: at least this high.
@@ -1215,6 +1243,139 @@ fn pin_feet(
         }
     }
     Ok(())
+}
+
+/// Within `gap`, foot joint `k`'s held runs (frame-major flags over `nf` foot joints) of fewer
+/// than `min_hold` frames that touch neither end of the gap become free.
+fn drop_short_holds(
+    detected: &mut [bool],
+    gap: std::ops::Range<usize>,
+    k: usize,
+    nf: usize,
+    min_hold: usize,
+) {
+    let mut f = gap.start;
+    while f < gap.end {
+        if !detected[f * nf + k] {
+            f += 1;
+            continue;
+        }
+        let start = f;
+        while f < gap.end && detected[f * nf + k] {
+            f += 1;
+        }
+        if start > gap.start && f < gap.end && f - start < min_hold {
+            for g in start..f {
+                detected[g * nf + k] = false;
+            }
+        }
+    }
+}
+
+/// Stage 5's holds of one gap: where each foot joint goes, as a horizontal offset from where the
+/// sampled one is.
+struct Holds<'a> {
+    known: &'a KnownFrames,
+    /// Foot joints.
+    nf: usize,
+    frames: usize,
+    /// Frames over which a foot leaves a hold from rest and comes to rest at one.
+    ease: usize,
+}
+
+impl Holds<'_> {
+    /// Fills `offset` (frame-major over foot joints) for foot joint `k` on the frames of `gap`,
+    /// and marks its held frames in `flags`. `here(f, k)` is the sampled joint's horizontal
+    /// position. Held frames (`detected`) get the offset to their pin: the keyframe's position
+    /// when the contact touches a keyframe (blended between the two when it touches both), else
+    /// its mean position. A free run between two anchors (held frames, or the known frames on
+    /// either side of the gap, whose offset is zero) carries the offset from one anchor to the
+    /// next with a smooth step, so that a foot let go of catches up with the sampled motion
+    /// over its whole swing, not in a few frames.
+    fn offsets(
+        &self,
+        gap: std::ops::Range<usize>,
+        k: usize,
+        here: &dyn Fn(usize, usize) -> DVec3,
+        detected: &[bool],
+        offset: &mut [DVec3],
+        flags: &mut [bool],
+    ) {
+        let (a, b, nf, frames) = (gap.start, gap.end, self.nf, self.frames);
+        let here = |f: usize| here(f, k);
+        // Anchors: (frame, offset) in frame order; the known frames around the gap first and
+        // last (where they exist).
+        let mut anchors: Vec<(usize, DVec3)> = Vec::new();
+        if a > 0 {
+            anchors.push((a - 1, DVec3::ZERO));
+        }
+        let mut f = a;
+        while f < b {
+            if !detected[f * nf + k] {
+                f += 1;
+                continue;
+            }
+            let start = f;
+            while f < b && detected[f * nf + k] {
+                f += 1;
+            }
+            let end = f; // exclusive
+            let before = (start == a && a > 0 && detected[(a - 1) * nf + k]).then(|| here(a - 1));
+            let after = (end == b && b < frames && detected[b * nf + k]).then(|| here(b));
+            let mean = (start..end).map(here).sum::<DVec3>() / (end - start) as f64;
+            let pin = |g: usize| match (before, after) {
+                (Some(p), Some(q)) => p.lerp(q, (g + 1 - a) as f64 / (b + 1 - a) as f64),
+                (Some(p), None) => p,
+                (None, Some(q)) => q,
+                (None, None) => mean,
+            };
+            for g in start..end {
+                offset[g * nf + k] = pin(g) - here(g);
+                flags[g * nf + k] = true;
+            }
+            anchors.push((start, offset[start * nf + k]));
+            if end - 1 > start {
+                anchors.push((end - 1, offset[(end - 1) * nf + k]));
+            }
+        }
+        if b < frames {
+            anchors.push((b, DVec3::ZERO));
+        }
+        let held = |g: usize| !self.known.is_known(g) && detected[g * nf + k];
+        for w in anchors.windows(2) {
+            let ((f0, o0), (f1, o1)) = (w[0], w[1]);
+            // A foot let go of by a hold leaves it from rest, and one caught by a hold comes to
+            // rest: the sampled step there is taken back over `ease` frames.
+            let ease = self.ease.min(f1 - f0);
+            let leave = held(f0).then(|| here(f0 + 1) - here(f0));
+            let land = held(f1).then(|| here(f1) - here(f1 - 1));
+            for g in f0 + 1..f1 {
+                if detected[g * nf + k] {
+                    continue;
+                }
+                let (h0, _) = hermite((g - f0) as f64 / (f1 - f0) as f64);
+                let mut o = o0 * h0 + o1 * (1.0 - h0);
+                if let Some(v) = leave {
+                    o -= v * ease_bump(g - f0, ease);
+                }
+                if let Some(v) = land {
+                    o += v * ease_bump(f1 - g, ease);
+                }
+                offset[g * nf + k] = o;
+            }
+        }
+        // A free run at a clip end (no known frame beyond it) keeps the offset of its anchor.
+        if let (Some(&(f0, o0)), true) = (anchors.last(), b == frames) {
+            for g in f0 + 1..b {
+                offset[g * nf + k] = o0;
+            }
+        }
+        if let (Some(&(f1, o1)), true) = (anchors.first(), a == 0) {
+            for g in a..f1 {
+                offset[g * nf + k] = o1;
+            }
+        }
+    }
 }
 
 /// How far the foot turns toward a toe goal, 0 to 1, from the goal's distance to the ankle's
@@ -1835,6 +1996,118 @@ mod tests {
                 assert_eq!(clean.frame_translations(f), raw.frame_translations(f));
             }
         }
+    }
+
+    /// `rest` at 120 fps with the hips at `hips(f)`.
+    fn at_120_fps(s: &Skeleton, frames: usize, hips: impl Fn(usize) -> DVec3) -> Motion {
+        let m = rest(s, frames, hips);
+        Motion::new(
+            s.len(),
+            1.0 / 120.0,
+            m.rotations().to_vec(),
+            m.translations().to_vec(),
+        )
+        .expect("test data")
+    }
+
+    fn pins_on(rig: Rig) -> FeetCleanup {
+        FeetCleanup {
+            boundaries: false,
+            lift: false,
+            glide: false,
+            key_blend: false,
+            rig,
+            ..FeetCleanup::default()
+        }
+    }
+
+    #[test]
+    fn on_another_rig_a_touch_shorter_than_a_step_is_lifted_not_held() {
+        let s = skeleton();
+        let map = HumanoidMap::detect(&s, None).expect("test data");
+        let (frames, gap, touch) = (120, 20..100, 58..64);
+        // The raw fill floats 10 cm up and touches the floor for 6 frames (0.05 s) mid-gap.
+        let raw = at_120_fps(&s, frames, |f| {
+            let up = gap.contains(&f) && !touch.contains(&f);
+            DVec3::new(0.0, if up { 100.0 } else { 90.0 }, 0.0)
+        });
+        let known = KnownFrames::from_gaps(frames, std::slice::from_ref(&gap)).expect("test data");
+        let ground = Ground::default();
+        let toe = s.find("LeftToeBase").expect("test data");
+        for rig in [Rig::Model, Rig::Retargeted] {
+            let mut clean = raw.clone();
+            let contacts = clean_feet(&s, &map, &ground, &mut clean, &known, &pins_on(rig))
+                .expect("test data");
+            let poses = forward_kinematics(&s, &clean).expect("test data");
+            for f in touch.clone() {
+                let h = ground.height(poses.frame_positions(f)[toe]) - contacts.floor;
+                match rig {
+                    // On the model's skeleton a touch is held as it is.
+                    Rig::Model => assert!(contacts.is_contact(f, toe) && h.abs() < 1e-6),
+                    _ => {
+                        assert!(!contacts.is_contact(f, toe), "frame {f} held");
+                        let clear = FeetCleanup::default().contact_height_cm;
+                        assert!(h >= clear - 1e-6, "frame {f}: the toe {h} cm up");
+                    }
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn on_another_rig_a_held_toe_stands_while_the_heel_rises_and_lets_go_when_left_behind() {
+        let s = skeleton();
+        let map = HumanoidMap::detect(&s, None).expect("test data");
+        let (frames, gap) = (120, 40..100);
+        let toe = s.find("LeftToeBase").expect("test data");
+        let ground = Ground::default();
+        let known = KnownFrames::from_gaps(frames, std::slice::from_ref(&gap)).expect("test data");
+        // The body stands until frame 39, then moves at `speed` cm a frame along +Z with its
+        // toes on the floor (a contact, slower than 150 cm/s), and from frame 80 on it is 10 cm
+        // up: the toes' hold runs from the first keyframe to frame 79, pinned where they stand
+        // at the keyframe. The ankle is free (6 cm up).
+        let run = |speed: f64| {
+            let raw = at_120_fps(&s, frames, |f| {
+                let z = speed * f.clamp(39, 80).saturating_sub(39) as f64;
+                DVec3::new(0.0, if f >= 80 { 100.0 } else { 90.0 }, z)
+            });
+            let mut clean = raw.clone();
+            let contacts = clean_feet(
+                &s,
+                &map,
+                &ground,
+                &mut clean,
+                &known,
+                &pins_on(Rig::Retargeted),
+            )
+            .expect("test data");
+            let poses = forward_kinematics(&s, &clean).expect("test data");
+            let at = |f: usize| ground.horizontal(poses.frame_positions(f)[toe]);
+            (contacts, (40..80).map(at).collect::<Vec<_>>(), at(39))
+        };
+        // Forward by 0.1 cm a frame (12 cm/s, 4 cm in all): the ankle comes nearer the toe than
+        // the foot is long and the heel rises; the toe stands where it was at the keyframe.
+        let (contacts, toes, key) = run(0.1);
+        assert!((40..80).all(|f| contacts.is_contact(f, toe)));
+        for (i, p) in toes.iter().enumerate() {
+            assert!(
+                p.distance(key) < 0.05,
+                "frame {}: the toe {} cm off",
+                40 + i,
+                p.distance(key)
+            );
+        }
+        // Backwards by 0.5 cm a frame: from about 4 cm on the ankle is more than 1.25 foot
+        // lengths from the pin, so the hold ends and the toe goes with the body (catching up
+        // with the sampled toe over the rest of the gap) instead of staying behind it.
+        let (contacts, toes, key) = run(-0.5);
+        assert!(contacts.is_contact(40, toe));
+        assert!(!(60..80).any(|f| contacts.is_contact(f, toe)));
+        let (last, sampled) = (toes[39].z, key.z - 20.0);
+        assert!(
+            last < key.z - 14.0 && last > sampled,
+            "the toe at {last} cm"
+        );
     }
 
     #[test]

@@ -9,8 +9,12 @@
 //!
 //! ```text
 //! cargo run --release -p mib-model --example cleanup_rigs -- CLIPS_OR_DIRS... \
-//!     [--seconds 0.5,1.0] [--model BUNDLE] [--variant NAME:key=value,...]...
+//!     [--seconds 0.5,1.0] [--model BUNDLE] [--gain-check] [--per-window] [--variant NAME:key=value,...]...
 //! ```
+//! With `--gain-check` each window's residual gain is chosen as `mib eval` chooses it on a clip
+//! of another rig: [`Inbetweener::check_gain`] on the whole clip, the test windows away from the
+//! window's gap. `--per-window` also prints each window's gain and foot skate (capture, raw, each
+//! variant).
 //! A variant starts from the default clean-up; its keys are the [`FeetCleanup`] fields
 //! (`examples/common/variant.rs`).
 //! A clip's family is its file name, or `pool SUBJECT` for the CMU pool's `SUBJECT_TAKE.bvh`.
@@ -36,6 +40,8 @@ struct Args {
     paths: Vec<PathBuf>,
     seconds: Vec<f64>,
     model: Option<PathBuf>,
+    gain_check: bool,
+    per_window: bool,
     variants: Vec<(String, FeetCleanup)>,
 }
 
@@ -44,6 +50,8 @@ fn parse_args() -> Res<Args> {
         paths: Vec::new(),
         seconds: vec![0.5, 1.0],
         model: None,
+        gain_check: false,
+        per_window: false,
         variants: Vec::new(),
     };
     let mut it = std::env::args().skip(1);
@@ -58,9 +66,11 @@ fn parse_args() -> Res<Args> {
             }
             "--model" => a.model = Some(value()?.into()),
             "--variant" => a.variants.push(variant(&value()?)?),
+            "--gain-check" => a.gain_check = true,
+            "--per-window" => a.per_window = true,
             "-h" | "--help" => {
                 println!(
-                    "cleanup_rigs CLIPS_OR_DIRS... [--seconds 0.5,1.0] [--model BUNDLE] [--variant NAME:key=value,...]"
+                    "cleanup_rigs CLIPS_OR_DIRS... [--seconds 0.5,1.0] [--model BUNDLE] [--gain-check] [--per-window] [--variant NAME:key=value,...]"
                 );
                 std::process::exit(0);
             }
@@ -165,13 +175,33 @@ fn main() -> Res<()> {
             let gap = (gs / dt).round().max(1.0) as usize;
             let ctx = (win - gap) / 2;
             let key = |m: &str| (fam.clone(), (gs * 1000.0).round() as u64, m.to_string());
+            let check = match args.gain_check {
+                true => Some(model.check_gain(&whole, motion, &all, gs, &opts)?),
+                false => None,
+            };
             for s in (0..=motion.frames() - win).step_by(stride) {
                 let window = motion.slice(s..s + win)?;
                 let known = KnownFrames::from_gaps(win, &[ctx..ctx + gap])?;
                 let clip_known =
                     KnownFrames::from_gaps(motion.frames(), &[s + ctx..s + ctx + gap])?;
                 let ch = Character::with_map(skeleton, map.clone(), motion, &clip_known)?;
-                let raw = model.fill_character(&ch, &window, &known, &opts, &mut |_| {})?;
+                let sampled = FillOptions {
+                    residual_gain: match &check {
+                        Some(c) => {
+                            c.gain_away_from((s + ctx) as f64 * dt..(s + ctx + gap) as f64 * dt)
+                        }
+                        None => opts.residual_gain,
+                    },
+                    ..opts.clone()
+                };
+                if args.per_window {
+                    println!(
+                        "{} {gs} s window {s}: gain {}",
+                        path.display(),
+                        sampled.residual_gain
+                    );
+                }
+                let raw = model.fill_character(&ch, &window, &known, &sampled, &mut |_| {})?;
                 let w = Window {
                     truth: &window,
                     known: &known,
@@ -201,6 +231,19 @@ fn main() -> Res<()> {
                     let t = Instant::now();
                     let contacts = model.clean_up_character(&ch, &mut c, &known, cleanup)?;
                     let ms = t.elapsed().as_secs_f64() * 1e3;
+                    if args.per_window {
+                        let skate = |m: &Motion| -> Res<f64> {
+                            let mut p = PhysicsAccumulator::new();
+                            p.add(skeleton, &map, &ground, &window, m, &known)?;
+                            Ok(p.finish().foot_skate)
+                        };
+                        println!(
+                            "  {name}: skate {:.1} (capture {:.1}, raw {:.1})",
+                            skate(&c)?,
+                            skate(&window)?,
+                            skate(&raw)?
+                        );
+                    }
                     measure(
                         acc.entry(key(name)).or_default(),
                         &w,
