@@ -5,7 +5,8 @@
 //! against the capture's, the share of frames more than 1 cm below the floor, and MPJPE/height
 //! against the raw output's. The skate of each variant is split by where it comes from:
 //! (joint, frame) pairs held in contact by the clean-up at both ends of the step, at one end, or
-//! at none.
+//! at none. The `ms` column is the mean time per window of the raw fill (sampling, retargeting
+//! and resampling; the `raw` row) and of each clean-up variant.
 //!
 //! ```text
 //! cargo run --release -p mib-model --example cleanup_rigs -- CLIPS_OR_DIRS... \
@@ -201,7 +202,9 @@ fn main() -> Res<()> {
                         sampled.residual_gain
                     );
                 }
+                let t = Instant::now();
                 let raw = model.fill_character(&ch, &window, &known, &sampled, &mut |_| {})?;
+                let fill_ms = t.elapsed().as_secs_f64() * 1e3;
                 let w = Window {
                     truth: &window,
                     known: &known,
@@ -224,7 +227,7 @@ fn main() -> Res<()> {
                     skeleton,
                     &raw,
                     None,
-                    0.0,
+                    fill_ms,
                 )?;
                 for (name, cleanup) in &args.variants {
                     let mut c = raw.clone();
