@@ -568,6 +568,11 @@ def main(argv=None) -> None:
     init = None
     if args.init_from and not resumed:
         init = {"bundle": os.path.abspath(args.init_from), "provenance": tr.init_from(args.init_from)}
+    elif args.init_from:
+        # A resumed warm start: the weights come from the checkpoint, but the bundle still names
+        # where the run began (the same command resumes it, so --init-from is that bundle).
+        init = {"bundle": os.path.abspath(args.init_from),
+                "provenance": read_bundle(args.init_from)[0].get("provenance", {})}
     provenance = {
         "data": f"train: {', '.join(os.path.abspath(t) for t in args.train)} ({ex.n_windows} windows of {ex.Q.shape[1]}, "
                 f"{len(ex.meta.get('clips', []))} clips); val: "

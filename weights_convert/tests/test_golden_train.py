@@ -186,9 +186,15 @@ def test_a_warm_start_begins_from_the_bundles_weights(tmp_path, exports, net):
     for name, module in (("model", t.model), ("ema", t.ema)):
         for k, v in module.state_dict().items():
             assert torch.equal(v, src[k]), (name, k)
-    train.main(warm)
+    with pytest.raises(SystemExit) as stop:
+        train.main(warm + ["--stop-at-step", "1"])
+    assert stop.value.code == train.PAUSED
+    train.main(warm)  # resumed: the bundle it writes still names the warm start's bundle
     ck = torch.load(tmp_path / "warm" / f"{net}.ckpt.pt", weights_only=False)
     assert ck["step"] == 2 and ck["provenance"]["init_from"]["bundle"] == os.path.abspath(bundle)
+    if net == "unet":  # (a run of the LSTM alone writes no bundle)
+        meta, _, _ = read_bundle(str(tmp_path / "warm" / "model.mib.safetensors"))
+        assert meta["provenance"]["init_from"]["bundle"] == os.path.abspath(bundle)
 
     if net == "unet":  # a SLERP-base bundle starts a Hermite-base run: only the base differs
         herm = cmd(tmp_path / "herm", net, sizes[net], "--max-steps", "1", "--init-from", bundle, "--base", "hermite")

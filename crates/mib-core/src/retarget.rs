@@ -240,9 +240,10 @@ pub struct CalibrationBuilder<'a> {
     frames: usize,
 }
 
-/// The rotation turning the mean hips → chest direction of `frames` to the nearest of ±X, ±Y,
-/// ±Z, then that axis to +Y.
-fn world_up_of(map: &HumanoidMap, poses: &GlobalPoses, frames: &[usize]) -> DQuat {
+/// The rotation that turns a clip's world Y-up: the mean hips → chest direction of `frames` to
+/// the nearest of ±X, ±Y, ±Z, then that axis to +Y (identity for a Y-up clip; the turn of
+/// [`Calibration::world_up`]).
+pub fn world_up(map: &HumanoidMap, poses: &GlobalPoses, frames: &[usize]) -> DQuat {
     let mut up = DVec3::ZERO;
     if let (Some(h), Some(c)) = (map.joint(Role::Hips), map.joint(Role::Chest)) {
         for &f in frames {
@@ -301,7 +302,7 @@ impl<'a> CalibrationBuilder<'a> {
             ));
         }
         let map = self.map;
-        let world_up = world_up_of(map, poses, frames);
+        let world_up = world_up(map, poses, frames);
         self.world_up = world_up;
         // Ankles only: every humanoid has them, toes not (a floor from toes on one rig and
         // ankles on another would put one of them into the ground).

@@ -3,7 +3,7 @@
 //! joint, bounds, size); plus the per-frame position error against a reference clip.
 
 use crate::error::{Error, Result};
-use glam::{DVec3, Vec3};
+use glam::{DQuat, DVec3, Vec3};
 use mib_core::sidecar::sidecar_path;
 use mib_core::{
     BvhClip, ChannelData, GlobalPoses, KnownFrames, MaskSidecar, Motion, Skeleton,
@@ -21,15 +21,21 @@ fn model_body_height() -> Option<f64> {
     })
 }
 
-/// The feet contacts of a humanoid clip (Y up, the viewer's convention), lengths scaled by its
-/// body height against the model skeleton's as `mib eval` does; `None` for other skeletons.
-fn foot_contacts(skeleton: &Skeleton, motion: &Motion) -> Option<mib_core::Contacts> {
-    let map = mib_core::HumanoidMap::detect(skeleton, Some((motion, 0))).ok()?;
-    let height = mib_core::retarget::body_height(skeleton, &map)?;
-    let ground = mib_core::Ground::new(DVec3::Y, height / model_body_height()?).ok()?;
+/// The feet contacts of a humanoid clip whose world `upright` turns Y-up, heights along the
+/// clip's own up and lengths scaled by its body height against the model skeleton's, as `mib
+/// eval` measures them; `None` for other skeletons.
+fn foot_contacts(
+    skeleton: &Skeleton,
+    map: &mib_core::HumanoidMap,
+    motion: &Motion,
+    upright: DQuat,
+) -> Option<mib_core::Contacts> {
+    let height = mib_core::retarget::body_height(skeleton, map)?;
+    let up = upright.inverse() * DVec3::Y;
+    let ground = mib_core::Ground::new(up, height / model_body_height()?).ok()?;
     mib_core::cleanup::detect_contacts(
         skeleton,
-        &map,
+        map,
         &ground,
         motion,
         &mib_core::FeetCleanup::default(),
@@ -119,7 +125,8 @@ pub struct Track {
     pub source: Option<ChannelData>,
     /// Kept (known) versus generated frames.
     pub known: KnownFrames,
-    /// Global poses of every frame.
+    /// Global poses of every frame, turned Y-up where the clip's world is not
+    /// (`mib_core::retarget::world_up`).
     pub poses: GlobalPoses,
     /// The bones to draw.
     pub bones: Vec<Bone>,
@@ -201,7 +208,19 @@ impl Track {
                 "{name}: the motion contains NaN or infinite values"
             )));
         }
-        let poses = forward_kinematics(&skeleton, &motion)?;
+        let mut poses = forward_kinematics(&skeleton, &motion)?;
+        // The viewer draws Y up: a humanoid clip with another up axis (Z-up from Blender or 3ds
+        // Max) is turned upright for drawing, as the retarget turns it (`Track::motion` keeps
+        // the clip's own world).
+        let map = mib_core::HumanoidMap::detect(&skeleton, Some((&motion, 0))).ok();
+        let all: Vec<usize> = (0..poses.frames()).collect();
+        let upright = map.as_ref().map_or(DQuat::IDENTITY, |m| {
+            mib_core::retarget::world_up(m, &poses, &all)
+        });
+        if upright != DQuat::IDENTITY {
+            poses.positions.iter_mut().for_each(|p| *p = upright * *p);
+            poses.rotations.iter_mut().for_each(|r| *r = upright * *r);
+        }
         let frames: Vec<&[DVec3]> = (0..poses.frames())
             .map(|f| poses.frame_positions(f))
             .collect();
@@ -240,7 +259,9 @@ impl Track {
             1.0
         };
         let floor = if bounds.is_valid() { bounds.min.y } else { 0.0 };
-        let contacts = foot_contacts(&skeleton, &motion);
+        let contacts = map
+            .as_ref()
+            .and_then(|m| foot_contacts(&skeleton, m, &motion, upright));
         Ok(Track {
             name,
             path: None,

@@ -185,3 +185,55 @@ fn foreign_skeletons_rooted_at_the_hips_leave_out_nothing() {
     }
     assert!(n > 0, "no BVH in {}", dir.display());
 }
+
+/// The sample clip described Z-up (its root's offset, rotation and translation turned +90°
+/// about X): the viewer stands it upright, so it draws the same poses, floor and size as the
+/// Y-up clip, and marks the same feet in contact (measured along the clip's own up).
+#[test]
+fn a_z_up_clip_stands_upright_with_the_same_contacts() {
+    use glam::DQuat;
+    use mib_core::{Motion, Skeleton};
+    let clip = mib_core::BvhClip::load(Path::new(SAMPLE)).expect("the sample clip loads");
+    let (s, m) = (&clip.skeleton, &clip.motion);
+    let w = DQuat::from_rotation_x(std::f64::consts::FRAC_PI_2);
+    let n = s.len();
+    let root = |j: usize| s.parents()[j].is_none();
+    let offsets = (0..n)
+        .map(|j| {
+            if root(j) {
+                w * s.offsets()[j]
+            } else {
+                s.offsets()[j]
+            }
+        })
+        .collect();
+    let turned = Skeleton::new(
+        s.names().to_vec(),
+        s.parents().to_vec(),
+        offsets,
+        s.channels().to_vec(),
+        s.end_sites().to_vec(),
+    )
+    .expect("valid");
+    let (mut rot, mut pos) = (m.rotations().to_vec(), m.translations().to_vec());
+    for f in 0..m.frames() {
+        for j in (0..n).filter(|&j| root(j)) {
+            rot[f * n + j] = w * rot[f * n + j];
+            pos[f * n + j] = w * pos[f * n + j];
+        }
+    }
+    let z_up = Motion::new(n, m.frame_time(), rot, pos).expect("valid");
+    let known = KnownFrames::all(m.frames());
+    let y = Track::new("y".into(), s.clone(), m.clone(), known.clone()).expect("a track");
+    let z = Track::new("z".into(), turned, z_up, known).expect("a track");
+    for (a, b) in y.poses.positions.iter().zip(&z.poses.positions) {
+        assert!(a.distance(*b) < 1e-6, "{a} drawn as {b}");
+    }
+    assert!((y.floor - z.floor).abs() < 1e-3 && (y.size - z.size).abs() < 1e-3);
+    let (cy, cz) = (y.contacts.expect("contacts"), z.contacts.expect("contacts"));
+    assert_eq!(cy.flags, cz.flags);
+    assert!(
+        cy.flags.iter().any(|&c| c),
+        "the sample's feet touch the floor"
+    );
+}
