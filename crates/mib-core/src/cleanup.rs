@@ -50,7 +50,7 @@
 //!    lifted as a swing; a toe held while its ankle is free puts the ankle a foot's length from
 //!    the toe's pin, so that the toe stands and the heel turns about it; and a toe hold ends
 //!    where the ankle has gone on more than [`TOE_REACH_TOLERANCE`] past a foot's length from
-//!    it. On the model's skeleton the three together cost L2Q 14–17 % and NPSS 5–7 % on the val
+//!    it. On the model's skeleton the three together cost L2Q 8–17 % and NPSS 5–19 % on the val
 //!    split, whose skate is the capture's without them.
 //! 6. **Key blend.** Over the first and last moments of a gap, every joint's local rotation
 //!    and translation blends from the continuation of the two keyframes beside it (their
