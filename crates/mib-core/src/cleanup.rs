@@ -1930,31 +1930,18 @@ mod tests {
     fn a_foot_let_go_of_leaves_from_rest_and_a_fast_foot_clears_the_floor() {
         let s = skeleton();
         let map = HumanoidMap::detect(&s, None).expect("test data");
-        let nj = s.len();
         let (frames, gap) = (120, 40..90);
-        let dt = 1.0 / 120.0;
         // At 120 fps the body stands until frame 59, then glides 2 cm a frame (240 cm/s, faster
         // than a contact) with its toes on the floor: the raw fill's toes skim the floor from
         // frame 60 on, 20 frames (1/6 s) after they were in contact.
         let hips = |f: usize| DVec3::new(0.0, 90.0, 2.0 * f.saturating_sub(59) as f64);
-        let raw = {
-            let m = rest(&s, frames, hips);
-            Motion::new(nj, dt, m.rotations().to_vec(), m.translations().to_vec())
-                .expect("test data")
-        };
+        let raw = at_120_fps(&s, frames, hips);
         let known = KnownFrames::from_gaps(frames, std::slice::from_ref(&gap)).expect("test data");
         for (rig, clear) in [
             (Rig::Model, SWING_CLEARANCE_CM),
             (Rig::Retargeted, FeetCleanup::default().contact_height_cm),
         ] {
-            let pin_only = FeetCleanup {
-                boundaries: false,
-                lift: false,
-                glide: false,
-                key_blend: false,
-                rig,
-                ..FeetCleanup::default()
-            };
+            let pin_only = pins_on(rig);
             let ground = Ground::default();
             let mut clean = raw.clone();
             let contacts =
