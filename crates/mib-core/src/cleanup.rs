@@ -72,7 +72,10 @@
 use glam::{DQuat, DVec3};
 
 use crate::error::{Error, Result};
-use crate::fk::{forward_kinematics, forward_kinematics_frame};
+use crate::fk::{
+    GlobalPoses, forward_kinematics, forward_kinematics_frame_of, forward_kinematics_into,
+    with_ancestors,
+};
 use crate::humanoid::{HumanoidMap, Role};
 use crate::known::KnownFrames;
 use crate::motion::Motion;
@@ -295,6 +298,79 @@ fn legs(map: &HumanoidMap) -> Result<[Leg; 2]> {
     ])
 }
 
+/// What stages 2 to 5 work with: the rig, the frames to clean, the settings and the floor.
+struct Pass<'a> {
+    skeleton: &'a Skeleton,
+    map: &'a HumanoidMap,
+    legs: [Leg; 2],
+    /// The foot joints ([`foot_joints`] order).
+    feet: Vec<usize>,
+    ground: &'a Ground,
+    known: &'a KnownFrames,
+    opts: &'a FeetCleanup,
+    /// Height of the floor, file units along the up direction.
+    floor: f64,
+    /// The joints whose global poses the stages read (the legs, the feet, the hips, the joints
+    /// resting on the floor and every joint above them), with their ancestors.
+    read: Vec<usize>,
+    /// Per leg, its joints with their ancestors: what the leg IK of a frame reads.
+    leg_read: [Vec<usize>; 2],
+}
+
+impl<'a> Pass<'a> {
+    #[allow(clippy::too_many_arguments)]
+    fn new(
+        skeleton: &'a Skeleton,
+        map: &'a HumanoidMap,
+        legs: [Leg; 2],
+        feet: Vec<usize>,
+        ground: &'a Ground,
+        known: &'a KnownFrames,
+        opts: &'a FeetCleanup,
+        floor: f64,
+        resting: &[Vec<(usize, f64)>],
+    ) -> Self {
+        let parents = skeleton.parents();
+        let chain = |l: &Leg| [l.upper, l.lower, l.foot].into_iter().chain(l.toe);
+        let carrier = trajectory_carrier(skeleton, map);
+        let read = with_ancestors(
+            parents,
+            legs.iter()
+                .flat_map(chain)
+                .chain(feet.iter().copied())
+                .chain(map.joint(Role::Hips))
+                .chain(carrier)
+                .chain(resting.iter().flatten().map(|&(j, _)| j)),
+        );
+        let leg_read = legs.map(|l| with_ancestors(parents, chain(&l)));
+        Pass {
+            skeleton,
+            map,
+            legs,
+            feet,
+            ground,
+            known,
+            opts,
+            floor,
+            read,
+            leg_read,
+        }
+    }
+
+    /// Recomputes `poses` for the joints the stages read (`read`) at the generated frames of
+    /// `motion`: the known frames' are those of the first forward kinematics, as no stage
+    /// changes a known frame.
+    fn update(&self, poses: &mut GlobalPoses, motion: &Motion) -> Result<()> {
+        forward_kinematics_into(
+            self.skeleton,
+            motion,
+            &self.read,
+            self.known.generated(),
+            poses,
+        )
+    }
+}
+
 /// Cleans the generated frames of `motion` (on `skeleton`, mapped by `map`) in place; see the
 /// module documentation. Returns the contacts it found and held.
 pub fn clean_feet(
@@ -331,7 +407,25 @@ pub fn clean_feet(
     let legs = legs(map)?;
     let feet = foot_joints(map);
     let known_frames: Vec<usize> = (0..frames).filter(|&f| known.is_known(f)).collect();
-    let poses = forward_kinematics(skeleton, motion)?;
+    // Forward kinematics only where a stage reads it, and once for the known frames, which no
+    // stage changes: here the floor's feet and every mapped joint (the joints that may rest on
+    // the floor), with the joints above them; later the generated frames of the joints the
+    // stages read (`Pass::read`, a subset of these).
+    let parents = skeleton.parents();
+    let mapped = Role::ALL.iter().filter_map(|&r| map.joint(r));
+    let read = with_ancestors(parents, feet.iter().copied().chain(mapped));
+    let mut poses = GlobalPoses {
+        joints: 0,
+        rotations: Vec::new(),
+        positions: Vec::new(),
+    };
+    forward_kinematics_into(
+        skeleton,
+        motion,
+        &read,
+        known_frames.iter().copied(),
+        &mut poses,
+    )?;
     let floor = floor_height(&poses, &feet, ground, known_frames.iter().copied())
         .ok_or_else(|| Error::InvalidArgument("clean-up: no known frame".into()))?;
     let mut contacts = Contacts {
@@ -344,7 +438,12 @@ pub fn clean_feet(
         return Ok(contacts);
     }
     let fade = (opts.fade_seconds / motion.frame_time()).round() as usize;
-    let sampled = motion.clone();
+    // The sampled rotations of the generated frames, whose signs the cleaned ones keep.
+    let nj = motion.joints();
+    let sampled: Vec<DQuat> = known
+        .generated()
+        .flat_map(|f| motion.frame_rotations(f).iter().copied())
+        .collect();
     if opts.boundaries {
         let shares: Vec<f64> = rotation_shares(skeleton, &legs)
             .into_iter()
@@ -360,49 +459,48 @@ pub fn clean_feet(
         };
         blend_keys(motion, known, seconds);
     }
+    // Per gap, the joints resting on the floor in the keyframes within RESTING_SECONDS of it:
+    // sitting, kneeling or lying is a state of the moment, not of the whole clip.
+    let resting: Vec<Vec<(usize, f64)>> = match opts.lift {
+        true => {
+            let dt = motion.frame_time();
+            let reach = (RESTING_SECONDS / dt).round() as usize;
+            known
+                .gaps()
+                .into_iter()
+                .map(|gap| {
+                    let near = (gap.start.saturating_sub(reach)..gap.start)
+                        .chain(gap.end..(gap.end + reach).min(frames));
+                    resting_joints(&poses, map, &feet, ground, known, floor, dt, near)
+                })
+                .collect()
+        }
+        false => Vec::new(),
+    };
+    let pass = Pass::new(
+        skeleton, map, legs, feet, ground, known, opts, floor, &resting,
+    );
+    debug_assert!(pass.read.iter().all(|j| read.contains(j)));
     if opts.lift {
-        // Per gap, the joints resting on the floor in the keyframes within RESTING_SECONDS of
-        // it: sitting, kneeling or lying is a state of the moment, not of the whole clip.
-        let dt = motion.frame_time();
-        let reach = (RESTING_SECONDS / dt).round() as usize;
-        let resting: Vec<Vec<(usize, f64)>> = known
-            .gaps()
-            .into_iter()
-            .map(|gap| {
-                let near = (gap.start.saturating_sub(reach)..gap.start)
-                    .chain(gap.end..(gap.end + reach).min(frames));
-                resting_joints(&poses, map, &feet, ground, known, floor, dt, near)
-            })
-            .collect();
-        lift_root(
-            skeleton, map, &legs, ground, motion, known, floor, &resting, fade, opts,
-        );
+        lift_root(&pass, motion, &mut poses, &resting, fade);
     }
     // On a retargeted rig the feet's common slide is more often the legs' other proportions
     // than the body's: moving the body against it moved every joint away from the capture.
     if opts.glide && opts.rig != Rig::Retargeted {
-        glide_root(skeleton, map, &feet, ground, motion, known, floor, opts);
+        glide_root(&pass, motion, &mut poses);
     }
     if opts.pin {
-        pin_feet(
-            skeleton,
-            &legs,
-            &feet,
-            ground,
-            motion,
-            known,
-            opts,
-            &mut contacts,
-        )?;
+        pin_feet(&pass, motion, &mut poses, &mut contacts)?;
     }
     // Each rotation keeps the sign of the sampled one (q and −q are the same rotation; metrics
     // and blending compare components).
-    let nj = motion.joints();
-    for f in known.generated() {
-        for j in 0..nj {
-            let i = f * nj + j;
-            if motion.rotations()[i].dot(sampled.rotations()[i]) < 0.0 {
-                motion.rotations_mut()[i] = -motion.rotations()[i];
+    for (f, sampled) in known.generated().zip(sampled.chunks_exact(nj)) {
+        for (q, s) in motion.rotations_mut()[f * nj..(f + 1) * nj]
+            .iter_mut()
+            .zip(sampled)
+        {
+            if q.dot(*s) < 0.0 {
+                *q = -*q;
             }
         }
     }
@@ -412,7 +510,7 @@ pub fn clean_feet(
 /// Frame-major contact flags of `feet` over every frame of `poses`: less than
 /// `contact_height_cm` above `floor` and slower than `contact_speed_cm_s` (central differences).
 fn contact_flags(
-    poses: &crate::fk::GlobalPoses,
+    poses: &GlobalPoses,
     feet: &[usize],
     ground: &Ground,
     floor: f64,
@@ -467,6 +565,48 @@ fn log(q: DQuat) -> DVec3 {
     q.to_scaled_axis()
 }
 
+/// The rotation of `v` (axis times angle, radians), as [`DQuat::from_scaled_axis`]: below 1 rad
+/// with the half angle's sine and cosine by their series in the squared angle (no square root,
+/// no division, no `sin_cos`; within an ulp or two of the library's), above it by the library.
+/// Stages 1 and 6 take one per generated frame and joint, and at 120 fps they were most of the
+/// clean-up's time.
+fn exp(v: DVec3) -> DQuat {
+    let x = v.length_squared() * 0.25; // (angle / 2)²
+    if x >= 0.25 {
+        return DQuat::from_scaled_axis(v);
+    }
+    // cos(h) = Σ (−x)^k / (2k)!, sin(h) / h = Σ (−x)^k / (2k + 1)!, h = angle / 2, x = h², by
+    // Horner's rule; at x < 1/4 the first term left out is below 1e-17.
+    const COS: [f64; 9] = [
+        1.0,
+        -1.0 / 2.0,
+        1.0 / 24.0,
+        -1.0 / 720.0,
+        1.0 / 40_320.0,
+        -1.0 / 3_628_800.0,
+        1.0 / 479_001_600.0,
+        -1.0 / 87_178_291_200.0,
+        1.0 / 20_922_789_888_000.0,
+    ];
+    const SINC: [f64; 9] = [
+        1.0,
+        -1.0 / 6.0,
+        1.0 / 120.0,
+        -1.0 / 5_040.0,
+        1.0 / 362_880.0,
+        -1.0 / 39_916_800.0,
+        1.0 / 6_227_020_800.0,
+        -1.0 / 1_307_674_368_000.0,
+        1.0 / 355_687_428_096_000.0,
+    ];
+    let horner =
+        |coefficients: &[f64; 9]| coefficients.iter().rev().fold(0.0, |acc, &a| acc * x + a);
+    let (c, s) = (horner(&COS), horner(&SINC));
+    // sin(h) / h · h / angle = sin(h) / h / 2 per unit of v.
+    let v = v * (0.5 * s);
+    DQuat::from_xyzw(v.x, v.y, v.z, c)
+}
+
 /// Cubic Hermite basis from value 1, slope 0 (`h00`) and value 0, slope 1 (`h10`) at `s = 0`
 /// to value and slope 0 at `s = 1`.
 fn hermite(s: f64) -> (f64, f64) {
@@ -509,71 +649,97 @@ fn continue_boundaries(motion: &mut Motion, known: &KnownFrames, rotation_shares
                 t * (1.0 - t / n).powi(2)
             }
         };
-        for j in 0..nj {
-            let r = motion.rotations();
-            let at = |f: usize| r[f * nj + j];
-            // Offset and velocity mismatch on the left, offset and mismatch on the right.
-            let mut rot = [DVec3::ZERO; 4];
-            if left {
-                let vk = at(a - 1) * at(a - 2).inverse();
-                rot[0] = log(vk * at(a - 1) * at(a).inverse());
-                if span > 0 {
-                    rot[1] = log(vk) - log(at(a + k) * at(a).inverse()) / k as f64;
+        // Per generated frame, the weights of the offsets at the two ends and of the two bumps.
+        let weights: Vec<[f64; 4]> = (a..b)
+            .map(|f| {
+                let (h00, _) = hermite((f - a) as f64 / span.max(1) as f64);
+                [h00, 1.0 - h00, bump(f - a), bump(last - f)]
+            })
+            .collect();
+        // Per joint, the rotation and translation offsets and velocity mismatches at both ends.
+        let ends: Vec<([DVec3; 4], [DVec3; 4])> = (0..nj)
+            .map(|j| {
+                let r = motion.rotations();
+                let at = |f: usize| r[f * nj + j];
+                // Offset and velocity mismatch on the left, offset and mismatch on the right.
+                let mut rot = [DVec3::ZERO; 4];
+                if left {
+                    let vk = at(a - 1) * at(a - 2).inverse();
+                    rot[0] = log(vk * at(a - 1) * at(a).inverse());
+                    if span > 0 {
+                        rot[1] = log(vk) - log(at(a + k) * at(a).inverse()) / k as f64;
+                    }
                 }
-            }
-            if right {
-                let vk = at(b + 1) * at(b).inverse();
-                rot[2] = log(vk.inverse() * at(b) * at(last).inverse());
-                if span > 0 {
-                    rot[3] = log(vk) - log(at(last) * at(last - k).inverse()) / k as f64;
+                if right {
+                    let vk = at(b + 1) * at(b).inverse();
+                    rot[2] = log(vk.inverse() * at(b) * at(last).inverse());
+                    if span > 0 {
+                        rot[3] = log(vk) - log(at(last) * at(last - k).inverse()) / k as f64;
+                    }
                 }
-            }
-            let t = motion.translations();
-            let at = |f: usize| t[f * nj + j];
-            let mut pos = [DVec3::ZERO; 4];
-            if left {
-                pos[0] = 2.0 * at(a - 1) - at(a - 2) - at(a);
-                if span > 0 {
-                    pos[1] = (at(a - 1) - at(a - 2)) - (at(a + k) - at(a)) / k as f64;
+                let t = motion.translations();
+                let at = |f: usize| t[f * nj + j];
+                let mut pos = [DVec3::ZERO; 4];
+                if left {
+                    pos[0] = 2.0 * at(a - 1) - at(a - 2) - at(a);
+                    if span > 0 {
+                        pos[1] = (at(a - 1) - at(a - 2)) - (at(a + k) - at(a)) / k as f64;
+                    }
                 }
-            }
-            if right {
-                pos[2] = 2.0 * at(b) - at(b + 1) - at(last);
-                if span > 0 {
-                    pos[3] = (at(b + 1) - at(b)) - (at(last) - at(last - k)) / k as f64;
+                if right {
+                    pos[2] = 2.0 * at(b) - at(b + 1) - at(last);
+                    if span > 0 {
+                        pos[3] = (at(b + 1) - at(b)) - (at(last) - at(last - k)) / k as f64;
+                    }
                 }
-            }
-            // Partial shares (see the constants): the sampled motion keeps part of its own
-            // start and end.
-            for v in [&mut rot, &mut pos] {
-                v[1] *= VELOCITY_SHARE;
-                v[3] *= VELOCITY_SHARE;
-            }
-            for r in rot.iter_mut() {
-                *r *= rotation_shares[j];
-            }
-            let offset = |v: &[DVec3; 4], f: usize| {
-                if span == 0 {
-                    // One generated frame: halfway between the two continuations.
-                    let w = if left && right { 0.5 } else { 1.0 };
-                    return (v[0] + v[2]) * w;
+                // Partial shares (see the constants): the sampled motion keeps part of its own
+                // start and end.
+                for v in [&mut rot, &mut pos] {
+                    v[1] *= VELOCITY_SHARE;
+                    v[3] *= VELOCITY_SHARE;
                 }
-                let s = (f - a) as f64 / span as f64;
-                let (h00, _) = hermite(s);
-                v[0] * h00 + v[2] * (1.0 - h00) + v[1] * bump(f - a) - v[3] * bump(last - f)
-            };
-            for f in a..b {
-                let (c, d) = (offset(&rot, f), offset(&pos, f));
-                let i = f * nj + j;
+                for r in rot.iter_mut() {
+                    *r *= rotation_shares[j];
+                }
+                (rot, pos)
+            })
+            .collect();
+        let offset = |v: &[DVec3; 4], w: &[f64; 4]| {
+            if span == 0 {
+                // One generated frame: halfway between the two continuations.
+                let w = if left && right { 0.5 } else { 1.0 };
+                return (v[0] + v[2]) * w;
+            }
+            v[0] * w[0] + v[2] * w[1] + v[1] * w[2] - v[3] * w[3]
+        };
+        // Frame by frame, joint after joint, as the motion is laid out.
+        for (f, w) in (a..b).zip(&weights) {
+            let r = f * nj..(f + 1) * nj;
+            for (q, (rot, _)) in motion.rotations_mut()[r.clone()].iter_mut().zip(&ends) {
+                let c = offset(rot, w);
                 if c != DVec3::ZERO {
-                    let q = motion.rotations()[i];
-                    motion.rotations_mut()[i] = (DQuat::from_scaled_axis(c) * q).normalize();
+                    *q = renormalize(exp(c) * *q);
                 }
+            }
+            for (t, (_, pos)) in motion.translations_mut()[r].iter_mut().zip(&ends) {
+                let d = offset(pos, w);
                 if d != DVec3::ZERO {
-                    motion.translations_mut()[i] += d;
+                    *t += d;
                 }
             }
         }
+    }
+}
+
+/// `q` scaled to unit length: by one Newton step of the reciprocal square root where it is
+/// within 1e-6 of unit length (the product of two unit quaternions, to rounding; as exact as
+/// [`DQuat::normalize`], without its square root and division), else by `normalize`.
+fn renormalize(q: DQuat) -> DQuat {
+    let e = q.length_squared() - 1.0;
+    if e.abs() < 1e-6 {
+        q * (1.0 - 0.5 * e)
+    } else {
+        q.normalize()
     }
 }
 
@@ -610,15 +776,21 @@ fn blend_keys(motion: &mut Motion, known: &KnownFrames, seconds: f64) {
                     .map(|f| (f, key - f))
                     .collect()
             };
+            // Each joint's step between the two keyframes, carried on from the key.
+            let steps_at_key: Vec<DVec3> = (0..nj)
+                .map(|j| {
+                    let rk = motion.rotations()[key * nj + j];
+                    log(rk * motion.rotations()[prev * nj + j].inverse())
+                })
+                .collect();
             for (f, steps) in near {
                 let w = weight(steps);
                 if w <= 0.0 {
                     continue;
                 }
-                for j in 0..nj {
+                for (j, &step) in steps_at_key.iter().enumerate() {
                     let rk = motion.rotations()[key * nj + j];
-                    let step = log(rk * motion.rotations()[prev * nj + j].inverse());
-                    let carried = (DQuat::from_scaled_axis(step * steps as f64) * rk).normalize();
+                    let carried = (exp(step * steps as f64) * rk).normalize();
                     let i = f * nj + j;
                     let q = motion.rotations()[i];
                     let carried = if carried.dot(q) < 0.0 {
@@ -626,7 +798,10 @@ fn blend_keys(motion: &mut Motion, known: &KnownFrames, seconds: f64) {
                     } else {
                         carried
                     };
-                    motion.rotations_mut()[i] = q.slerp(carried, w).normalize();
+                    // A normalised blend: within a small angle of each other, as the
+                    // continuation and the motion are this near a key, it is the spherical one
+                    // to within a fraction of that angle's cube, at a third of the cost.
+                    motion.rotations_mut()[i] = (q * (1.0 - w) + carried * w).normalize();
                     let tk = motion.translations()[key * nj + j];
                     let tp = motion.translations()[prev * nj + j];
                     let t = motion.translations()[i];
@@ -674,7 +849,7 @@ fn trajectory_carrier(skeleton: &Skeleton, map: &HumanoidMap) -> Option<usize> {
 /// rests at, which stage 2 keeps it from going below.
 #[allow(clippy::too_many_arguments)]
 fn resting_joints(
-    poses: &crate::fk::GlobalPoses,
+    poses: &GlobalPoses,
     map: &HumanoidMap,
     feet: &[usize],
     ground: &Ground,
@@ -732,7 +907,7 @@ fn resting_joints(
 /// through its parent's rotation in `poses`.
 fn shift_carrier(
     skeleton: &Skeleton,
-    poses: &crate::fk::GlobalPoses,
+    poses: &GlobalPoses,
     motion: &mut Motion,
     carrier: usize,
     f: usize,
@@ -751,25 +926,22 @@ fn shift_carrier(
 /// [`FeetCleanup::settle_cm`] above it, onto it: raises dilated over [`LIFT_DILATE_SECONDS`],
 /// then averaged over `fade` frames, and
 /// faded in over as many from the keyframes on either side.
-#[allow(clippy::too_many_arguments)]
 fn lift_root(
-    skeleton: &Skeleton,
-    map: &HumanoidMap,
-    legs: &[Leg; 2],
-    ground: &Ground,
+    pass: &Pass,
     motion: &mut Motion,
-    known: &KnownFrames,
-    floor: f64,
+    poses: &mut GlobalPoses,
     resting: &[Vec<(usize, f64)>],
     fade: usize,
-    opts: &FeetCleanup,
 ) {
+    let (skeleton, map, legs, ground) = (pass.skeleton, pass.map, &pass.legs, pass.ground);
+    let (known, floor, opts) = (pass.known, pass.floor, pass.opts);
     let Some(carrier) = trajectory_carrier(skeleton, map) else {
         return;
     };
-    let Ok(poses) = forward_kinematics(skeleton, motion) else {
+    if pass.update(poses, motion).is_err() {
         return;
-    };
+    }
+    let poses = &*poses;
     let frames = motion.frames();
     let r = fade.max(1);
     let dt = motion.frame_time();
@@ -871,7 +1043,7 @@ fn lift_root(
             if lift == 0.0 {
                 continue;
             }
-            shift_carrier(skeleton, &poses, motion, carrier, f, ground.up * lift);
+            shift_carrier(skeleton, poses, motion, carrier, f, ground.up * lift);
         }
     }
 }
@@ -920,29 +1092,22 @@ fn settle_floats(need: &[f64], room: &[f64], r: usize, min_run: usize) -> Vec<f6
 /// the next keyframe, mostly over frames without a contact ([`GLIDE_CONTACT_WEIGHT`]). A gap at
 /// the clip's start (no keyframe before it) is left to stage 5, and so is a gap longer than
 /// [`FeetCleanup::glide_max_seconds`].
-#[allow(clippy::too_many_arguments)]
-fn glide_root(
-    skeleton: &Skeleton,
-    map: &HumanoidMap,
-    feet: &[usize],
-    ground: &Ground,
-    motion: &mut Motion,
-    known: &KnownFrames,
-    floor: f64,
-    opts: &FeetCleanup,
-) {
+fn glide_root(pass: &Pass, motion: &mut Motion, poses: &mut GlobalPoses) {
+    let (skeleton, map, feet, ground) = (pass.skeleton, pass.map, &pass.feet[..], pass.ground);
+    let (known, floor, opts) = (pass.known, pass.floor, pass.opts);
     let Some(carrier) = trajectory_carrier(skeleton, map) else {
         return;
     };
-    let Ok(poses) = forward_kinematics(skeleton, motion) else {
+    if pass.update(poses, motion).is_err() {
         return;
-    };
+    }
+    let poses = &*poses;
     let frames = motion.frames();
     let nf = feet.len();
     let dt = motion.frame_time();
     let radius = (GLIDE_SMOOTH_SECONDS / dt).round() as usize;
     let reach = ((VELOCITY_SECONDS / dt).round() as usize).max(1);
-    let detected = contact_flags(&poses, feet, ground, floor, dt, opts);
+    let detected = contact_flags(poses, feet, ground, floor, dt, opts);
     let pos = |f: usize, j: usize| ground.horizontal(poses.frame_positions(f)[j]);
     for gap in known.gaps() {
         let (a, b) = (gap.start, gap.end);
@@ -1006,31 +1171,29 @@ fn glide_root(
             if !open_end && back_total > 0.0 {
                 offset -= moved * (back[i] / back_total);
             }
-            shift_carrier(skeleton, &poses, motion, carrier, f, offset);
+            shift_carrier(skeleton, poses, motion, carrier, f, offset);
         }
     }
 }
 
 /// Stage 5: contacts, pins and leg IK.
-#[allow(clippy::too_many_arguments)]
 fn pin_feet(
-    skeleton: &Skeleton,
-    legs: &[Leg; 2],
-    feet: &[usize],
-    ground: &Ground,
+    pass: &Pass,
     motion: &mut Motion,
-    known: &KnownFrames,
-    opts: &FeetCleanup,
+    poses: &mut GlobalPoses,
     contacts: &mut Contacts,
 ) -> Result<()> {
+    let (skeleton, legs, feet, ground) = (pass.skeleton, &pass.legs, &pass.feet[..], pass.ground);
+    let (known, opts) = (pass.known, pass.opts);
     let frames = motion.frames();
     let nf = feet.len();
     let floor = contacts.floor;
     let cm = ground.units_per_cm;
     let dt = motion.frame_time();
-    let poses = forward_kinematics(skeleton, motion)?;
+    pass.update(poses, motion)?;
+    let poses = &*poses;
     let pos = |f: usize, j: usize| poses.frame_positions(f)[j];
-    let mut detected = contact_flags(&poses, feet, ground, floor, dt, opts);
+    let mut detected = contact_flags(poses, feet, ground, floor, dt, opts);
     // Per generated frame and foot joint: the horizontal offset from where the sampled foot
     // joint is to where it goes. Held frames get the offset to their pin; a free run between
     // two anchors (held frames, or the known frames on either side of the gap, whose offset is
@@ -1114,15 +1277,17 @@ fn pin_feet(
             contacts.flags[f * nf + k] = detected[f * nf + k];
         }
     }
-    let raise = swing_clearance(&poses, feet, ground, known, floor, dt, opts, &detected);
+    let raise = swing_clearance(poses, feet, ground, known, floor, dt, opts, &detected);
     // Leg IK per generated frame.
     let nj = motion.joints();
     let parents = skeleton.parents();
     let mut g_rot = vec![DQuat::IDENTITY; nj];
     let mut g_pos = vec![DVec3::ZERO; nj];
+    // The frame's local translations, which the IK leaves as they are.
+    let mut trans = Vec::with_capacity(nj);
     let eps = 1e-6 * cm;
     for f in known.generated() {
-        for leg in legs {
+        for (leg, read) in legs.iter().zip(&pass.leg_read) {
             let lift = |j: usize| {
                 feet.iter()
                     .position(|&x| x == j)
@@ -1146,13 +1311,11 @@ fn pin_feet(
                 t
             };
             let r = f * nj..(f + 1) * nj;
-            forward_kinematics_frame(
-                parents,
-                &motion.rotations()[r.clone()],
-                &motion.translations()[r.clone()],
-                &mut g_rot,
-                &mut g_pos,
-            );
+            // The leg's global poses before its IK: the other leg's IK changed none of them.
+            for &j in read {
+                g_rot[j] = poses.frame_rotations(f)[j];
+                g_pos[j] = poses.frame_positions(f)[j];
+            }
             let ankle = g_pos[leg.foot];
             let held = |j: usize| {
                 feet.iter()
@@ -1207,14 +1370,20 @@ fn pin_feet(
                         (toe_at - ankle_goal).normalize_or_zero(),
                     );
                     let trust = toe_goal_trust(q.distance(ankle_goal) / len.max(eps), arc);
-                    (ankle_goal, DQuat::IDENTITY.slerp(arc, trust) * foot_rot)
+                    let turn = match trust {
+                        1.0 => arc,
+                        0.0 => DQuat::IDENTITY,
+                        _ => DQuat::IDENTITY.slerp(arc, trust),
+                    };
+                    (ankle_goal, turn * foot_rot)
                 }
                 _ => (ankle_goal, foot_rot),
             };
-            let trans = motion.translations()[r.clone()].to_vec();
+            trans.clear();
+            trans.extend_from_slice(&motion.translations()[r.clone()]);
             let rot = &mut motion.rotations_mut()[r];
             two_bone_ik(parents, rot, &mut g_rot, &g_pos, leg, ankle_target, ground);
-            forward_kinematics_frame(parents, rot, &trans, &mut g_rot, &mut g_pos);
+            forward_kinematics_frame_of(parents, read, rot, &trans, &mut g_rot, &mut g_pos);
             let parent = parents[leg.foot]
                 .map(|p| g_rot[p])
                 .unwrap_or(DQuat::IDENTITY);
@@ -1227,7 +1396,7 @@ fn pin_feet(
             });
             if let Some((t, height)) = toe_floor {
                 // The foot pitched about the ankle, its heading kept, until the toe is as high.
-                forward_kinematics_frame(parents, rot, &trans, &mut g_rot, &mut g_pos);
+                forward_kinematics_frame_of(parents, read, rot, &trans, &mut g_rot, &mut g_pos);
                 let (ankle, toe) = (g_pos[leg.foot], g_pos[t]);
                 let (len, rise) = (toe.distance(ankle), height - ground.height(ankle));
                 let flat = ground.horizontal(toe - ankle).normalize_or_zero();
@@ -1388,9 +1557,13 @@ impl Holds<'_> {
 fn toe_goal_trust(reach: f64, arc: DQuat) -> f64 {
     let fade = |x: f64, start: f64, end: f64| ((end - x) / (end - start)).clamp(0.0, 1.0);
     let off = (reach - 1.0).abs();
+    let by_reach = fade(off, TOE_REACH_TOLERANCE, 2.0 * TOE_REACH_TOLERANCE);
+    // A turn within the limit (|w| at least the cosine of half of it) needs no angle.
+    if by_reach == 0.0 || arc.w.abs() >= (TOE_TURN_DEGREES.to_radians() * 0.5).cos() {
+        return by_reach;
+    }
     let turn = arc.angle_between(DQuat::IDENTITY).to_degrees();
-    fade(off, TOE_REACH_TOLERANCE, 2.0 * TOE_REACH_TOLERANCE)
-        * fade(turn, TOE_TURN_DEGREES, 1.5 * TOE_TURN_DEGREES)
+    by_reach * fade(turn, TOE_TURN_DEGREES, 1.5 * TOE_TURN_DEGREES)
 }
 
 /// `t (1 − t/n)²` for `t < n`, else 0: slope 1 at 0, back to 0 with slope 0 at `n`.
@@ -1413,7 +1586,7 @@ fn ease_bump(t: usize, n: usize) -> f64 {
 /// it.
 #[allow(clippy::too_many_arguments)]
 fn swing_clearance(
-    poses: &crate::fk::GlobalPoses,
+    poses: &GlobalPoses,
     feet: &[usize],
     ground: &Ground,
     known: &KnownFrames,
@@ -1441,6 +1614,7 @@ fn swing_clearance(
             1.0 - u * u * (3.0 - 2.0 * u)
         }
     };
+    let falls: Vec<f64> = (0..=reach).map(fall).collect();
     for gap in known.gaps() {
         let (a, b) = (gap.start, gap.end);
         for (k, &j) in feet.iter().enumerate() {
@@ -1457,20 +1631,36 @@ fn swing_clearance(
             if need.iter().all(|&n| n == 0.0) {
                 continue;
             }
-            // Frames the foot stays on: held ones and the keyframes beside the gap.
-            let anchors: Vec<usize> = (a.saturating_sub(1)..(b + 1).min(frames))
-                .filter(|&f| !(a..b).contains(&f) || held(f))
-                .collect();
+            // Per frame of the gap, how far the nearest frame the foot stays on is (held ones
+            // and the keyframes beside the gap), by a sweep each way.
+            let n = b - a;
+            let mut near: Vec<Option<usize>> = vec![None; n];
+            let mut last = (a > 0).then(|| a - 1);
+            for (i, f) in (a..b).enumerate() {
+                if held(f) {
+                    last = Some(f);
+                }
+                near[i] = last.map(|g| f - g);
+            }
+            let mut next = (b < frames).then_some(b);
+            for (i, f) in (a..b).enumerate().rev() {
+                if held(f) {
+                    next = Some(f);
+                }
+                near[i] = match (near[i], next.map(|g| g - f)) {
+                    (Some(x), Some(y)) => Some(x.min(y)),
+                    (x, y) => x.or(y),
+                };
+            }
             for (i, f) in (a..b).enumerate() {
                 if held(f) {
                     continue;
                 }
                 let lo = i.saturating_sub(reach);
-                let envelope = (lo..(i + reach).min(need.len()))
-                    .map(|m| need[m] * fall(m.abs_diff(i)))
+                let envelope = (lo..(i + reach).min(n))
+                    .map(|m| need[m] * falls[m.abs_diff(i)])
                     .fold(0.0, f64::max);
-                let near = anchors.iter().map(|&g| g.abs_diff(f)).min();
-                let ease = near.map_or(1.0, |d| 1.0 - fall(d));
+                let ease = near[i].map_or(1.0, |d| 1.0 - fall(d));
                 raise[f * nf + k] = envelope * ease;
             }
         }
@@ -1535,6 +1725,7 @@ fn two_bone_ik(
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::fk::forward_kinematics_frame;
     use crate::physics::PhysicsAccumulator;
     use crate::physics::tests::{legs as skeleton, rest};
 
@@ -2168,6 +2359,28 @@ mod tests {
         // 2 frames (under SETTLE_MIN_SECONDS): a hop, left as it is.
         let h = after(19..21);
         assert!((19..21).all(|f| (h[f] - 4.0).abs() < 1e-9), "{h:?}");
+    }
+
+    #[test]
+    fn the_series_rotation_is_the_librarys_to_rounding() {
+        // Angles from 0 to past the series' 1 rad, about axes all round.
+        for i in 0..=400 {
+            let angle = i as f64 * 0.003;
+            let axis = DVec3::new((i as f64).sin(), (2.0 * i as f64).cos(), 0.3).normalize();
+            let v = axis * angle;
+            let (ours, glam) = (exp(v), DQuat::from_scaled_axis(v));
+            assert!(ours.abs_diff_eq(glam, 4e-16), "{v}: {ours} against {glam}");
+            let q = renormalize(ours * DQuat::from_rotation_y(0.7));
+            assert!(
+                (q.length() - 1.0).abs() < 4e-16,
+                "{v}: length {}",
+                q.length()
+            );
+        }
+        assert_eq!(exp(DVec3::ZERO), DQuat::IDENTITY);
+        // Far from unit length: normalised by the library.
+        let long = DQuat::from_xyzw(0.0, 2.0, 0.0, 0.0);
+        assert_eq!(renormalize(long), DQuat::from_xyzw(0.0, 1.0, 0.0, 0.0));
     }
 
     #[test]

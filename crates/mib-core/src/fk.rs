@@ -56,6 +56,92 @@ pub fn forward_kinematics_frame(
     }
 }
 
+/// `joints` and every joint above them, in skeleton order (parents first): the joints whose
+/// global poses [`forward_kinematics_frame_of`] must compute to know those of `joints`.
+pub(crate) fn with_ancestors(
+    parents: &[Option<usize>],
+    joints: impl IntoIterator<Item = usize>,
+) -> Vec<usize> {
+    let mut needed = vec![false; parents.len()];
+    for j in joints {
+        let mut c = Some(j);
+        while let Some(x) = c {
+            if needed[x] {
+                break;
+            }
+            needed[x] = true;
+            c = parents[x];
+        }
+    }
+    (0..parents.len()).filter(|&j| needed[j]).collect()
+}
+
+/// [`forward_kinematics_frame`] on `joints` only (ascending and closed under parents, as
+/// [`with_ancestors`] gives them): their global poses are what the whole frame's would be, to
+/// the bit; the other joints' entries are left as they are.
+pub(crate) fn forward_kinematics_frame_of(
+    parents: &[Option<usize>],
+    joints: &[usize],
+    local_rot: &[DQuat],
+    local_pos: &[DVec3],
+    global_rot: &mut [DQuat],
+    global_pos: &mut [DVec3],
+) {
+    for &j in joints {
+        match parents[j] {
+            None => {
+                global_rot[j] = local_rot[j];
+                global_pos[j] = local_pos[j];
+            }
+            Some(p) => {
+                global_rot[j] = global_rot[p] * local_rot[j];
+                global_pos[j] = global_pos[p] + global_rot[p] * local_pos[j];
+            }
+        }
+    }
+}
+
+/// The global poses of `joints` (as [`forward_kinematics_frame_of`] takes them) at `frames` of
+/// `motion`, written into `poses` (resized to the motion when its size differs): to the bit what
+/// [`forward_kinematics`] gives for them. The other entries are left as they are (identity
+/// rotations at the origin where `poses` was resized). The motion's joints must be the
+/// skeleton's.
+pub(crate) fn forward_kinematics_into(
+    skeleton: &Skeleton,
+    motion: &Motion,
+    joints: &[usize],
+    frames: impl IntoIterator<Item = usize>,
+    poses: &mut GlobalPoses,
+) -> Result<()> {
+    let j = skeleton.len();
+    if motion.joints() != j || joints.iter().any(|&x| x >= j) {
+        return Err(Error::Mismatch(format!(
+            "forward kinematics: the motion has {} joints, the skeleton {j}",
+            motion.joints()
+        )));
+    }
+    let n = motion.frames() * j;
+    if poses.joints != j || poses.rotations.len() != n || poses.positions.len() != n {
+        *poses = GlobalPoses {
+            joints: j,
+            rotations: vec![DQuat::IDENTITY; n],
+            positions: vec![DVec3::ZERO; n],
+        };
+    }
+    for f in frames.into_iter().filter(|&f| f < motion.frames()) {
+        let r = f * j..(f + 1) * j;
+        forward_kinematics_frame_of(
+            skeleton.parents(),
+            joints,
+            motion.frame_rotations(f),
+            motion.frame_translations(f),
+            &mut poses.rotations[r.clone()],
+            &mut poses.positions[r],
+        );
+    }
+    Ok(())
+}
+
 /// Global poses of every frame of `motion`; an error if the motion's joints are not the
 /// skeleton's.
 pub fn forward_kinematics(skeleton: &Skeleton, motion: &Motion) -> Result<GlobalPoses> {
@@ -126,5 +212,49 @@ mod tests {
         );
         let want = DQuat::from_rotation_z(FRAC_PI_2) * DQuat::from_rotation_y(FRAC_PI_2);
         assert!(g.rotations[2].abs_diff_eq(want, 1e-12));
+    }
+
+    #[test]
+    fn the_poses_of_some_joints_are_the_whole_skeletons_to_the_bit() {
+        // root → a → b, root → c: b's pose needs a and the root, not c.
+        let parents = vec![None, Some(0), Some(1), Some(0)];
+        let rot = vec![Channel::Zrotation, Channel::Xrotation, Channel::Yrotation];
+        let s = Skeleton::new(
+            vec!["root".into(), "a".into(), "b".into(), "c".into()],
+            parents.clone(),
+            vec![
+                DVec3::ZERO,
+                DVec3::new(0.3, 2.0, 0.1),
+                DVec3::new(3.0, 0.2, -0.7),
+                DVec3::new(-1.0, 0.5, 0.0),
+            ],
+            vec![rot; 4],
+            vec![None, None, Some(DVec3::new(1.0, 0.0, 0.0)), None],
+        )
+        .expect("valid");
+        let frames = 3;
+        let local_rot: Vec<DQuat> = (0..frames * 4)
+            .map(|i| DQuat::from_euler(glam::EulerRot::ZXY, 0.1 * i as f64, 0.7, -0.3 * i as f64))
+            .collect();
+        let local_pos: Vec<DVec3> = (0..frames * 4)
+            .map(|i| s.offsets()[i % 4] + DVec3::splat(0.01 * i as f64))
+            .collect();
+        let m = Motion::new(4, 1.0 / 30.0, local_rot, local_pos).expect("valid");
+        let joints = with_ancestors(&parents, [2]);
+        assert_eq!(joints, vec![0, 1, 2]);
+        let all = forward_kinematics(&s, &m).expect("matching joints");
+        let mut some = GlobalPoses {
+            joints: 0,
+            rotations: Vec::new(),
+            positions: Vec::new(),
+        };
+        forward_kinematics_into(&s, &m, &joints, 0..frames, &mut some).expect("matching joints");
+        for f in 0..frames {
+            for &j in &joints {
+                assert_eq!(some.frame_positions(f)[j], all.frame_positions(f)[j]);
+                assert_eq!(some.frame_rotations(f)[j], all.frame_rotations(f)[j]);
+            }
+            assert_eq!(some.frame_positions(f)[3], DVec3::ZERO);
+        }
     }
 }
