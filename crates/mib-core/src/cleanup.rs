@@ -317,44 +317,28 @@ struct Pass<'a> {
     leg_read: [Vec<usize>; 2],
 }
 
-impl<'a> Pass<'a> {
-    #[allow(clippy::too_many_arguments)]
-    fn new(
-        skeleton: &'a Skeleton,
-        map: &'a HumanoidMap,
-        legs: [Leg; 2],
-        feet: Vec<usize>,
-        ground: &'a Ground,
-        known: &'a KnownFrames,
-        opts: &'a FeetCleanup,
-        floor: f64,
+impl Pass<'_> {
+    /// `Pass::read` and `Pass::leg_read` for these legs, feet and resting joints.
+    fn reads(
+        skeleton: &Skeleton,
+        map: &HumanoidMap,
+        legs: &[Leg; 2],
+        feet: &[usize],
         resting: &[Vec<(usize, f64)>],
-    ) -> Self {
+    ) -> (Vec<usize>, [Vec<usize>; 2]) {
         let parents = skeleton.parents();
         let chain = |l: &Leg| [l.upper, l.lower, l.foot].into_iter().chain(l.toe);
-        let carrier = trajectory_carrier(skeleton, map);
         let read = with_ancestors(
             parents,
             legs.iter()
                 .flat_map(chain)
                 .chain(feet.iter().copied())
                 .chain(map.joint(Role::Hips))
-                .chain(carrier)
+                .chain(trajectory_carrier(skeleton, map))
                 .chain(resting.iter().flatten().map(|&(j, _)| j)),
         );
         let leg_read = legs.map(|l| with_ancestors(parents, chain(&l)));
-        Pass {
-            skeleton,
-            map,
-            legs,
-            feet,
-            ground,
-            known,
-            opts,
-            floor,
-            read,
-            leg_read,
-        }
+        (read, leg_read)
     }
 
     /// Recomputes `poses` for the joints the stages read (`read`) at the generated frames of
@@ -477,9 +461,19 @@ pub fn clean_feet(
         }
         false => Vec::new(),
     };
-    let pass = Pass::new(
-        skeleton, map, legs, feet, ground, known, opts, floor, &resting,
-    );
+    let (stage_read, leg_read) = Pass::reads(skeleton, map, &legs, &feet, &resting);
+    let pass = Pass {
+        skeleton,
+        map,
+        legs,
+        feet,
+        ground,
+        known,
+        opts,
+        floor,
+        read: stage_read,
+        leg_read,
+    };
     debug_assert!(pass.read.iter().all(|j| read.contains(j)));
     if opts.lift {
         lift_root(&pass, motion, &mut poses, &resting, fade);
