@@ -126,7 +126,11 @@ pub struct FeetCleanup {
     pub pin: bool,
     /// Height above the floor under which a foot joint may be in contact, cm.
     pub contact_height_cm: f64,
-    /// Horizontal speed under which a low foot joint is in contact, cm/s.
+    /// Horizontal speed under which a low foot joint is in contact, cm/s. 120 by default: chosen
+    /// on the val split (`cleanup_ablation`, every window, gaps 5 / 15 / 30, seeds 0–3) and
+    /// checked on every 40th window of the train split, where against 150 it lowered L2Q and NPSS
+    /// at every gap by 0.1–0.5 % with the skate still under the capture's (MODEL_CARD.md, "Ninth
+    /// session").
     pub contact_speed_cm_s: f64,
     /// Time over which stage 2's height change fades in from the keyframes, seconds.
     pub fade_seconds: f64,
@@ -226,7 +230,7 @@ impl Default for FeetCleanup {
             glide_max_seconds: GLIDE_MAX_SECONDS,
             pin: true,
             contact_height_cm: 4.0,
-            contact_speed_cm_s: 150.0,
+            contact_speed_cm_s: 120.0,
             fade_seconds: 1.0 / 6.0,
             settle_cm: 6.0,
             key_blend: true,
@@ -2235,7 +2239,7 @@ mod tests {
         let ground = Ground::default();
         let known = KnownFrames::from_gaps(frames, std::slice::from_ref(&gap)).expect("test data");
         // The body stands until frame 39, then moves at `speed` cm a frame along +Z with its
-        // toes on the floor (a contact, slower than 150 cm/s), and from frame 80 on it is 10 cm
+        // toes on the floor (a contact, slower than 120 cm/s), and from frame 80 on it is 10 cm
         // up: the toes' hold runs from the first keyframe to frame 79, pinned where they stand
         // at the keyframe. The ankle is free (6 cm up).
         let run = |speed: f64| {
