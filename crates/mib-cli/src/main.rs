@@ -3,6 +3,23 @@
 //! argument, a gap the model does not accept, an existing output); 1 a failure of the machine
 //! (the tensor backend).
 
+/// `println!` that returns the write's error instead of panicking: a reader that closes early
+/// (`mib info clip.bvh | head`) ends the command quietly (see `main`), as ripgrep's does.
+macro_rules! outln {
+    ($($arg:tt)*) => {{
+        use std::io::Write as _;
+        writeln!(std::io::stdout().lock(), $($arg)*)
+    }};
+}
+
+/// `print!` as [`outln!`] is `println!`.
+macro_rules! out {
+    ($($arg:tt)*) => {{
+        use std::io::Write as _;
+        write!(std::io::stdout().lock(), $($arg)*)
+    }};
+}
+
 mod cli;
 mod commands;
 mod files;
@@ -22,6 +39,15 @@ fn main() -> ExitCode {
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,
+        // Standard output closed by its reader: what was asked for has been read.
+        Err(e)
+            if e.chain().any(|c| {
+                c.downcast_ref::<std::io::Error>()
+                    .is_some_and(|io| io.kind() == std::io::ErrorKind::BrokenPipe)
+            }) =>
+        {
+            ExitCode::SUCCESS
+        }
         Err(e) => {
             // One line: the error and its causes, each printed once.
             let chain: Vec<String> = e.chain().map(ToString::to_string).collect();

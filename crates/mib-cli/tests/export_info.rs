@@ -32,6 +32,25 @@ fn info_prints_text_and_json() {
 }
 
 #[test]
+fn output_into_a_closed_pipe_ends_quietly() {
+    // `mib info clip.bvh | head -1`: the reader has gone before the first line is written.
+    let fixture = mocapbank();
+    for args in [&["info"][..], &["info", "--json"]] {
+        let (reader, writer) = std::io::pipe().expect("a pipe");
+        drop(reader);
+        let out = mib()
+            .args(args)
+            .arg(&fixture)
+            .stdout(writer)
+            .output()
+            .expect("the mib binary runs");
+        let stderr = String::from_utf8_lossy(&out.stderr);
+        assert!(out.status.success(), "{args:?}: {:?}, {stderr}", out.status);
+        assert!(stderr.is_empty(), "{args:?}: {stderr}");
+    }
+}
+
+#[test]
 fn export_writes_tensors_whose_fk_matches_the_source() {
     let dir = tempfile::tempdir().expect("tempdir");
     let clips = dir.path().join("clips");

@@ -77,6 +77,35 @@ fn fill_without_arguments_runs_the_demo() {
 }
 
 #[test]
+fn the_sidecar_names_the_input_by_its_file_name() {
+    // A path of this machine's (absolute, with directories) stays out of a file people share.
+    let dir = tempfile::tempdir().expect("tempdir");
+    let input = dir.path().join("takes").join("in.bvh");
+    std::fs::create_dir(input.parent().expect("a parent")).expect("mkdir");
+    std::fs::copy(sample(), &input).expect("copy");
+    let out = run_in(
+        dir.path(),
+        &[
+            "fill",
+            input.to_str().expect("utf-8"),
+            "-o",
+            "out.bvh",
+            "--gap",
+            "10..19",
+        ],
+    );
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let mask: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(dir.path().join("out.bvh.mask.json")).expect("mask"))
+            .expect("json");
+    assert_eq!(mask["input"], "in.bvh");
+}
+
+#[test]
 fn fill_two_gaps_writes_mask_and_keeps_known_frames() {
     let dir = tempfile::tempdir().expect("tempdir");
     std::fs::copy(sample(), dir.path().join("in.bvh")).expect("copy");

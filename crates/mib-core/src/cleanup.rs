@@ -2120,10 +2120,12 @@ mod tests {
         let s = skeleton();
         let map = HumanoidMap::detect(&s, None).expect("test data");
         let (frames, gap) = (120, 40..90);
-        // At 120 fps the body stands until frame 59, then glides 2 cm a frame (240 cm/s, faster
-        // than a contact) with its toes on the floor: the raw fill's toes skim the floor from
-        // frame 60 on, 20 frames (1/6 s) after they were in contact.
-        let hips = |f: usize| DVec3::new(0.0, 90.0, 2.0 * f.saturating_sub(59) as f64);
+        // At 120 fps the body stands until frame 59, then glides 1.8 cm a frame (216 cm/s, faster
+        // than a contact; frame 59's central difference is half that, slower) with its toes on
+        // the floor: the raw fill's toes skim the floor from frame 60 on, 20 frames (1/6 s) after
+        // they were in contact.
+        let glide = 1.8;
+        let hips = |f: usize| DVec3::new(0.0, 90.0, glide * f.saturating_sub(59) as f64);
         let raw = at_120_fps(&s, frames, hips);
         let known = KnownFrames::from_gaps(frames, std::slice::from_ref(&gap)).expect("test data");
         for (rig, clear) in [
@@ -2142,9 +2144,9 @@ mod tests {
             assert!((40..60).all(|f| contacts.is_contact(f, toe)));
             assert!(!(60..90).any(|f| contacts.is_contact(f, toe)));
             // Let go of at frame 59, the toe starts from rest: its first step is under a fifth of
-            // the sampled 2 cm, and its speed grows without a jump.
+            // the sampled one, and its speed grows without a jump.
             let step = |f: usize| ground.horizontal(at(f) - at(f - 1)).length();
-            assert!(step(60) < 0.4, "first step {} cm", step(60));
+            assert!(step(60) < 0.2 * glide, "first step {} cm", step(60));
             for f in 61..70 {
                 assert!(
                     step(f) - step(f - 1) < 0.8,

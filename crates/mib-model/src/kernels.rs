@@ -532,11 +532,19 @@ pub(crate) fn matmul(dst: &mut [f32], lhs: &[f32], rhs: &[f32], m: usize, k: usi
     gemm_serial(dst, lhs, rhs, m, k, n);
 }
 
-// The one `unsafe` block of mib: the call into `gemm`, whose API takes raw pointers and strides.
+// The call into `gemm`, whose API takes raw pointers and strides: one of mib's `unsafe` blocks
+// (the others are panel.rs's vector load, store and prefetch helpers).
 #[allow(unsafe_code)]
 fn gemm_serial(dst: &mut [f32], lhs: &[f32], rhs: &[f32], m: usize, k: usize, n: usize) {
-    debug_assert!(dst.len() == m * n && lhs.len() == m * k && rhs.len() == k * n);
-    // SAFETY: the three slices hold exactly m·n, m·k and k·n elements (asserted by the caller),
+    // The bounds the unsafe call relies on, checked in every build (a few comparisons per GEMM).
+    assert!(
+        dst.len() == m * n && lhs.len() == m * k && rhs.len() == k * n,
+        "gemm: {m}×{k} · {k}×{n} into {} elements from {} and {}",
+        dst.len(),
+        lhs.len(),
+        rhs.len()
+    );
+    // SAFETY: the three slices hold exactly m·n, m·k and k·n elements (asserted above),
     // row-major with the strides given; `dst` is exclusively borrowed and does not alias the
     // inputs. `read_dst = false`, so `dst`'s old contents are never read.
     unsafe {

@@ -75,8 +75,9 @@
 //! quality. The weights are trained on CC BY-NC 4.0 data: non-commercial use only.
 //!
 //! # Threads
-//! An [`Inbetweener`] is shared by reference (`fill` takes `&self`), but fills on the same
-//! backend are serialised: the loaded networks are held under one lock for a whole fill.
+//! An [`Inbetweener`] is shared by reference (`fill` takes `&self`) and fills run concurrently,
+//! on one backend or several: a lock is held only to find a backend's loaded networks, or to
+//! load them on its first use, never during a fill (`examples/concurrent_fills.rs`).
 
 pub mod backend;
 pub mod bundle;

@@ -33,7 +33,8 @@ def find_mib(configured):
     found = shutil.which("mib")
     if found is None:
         raise MibNotFound(
-            "mib not found on PATH: install it with `cargo install --path crates/mib-cli` "
+            "mib not found on PATH: install it with "
+            "`cargo install --path crates/mib-cli --profile dist` "
             "or set its path in the add-on's preferences"
         )
     return found

@@ -31,10 +31,10 @@ pub fn run(args: CalibrateArgs) -> Result<()> {
     let out = meta.rewrite_bundle(&bytes)?;
     write_atomic(&args.output, &out)?;
     let frames: usize = clips.iter().map(|c| c.motion.frames()).sum();
-    println!(
+    outln!(
         "calibrated {name} on {} clips ({frames} frames); wrote {}",
         clips.len(),
         args.output.display()
-    );
+    )?;
     Ok(())
 }

@@ -178,19 +178,24 @@ pub fn run(args: EvalArgs) -> Result<()> {
     let pb = progress(eval.work(methods, windows.len()), "eval");
     let results = eval.run(&windows, methods, &mut |done| pb.set_position(done as u64))?;
     pb.finish_and_clear();
-    println!(
+    outln!(
         "protocol {} · {} windows from {} clips · L2P statistics: {}",
         protocol.kind,
         windows.len(),
         clips.len(),
         stats_source
-    );
-    println!(
+    )?;
+    outln!(
         "{:<18} {:>4} {:>9} {:>9} {:>9} {:>9} {PHYSICS_HEADER}",
-        "method", "gap", "L2Q", "L2P", "NPSS", "MPJPE"
-    );
+        "method",
+        "gap",
+        "L2Q",
+        "L2P",
+        "NPSS",
+        "MPJPE"
+    )?;
     for r in &results {
-        println!(
+        outln!(
             "{:<18} {:>4} {:>9.5} {:>9.5} {:>9.5} {:>9.3} {}",
             r.method,
             r.gap,
@@ -199,7 +204,7 @@ pub fn run(args: EvalArgs) -> Result<()> {
             r.metrics.npss,
             r.metrics.mpjpe,
             physics_cells(r.physics.as_ref())
-        );
+        )?;
     }
     if let Some(out) = &args.json {
         let doc = serde_json::json!({
@@ -290,25 +295,30 @@ fn run_humanoid(args: &EvalArgs, clips: &[BvhClip], paths: &[std::path::PathBuf]
             Ok(r) => r,
             Err(e @ (mib_model::Error::Fill(_) | mib_model::Error::GapTooLong { .. })) => {
                 pb.finish_and_clear();
-                println!("{}: skipped: {e}", path.display());
+                outln!("{}: skipped: {e}", path.display())?;
                 continue;
             }
             Err(e) => return Err(e).with_context(|| path.display().to_string()),
         };
         pb.finish_and_clear();
-        println!(
+        outln!(
             "{} · {} joints at {:.4} fps · windows of {} frames",
             path.display(),
             clip.skeleton.len(),
             1.0 / clip.motion.frame_time(),
             (eval.window / clip.motion.frame_time()).round()
-        );
-        println!(
+        )?;
+        outln!(
             "{:<18} {:>6} {:>7} {:>9} {:>9} {:>9} {PHYSICS_HEADER}",
-            "method", "gap s", "windows", "L2Q", "L2P", "MPJPE/h"
-        );
+            "method",
+            "gap s",
+            "windows",
+            "L2Q",
+            "L2P",
+            "MPJPE/h"
+        )?;
         for r in &results {
-            println!(
+            outln!(
                 "{:<18} {:>6.2} {:>7} {:>9.5} {:>9.5} {:>9.5} {}",
                 r.method,
                 r.gap_seconds,
@@ -317,7 +327,7 @@ fn run_humanoid(args: &EvalArgs, clips: &[BvhClip], paths: &[std::path::PathBuf]
                 r.l2p,
                 r.mpjpe,
                 physics_cells(Some(&r.physics))
-            );
+            )?;
         }
         docs.push(serde_json::json!({
             "clip": path.display().to_string(),

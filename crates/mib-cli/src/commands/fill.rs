@@ -158,7 +158,14 @@ pub fn run(args: FillArgs) -> Result<()> {
         seed: opts.seed,
         model: model_name.clone(),
     };
-    let sidecar = MaskSidecar::new(&known, input_name.as_str(), "model", Some(provenance))
+    // The sidecar travels with the output: it names the input by its file name, not by a path
+    // of this machine's.
+    let input_file = args
+        .input
+        .as_deref()
+        .and_then(Path::file_name)
+        .map_or_else(|| input_name.clone(), |n| n.to_string_lossy().into_owned());
+    let sidecar = MaskSidecar::new(&known, input_file.as_str(), "model", Some(provenance))
         .write_beside(&args.output)?;
     write_atomic(&args.output, text.as_bytes())?;
     let seconds = started.elapsed().as_secs_f64();
@@ -185,25 +192,25 @@ pub fn run(args: FillArgs) -> Result<()> {
             "fill_seconds": fill_seconds,
             "seconds": seconds,
         });
-        println!("{}", serde_json::to_string_pretty(&summary)?);
+        outln!("{}", serde_json::to_string_pretty(&summary)?)?;
         return Ok(());
     }
     let gap_list: Vec<String> = gaps.iter().map(ToString::to_string).collect();
-    println!("mib fill");
-    println!(
+    outln!("mib fill")?;
+    outln!(
         "  input:     {input_name}, {frames} frames at {:.0} fps",
         1.0 / clip.motion.frame_time()
-    );
-    println!(
+    )?;
+    outln!(
         "  generated: {generated} frames (gaps {}, first and last frames included)",
         gap_list.join(", ")
-    );
-    println!(
+    )?;
+    outln!(
         "  model:     {model_name} · sampler {sampler}, {steps} steps · seed {} · root {root} · backend {} ({} kernels)",
         opts.seed,
         opts.backend.name(),
         opts.kernels.name()
-    );
+    )?;
     if let Some(ch) = &character {
         let roles = mib_core::Role::ALL
             .iter()
@@ -217,15 +224,15 @@ pub fn run(args: FillArgs) -> Result<()> {
             ),
             _ => String::new(),
         };
-        println!(
+        outln!(
             "  skeleton:  retargeted to the model's ({roles} roles mapped, {} other joints \
              interpolated; `mib info --humanoid` shows the map){rate}",
             ch.map().unmapped().len()
-        );
+        )?;
     }
     if let Some(c) = &check {
         match c.mean_errors() {
-            Some(e) => println!(
+            Some(e) => outln!(
                 "  gain:      {} (checked on {} test gaps hidden in the clip's known frames; mean \
                  joint error {:.2} / {:.2} / {:.2} for gains {:?})",
                 opts.residual_gain,
@@ -234,23 +241,23 @@ pub fn run(args: FillArgs) -> Result<()> {
                 e[1],
                 e[2],
                 mib_model::GAIN_CANDIDATES
-            ),
-            None => println!(
+            )?,
+            None => outln!(
                 "  gain:      {} (no known stretch of one model window to check on)",
                 opts.residual_gain
-            ),
+            )?,
         }
     }
-    println!("  time:      {fill_seconds:.2} s sampling, {seconds:.2} s in all");
-    println!(
+    outln!("  time:      {fill_seconds:.2} s sampling, {seconds:.2} s in all")?;
+    outln!(
         "  output:    {} (mask: {})",
         args.output.display(),
         sidecar.display()
-    );
-    println!(
+    )?;
+    outln!(
         "  watch it:  cargo run --release -p mib-view -- {}",
         args.output.display()
-    );
+    )?;
     Ok(())
 }
 

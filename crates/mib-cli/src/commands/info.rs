@@ -77,20 +77,20 @@ pub fn run(args: InfoArgs) -> Result<()> {
             }));
             continue;
         }
-        println!("{}", path.display());
-        println!(
+        outln!("{}", path.display())?;
+        outln!(
             "  joints:   {} (root {}, trajectory {})",
             s.len(),
             s.names()[0],
             s.names()[traj]
-        );
-        println!(
+        )?;
+        outln!(
             "  frames:   {} at {:.2} fps ({:.2} s, frame time {})",
             m.frames(),
             fps,
             m.frames() as f64 * m.frame_time(),
             m.frame_time()
-        );
+        )?;
         // Group joints by channel layout.
         let mut layouts: Vec<(Vec<&str>, usize)> = Vec::new();
         for ch in s.channels() {
@@ -100,17 +100,17 @@ pub fn run(args: InfoArgs) -> Result<()> {
                 None => layouts.push((names, 1)),
             }
         }
-        println!("  channels: {} per frame", s.channel_count());
+        outln!("  channels: {} per frame", s.channel_count())?;
         for (names, n) in layouts {
             let desc = if names.is_empty() {
                 "(none)".to_string()
             } else {
                 names.join(" ")
             };
-            println!("            {n} joint(s) × {}: {desc}", names.len());
+            outln!("            {n} joint(s) × {}: {desc}", names.len())?;
         }
         let size = hi - lo;
-        println!(
+        outln!(
             "  trajectory extent ({}): x {:.2}..{:.2}, y {:.2}..{:.2}, z {:.2}..{:.2} (size {:.2} × {:.2} × {:.2})",
             s.names()[traj],
             lo.x,
@@ -122,23 +122,24 @@ pub fn run(args: InfoArgs) -> Result<()> {
             size.x,
             size.y,
             size.z
-        );
+        )?;
         if args.humanoid {
             let h = humanoid(&clip, &args.map)?;
-            println!("  humanoid map (role, joint, how it was found):");
-            print!("{}", h.map);
+            outln!("  humanoid map (role, joint, how it was found):")?;
+            out!("{}", h.map)?;
             match h.map.validate() {
-                Ok(()) => println!(
+                Ok(()) => outln!(
                     "  gaps:     the default model was trained for gaps of up to {:.3} s between \
                      known frames, {} frames at this rate (longer ones are filled in pieces)",
-                    h.limit.seconds, h.limit.frames
-                ),
-                Err(e) => println!("  not fillable: {e} (--joint-map FILE names the joints)"),
+                    h.limit.seconds,
+                    h.limit.frames
+                )?,
+                Err(e) => outln!("  not fillable: {e} (--joint-map FILE names the joints)")?,
             }
         }
     }
     if args.json {
-        println!("{}", serde_json::to_string_pretty(&docs)?);
+        outln!("{}", serde_json::to_string_pretty(&docs)?)?;
     }
     Ok(())
 }
