@@ -18,7 +18,6 @@
 //! 5. The clean-up ([`FillOptions::cleanup`], on by default) puts the feet on the ground and makes
 //!    the generated frames continue the keyframes' velocities (`mib_core::cleanup`).
 
-use std::borrow::Cow;
 use std::fmt;
 use std::ops::Range;
 use std::str::FromStr;
@@ -208,14 +207,14 @@ pub struct Progress {
 /// shared; each thread keeps its own scratch buffers. A fill's result depends only on its input
 /// and options, never on which thread runs it or what runs beside it.
 pub struct Inbetweener {
-    bytes: Cow<'static, [u8]>,
     meta: BundleMeta,
     skeleton: Skeleton,
     canonical: ResolvedCanonical,
     /// The humanoid map of the model's skeleton, when it is one (for the clean-up).
     pub(crate) humanoid: Option<HumanoidMap>,
-    /// The bundle loaded on each backend used so far; the lock is held only to find or load
-    /// one, never during a fill.
+    /// The bundle on each backend used so far, the first the one loaded; the others share its
+    /// packed networks ([`Bundle::to_device`]). The lock is held only to find or copy one,
+    /// never during a fill.
     loaded: Mutex<Vec<(Backend, Arc<Bundle>)>>,
 }
 
@@ -229,13 +228,13 @@ impl fmt::Debug for Inbetweener {
 
 impl Inbetweener {
     /// Builds an inbetweener from the bytes of a model bundle (FORMATS.md §2). The bundle is
-    /// loaded and checked now, on the default backend; another backend is loaded on first use.
+    /// loaded and checked now, on the default backend, and the bytes are not kept; another
+    /// backend gets a copy of the reference modules on first use.
     ///
     /// Fails if the bundle is invalid or lacks what filling needs (`skeleton`, `canonical`).
-    pub fn from_bytes(bytes: impl Into<Cow<'static, [u8]>>) -> Result<Self> {
-        let bytes = bytes.into();
+    pub fn from_bytes(bytes: impl AsRef<[u8]>) -> Result<Self> {
         let backend = Backend::default();
-        let bundle = Bundle::from_bytes(&bytes, &backend.device())?;
+        let bundle = Bundle::from_bytes(bytes.as_ref(), &backend.device())?;
         let meta = bundle.meta.clone();
         let missing = |field: &str| Error::Metadata {
             key: BUNDLE_KEY.to_string(),
@@ -245,7 +244,6 @@ impl Inbetweener {
         let canonical = meta.canonical.ok_or_else(|| missing("canonical"))?;
         let humanoid = HumanoidMap::detect(&skeleton, None).ok();
         Ok(Self {
-            bytes,
             meta,
             skeleton,
             canonical,
@@ -544,8 +542,8 @@ impl Inbetweener {
             .collect()
     }
 
-    /// Runs `f` on the bundle loaded on `backend`, loading it on first use. The lock is held
-    /// only to find or load the bundle: calls run `f` concurrently.
+    /// Runs `f` on the bundle on `backend`, copying the loaded one there on first use. The lock
+    /// is held only to find or copy the bundle: calls run `f` concurrently.
     fn with_bundle<R>(&self, backend: Backend, f: impl FnOnce(&Bundle) -> Result<R>) -> Result<R> {
         let bundle = {
             let mut loaded = self.loaded.lock().map_err(|_| {
@@ -554,7 +552,10 @@ impl Inbetweener {
             match loaded.iter().find(|(b, _)| *b == backend) {
                 Some((_, bundle)) => Arc::clone(bundle),
                 None => {
-                    let bundle = Arc::new(Bundle::from_bytes(&self.bytes, &backend.device())?);
+                    let first = loaded.first().ok_or_else(|| {
+                        Error::Fill("the model was never loaded; it is unusable".into())
+                    })?;
+                    let bundle = Arc::new(first.1.to_device(&backend.device()));
                     loaded.push((backend, Arc::clone(&bundle)));
                     bundle
                 }

@@ -1,9 +1,9 @@
 //! mib's CPU kernels for the networks' hot path, and [`Kernels`], the choice between them and
 //! burn's own ops:
 //!
-//! - the GEMM convolutions of the UNet's batch path (`unet_gemm.rs`), on plain `f32` slices in
-//!   burn's `[B, C, L]` row-major layout: a convolution is one im2col copy and **one** GEMM
-//!   (`gemm` 0.19, the same crate burn-flex uses) against the PyTorch weight as it is stored,
+//! - the GEMM convolutions of the UNet's batch path (`Gemm` in `unet_packed.rs`), on plain
+//!   `f32` slices in burn's `[B, C, L]` row-major layout: a convolution is one im2col copy and
+//!   **one** GEMM (`gemm` 0.19, the same crate burn-flex uses) against the PyTorch weight as it is stored,
 //!   `[C_out, C_in·K]`, followed by one pass that adds the bias and applies the layer's
 //!   activation and the inference BatchNorm's affine map (and, for a block's first norm, its
 //!   time term); a transposed convolution is one GEMM against the weight packed once as
@@ -27,6 +27,7 @@
 
 use std::fmt;
 use std::str::FromStr;
+use std::sync::Arc;
 
 use macerator::{AutoArch, Simd, WithSimd};
 use rayon::prelude::*;
@@ -147,9 +148,10 @@ pub fn tanh(x: f32) -> f32 {
 }
 
 /// What happens to each output element `acc` (the convolution's sum) of output channel `c` and
-/// batch element `b`, in one pass.
+/// batch element `b`, in one pass: the one finish of both kernel families (the GEMM convolutions
+/// here and the panel convolutions of `panel.rs`).
 #[derive(Debug, Clone, Copy)]
-pub enum Epilogue<'a> {
+pub enum Finish<'a> {
     /// `acc + bias[c]`.
     Bias,
     /// `mish(acc + bias[c])·scale[c] + shift[c] (+ shift_b[b·C + c])` — a UNet block's
@@ -162,6 +164,24 @@ pub enum Epilogue<'a> {
         /// Per batch element and channel, `[B, C]`, added after the affine map.
         shift_b: Option<&'a [f32]>,
     },
+}
+
+impl Finish<'_> {
+    /// The same finish for channels `r` of batch element `b`, of `c` channels per element.
+    pub(crate) fn part(self, b: usize, c: usize, r: std::ops::Range<usize>) -> Self {
+        match self {
+            Finish::Bias => Finish::Bias,
+            Finish::MishAffine {
+                scale,
+                shift,
+                shift_b,
+            } => Finish::MishAffine {
+                scale: &scale[r.clone()],
+                shift: &shift[r.clone()],
+                shift_b: shift_b.map(|t| &t[b * c..][r]),
+            },
+        }
+    }
 }
 
 /// A `Conv1d` (groups 1, dilation 1, symmetric zero padding) with its weight as PyTorch stores
@@ -178,8 +198,8 @@ pub struct Conv1dPacked {
     pub stride: usize,
     /// Zero padding on each side.
     pub padding: usize,
-    /// `[C_out, C_in·K]`.
-    pub weight: Vec<f32>,
+    /// `[C_out, C_in·K]`, shared with whoever else reads the weight in PyTorch's layout.
+    pub weight: Arc<[f32]>,
     /// `[C_out]`.
     pub bias: Vec<f32>,
 }
@@ -196,7 +216,7 @@ impl Conv1dPacked {
     ///
     /// # Panics
     /// If `x.len() != b·C_in·l_in` or `epi`'s slices are shorter than `C_out` (`b·C_out`).
-    pub fn forward(&self, x: &[f32], b: usize, l_in: usize, epi: Epilogue<'_>) -> Vec<f32> {
+    pub fn forward(&self, x: &[f32], b: usize, l_in: usize, epi: Finish<'_>) -> Vec<f32> {
         assert_eq!(x.len(), b * self.c_in * l_in, "conv1d input size");
         let l_out = self.out_len(l_in);
         let threads = rayon::current_num_threads();
@@ -229,7 +249,7 @@ impl Conv1dPacked {
         x: &[f32],
         b: usize,
         l_in: usize,
-        epi: Epilogue<'_>,
+        epi: Finish<'_>,
         b0: usize,
         out: &mut Vec<f32>,
     ) {
@@ -302,7 +322,7 @@ struct FinishRows<'a> {
     b: usize,
     b0: usize,
     l_out: usize,
-    epi: Epilogue<'a>,
+    epi: Finish<'a>,
 }
 
 impl WithSimd for FinishRows<'_> {
@@ -318,7 +338,7 @@ impl WithSimd for FinishRows<'_> {
                 *v += bias;
             }
         }
-        if let Epilogue::MishAffine {
+        if let Finish::MishAffine {
             scale,
             shift,
             shift_b,
@@ -679,11 +699,11 @@ pub(crate) mod tests {
                 kernel: k,
                 stride,
                 padding: pad,
-                weight: w,
+                weight: w.into(),
                 bias,
             };
             assert_eq!(want.shape, vec![b, c_out, packed.out_len(l)]);
-            let got = packed.forward(&x, b, l, Epilogue::Bias);
+            let got = packed.forward(&x, b, l, Finish::Bias);
             assert!(
                 max_abs_diff(&got, &want.data) < 1e-4,
                 "conv {c_in}->{c_out} k{k} s{stride}"
@@ -697,7 +717,7 @@ pub(crate) mod tests {
                 &x,
                 b,
                 l,
-                Epilogue::MishAffine {
+                Finish::MishAffine {
                     scale: &scale,
                     shift: &shift,
                     shift_b: Some(&shift_b),

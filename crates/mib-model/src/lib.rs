@@ -100,7 +100,6 @@ pub mod schedule;
 pub mod time_embedding;
 pub mod transition;
 pub mod unet;
-mod unet_gemm;
 mod unet_packed;
 pub mod weights;
 mod window_batch;

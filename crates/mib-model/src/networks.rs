@@ -4,7 +4,10 @@
 //! kernels) for [`Kernels::Mib`]. The samplers, the [`Inbetweener`](crate::Inbetweener), the
 //! golden tests and the benchmarks all call the networks through these methods.
 
-use burn::tensor::Tensor;
+use std::sync::Arc;
+
+use burn::module::Module;
+use burn::tensor::{Device, Tensor};
 
 use crate::bundle::Bundle;
 use crate::error::{Error, Result};
@@ -14,19 +17,21 @@ use crate::lstm_packed::PackedLstm;
 use crate::unet::{SimpleUnet, UnetTrace};
 use crate::unet_packed::PackedUnet;
 
-/// A bundle's networks packed for [`Kernels::Mib`], built from its reference modules.
-#[derive(Debug)]
+/// A bundle's networks packed for [`Kernels::Mib`], built from its reference modules. They live
+/// in host memory whatever the backend, so the bundle on another backend shares them
+/// ([`Bundle::to_device`]).
+#[derive(Debug, Clone)]
 pub(crate) struct Packed {
-    unet: PackedUnet,
-    lstm: Option<PackedLstm>,
+    unet: Arc<PackedUnet>,
+    lstm: Option<Arc<PackedLstm>>,
 }
 
 impl Packed {
     /// Packs `unet` and, if there is one, `lstm`.
     pub(crate) fn new(unet: &SimpleUnet, lstm: Option<&PositionLstm>) -> Result<Self> {
         Ok(Self {
-            unet: PackedUnet::pack(unet)?,
-            lstm: lstm.map(PackedLstm::pack).transpose()?,
+            unet: Arc::new(PackedUnet::pack(unet)?),
+            lstm: lstm.map(PackedLstm::pack).transpose()?.map(Arc::new),
         })
     }
 }
@@ -95,6 +100,19 @@ impl Bundle {
         }
     }
 
+    /// This bundle on `device`: the reference modules copied there, the packed networks (host
+    /// memory) shared with `self`, not packed again. [`Kernels::Mib`] computes the time
+    /// conditioning with the time MLPs of the device the bundle was loaded on.
+    pub fn to_device(&self, device: &Device) -> Bundle {
+        Bundle {
+            meta: self.meta.clone(),
+            unet: self.unet.clone().to_device(device),
+            lstm: self.lstm.clone().map(|l| l.to_device(device)),
+            schedule: self.schedule.clone(),
+            packed: self.packed.clone(),
+        }
+    }
+
     /// The same bundle with its LSTM reading the packed gates in `order`, on both
     /// implementations ([`PositionLstm::with_gate_order`], then packed again). Only for proving
     /// that the golden tests detect a wrong gate layout; a loaded bundle is always in
@@ -102,7 +120,7 @@ impl Bundle {
     /// bundle has no LSTM.
     pub fn with_lstm_gate_order(mut self, order: GateOrder) -> Result<Self> {
         let lstm = self.lstm.take().ok_or_else(no_lstm)?.with_gate_order(order);
-        self.packed.lstm = Some(PackedLstm::pack(&lstm)?);
+        self.packed.lstm = Some(Arc::new(PackedLstm::pack(&lstm)?));
         self.lstm = Some(lstm);
         Ok(self)
     }
@@ -117,7 +135,7 @@ mod tests {
     use crate::weights::to_host;
     use burn::tensor::TensorData;
 
-    fn random(shape: [usize; 3], seed: u64, device: &burn::tensor::Device) -> Tensor<3> {
+    fn random(shape: [usize; 3], seed: u64, device: &Device) -> Tensor<3> {
         let n = shape.iter().product();
         Tensor::from_data(
             TensorData::new(crate::rng::Rng::new(seed).normals_f32(n), shape),

@@ -1,7 +1,7 @@
 //! Channels-last direct convolutions for the UNet's fast path ([`Kernels::Mib`](crate::Kernels::Mib)),
-//! on weights packed once into output-channel panels. The UNet uses them for one window
-//! (`unet_packed.rs`); they take batches too (tested), but the GEMM path of `unet_gemm.rs` is
-//! faster there and the UNet uses that instead.
+//! on weights packed once into output-channel panels, for one window: the UNet runs them when
+//! it fills one window (`unet_packed.rs`) and its batches on the GEMM path (`kernels.rs`), which
+//! is faster there. Several windows given here are convolved one after the other.
 //!
 //! At batch 1 the UNet's products are small and thin: 96–384 output channels, K = C_in·k =
 //! 480–3,840, but only N = 13–50 frames. A general GEMM tiles the frames with 16–64-wide register
@@ -15,8 +15,7 @@
 //!   vectors), `[k·C_in][mr]`. For one window a register tile is one vector of channels × up to
 //!   13 frames: each weight streamed from L3 or memory serves
 //!   every frame of the UNet's smallest level, the panel's other half then comes from L2, and
-//!   the first tile of a panel prefetches the weights ahead. For several windows a tile is both
-//!   vectors × 6 frames (12 with 32 registers), summed over blocks of input channels.
+//!   the first tile of a panel prefetches the weights ahead.
 //! - The vectors run over **output channels** (multiples of 16 in the UNet), not frames, so no
 //!   lane is wasted on a 13-frame row. Frames are split into tiles of near-equal width, and each
 //!   tile's input rows are interleaved once (`[k][w]`) so that the loop reads two streams.
@@ -25,8 +24,8 @@
 //! - A transposed convolution is split into its `stride` phases: the outputs `o ≡ r − pad
 //!   (mod stride)` are a plain stride-1 convolution of the input with the taps `r, r + stride,
 //!   …` — again contiguous rows, no col2im, no zeroed output.
-//! - Large convolutions are also packed as two halves of their output channels, so that one
-//!   window can use two threads ([`PanelConv1d::forward`]).
+//! - Large convolutions are split at a panel into two halves of their output channels, read
+//!   in place, so that one window can use two threads ([`PanelConv1d::forward`]).
 //!
 //! The tile loops are plain Rust on arrays of macerator vectors, compiled inside macerator's
 //! run-time dispatch ([`kernels::vectorized`]) for the widest vectors and FMAs of the CPU
@@ -36,16 +35,11 @@
 //! LLVM keeping its accumulators in registers (BENCHMARKS.md, issue 16: "Tried and rejected").
 //!
 //! Numerically a panel convolution differs from burn's and PyTorch's by summation order only;
-//! the golden tests hold it to the same tolerances (`tests/golden.rs`), and the order depends on
-//! the batch, not on the threads, so results are the same bits at any thread count.
+//! the golden tests hold it to the same tolerances (`tests/golden.rs`), and the order does not
+//! depend on the threads, so results are the same bits at any thread count.
 
+use crate::kernels::{self, Finish, mish};
 use macerator::{Scalar, Simd, Vector, WithSimd, vload_unaligned, vstore_unaligned};
-use rayon::prelude::*;
-
-use crate::kernels::{self, mish};
-
-/// Batched convolutions of at least this many multiply-adds are split across rayon's threads.
-const PARALLEL_MACS: usize = 1 << 20;
 
 /// The panel width of this CPU: two vectors of output channels (`mr` = twice its f32 lanes:
 /// 16 with AVX2, 32 with AVX-512, 8 with NEON). A register tile covers a whole panel or one of
@@ -99,12 +93,41 @@ impl Panels {
         Self { mr, k, m, data }
     }
 
+    /// Every panel.
+    fn all(&self) -> PanelRows<'_> {
+        self.from_panel(0..self.m.div_ceil(self.mr))
+    }
+
+    /// Panels `p.start .. p.end`, rows `p.start·mr ..` (the last panel's padding included).
+    fn from_panel(&self, p: std::ops::Range<usize>) -> PanelRows<'_> {
+        let rows = (p.end * self.mr).min(self.m) - p.start * self.mr;
+        PanelRows {
+            mr: self.mr,
+            k: self.k,
+            m: rows,
+            data: &self.data[p.start * self.k * self.mr..p.end * self.k * self.mr],
+        }
+    }
+}
+
+/// A run of consecutive panels of [`Panels`], read in place: the whole matrix, or one half of
+/// its output channels (the two threads of one window, [`PanelConv1d::forward`]).
+#[derive(Debug, Clone, Copy)]
+struct PanelRows<'a> {
+    mr: usize,
+    k: usize,
+    /// Rows (output channels) of the run.
+    m: usize,
+    data: &'a [f32],
+}
+
+impl<'a> PanelRows<'a> {
     fn count(&self) -> usize {
         self.m.div_ceil(self.mr)
     }
 
     /// Panel `p` and every panel after it (what a tile may prefetch).
-    fn starting_at(&self, p: usize) -> &[f32] {
+    fn starting_at(&self, p: usize) -> &'a [f32] {
         &self.data[p * self.k * self.mr..]
     }
 }
@@ -114,23 +137,6 @@ fn padded(v: &[f32], m: usize, mr: usize) -> Vec<f32> {
     let mut out = vec![0f32; m.div_ceil(mr) * mr];
     out[..v.len().min(m)].copy_from_slice(&v[..v.len().min(m)]);
     out
-}
-
-/// What happens to a convolution's sums before they are stored.
-#[derive(Debug, Clone, Copy)]
-pub(crate) enum Finish<'a> {
-    /// `acc + bias[c]`.
-    Bias,
-    /// `mish(acc + bias[c])·scale[c] + shift[c] (+ shift_b[b·C + c])` — a UNet block's
-    /// `bnorm(mish(conv(x)))`, with the block's time term as `shift_b` after the first norm.
-    MishAffine {
-        /// Per-channel scale, `[C]`.
-        scale: &'a [f32],
-        /// Per-channel shift, `[C]`.
-        shift: &'a [f32],
-        /// Per batch element and channel, `[B, C]`, added after the affine map.
-        shift_b: Option<&'a [f32]>,
-    },
 }
 
 /// A `Conv1d` (groups 1, dilation 1, symmetric zero padding) packed into panels, on
@@ -147,14 +153,15 @@ pub(crate) struct PanelConv1d {
     panels: Panels,
     /// `[C_out]`, padded to whole panels.
     bias: Vec<f32>,
-    /// The same convolution as two halves of the output channels (split at a panel), for one
-    /// window on two threads; only for convolutions large enough to pay for the split.
-    halves: Option<Box<[PanelConv1d; 2]>>,
+    /// The panel at which one window's output channels are split in two, one half per thread;
+    /// only for convolutions large enough to pay for the split. The halves are read in place.
+    split: Option<usize>,
 }
 
-/// Convolutions with at least this many weights are also packed as two halves
-/// ([`PanelConv1d::halves`]): at 13 frames, about 1 M multiply-adds, 100–300 µs of work per half
-/// against a few µs to hand one half to the other thread.
+/// Convolutions with at least this many weights are split in two halves of their output
+/// channels for one window on two threads ([`PanelConv1d::split`]): at 13 frames, about 1 M
+/// multiply-adds, 100–300 µs of work per half against a few µs to hand one half to the other
+/// thread.
 const SPLIT_WEIGHTS: usize = 1 << 16;
 
 impl PanelConv1d {
@@ -177,22 +184,7 @@ impl PanelConv1d {
             weight[(m * c_in + ci) * kernel + tap]
         });
         let count = c_out.div_ceil(geometry.mr);
-        let halves = (weight.len() >= SPLIT_WEIGHTS && count >= 2).then(|| {
-            let mid = count / 2 * geometry.mr;
-            let row = c_in * kernel;
-            let half = |r: std::ops::Range<usize>| {
-                Self::from_pytorch(
-                    &weight[r.start * row..r.end * row],
-                    &bias[r.clone()],
-                    [r.len(), c_in, kernel],
-                    stride,
-                    padding,
-                    geometry,
-                )
-                .without_halves()
-            };
-            Box::new([half(0..mid), half(mid..c_out)])
-        });
+        let split = (weight.len() >= SPLIT_WEIGHTS && count >= 2).then_some(count / 2);
         Self {
             c_in,
             c_out,
@@ -202,13 +194,8 @@ impl PanelConv1d {
             geometry,
             panels,
             bias: padded(bias, c_out, geometry.mr),
-            halves,
+            split,
         }
-    }
-
-    fn without_halves(mut self) -> Self {
-        self.halves = None;
-        self
     }
 
     /// Output length for an input of `l_in` frames (`0` if the kernel does not fit).
@@ -219,87 +206,79 @@ impl PanelConv1d {
     }
 
     /// The convolution of `x` (`[b, l_in, C_in]`) with `finish` applied, as `[b, l_out, C_out]`.
+    /// The kernel is built for one window (the UNet's batches take the GEMM path of
+    /// `unet_host.rs`); several windows are convolved one after the other.
     ///
     /// # Panics
     /// If `x.len() != b·l_in·C_in` or `finish`'s slices are shorter than `C_out` (`b·C_out`).
     pub(crate) fn forward(&self, x: &[f32], b: usize, l_in: usize, finish: Finish<'_>) -> Vec<f32> {
         assert_eq!(x.len(), b * l_in * self.c_in, "conv1d input size");
         let l_out = self.out_len(l_in);
-        let mut out = vec![0f32; b * l_out * self.c_out];
-        if l_out == 0 || self.c_out == 0 {
-            return out;
+        let mut out = Vec::with_capacity(b * l_out * self.c_out);
+        for (bi, xs) in x.chunks_exact(l_in * self.c_in.max(1)).enumerate().take(b) {
+            out.extend(self.forward_one(xs, l_in, finish.part(bi, self.c_out, 0..self.c_out)));
         }
-        if let Some(halves) = &self.halves
-            && b == 1
-            && rayon::current_num_threads() > 1
-        {
-            return self.forward_split(halves, x, l_in, finish);
-        }
-        let ep = Epilogue::new(&self.bias, self.c_out, self.geometry.mr, finish, b);
-        let x_len = l_in * self.c_in;
-        let y_len = l_out * self.c_out;
-        let part = |b0: usize, xs: &[f32], ys: &mut [f32]| {
-            with_scratch(|scratch| {
-                kernels::vectorized(ConvPart {
-                    scratch,
-                    conv: self,
-                    x: xs,
-                    l_in,
-                    l_out,
-                    out: ys,
-                    epilogue: &ep,
-                    b0,
-                    batched: b > 1,
-                })
-            })
-        };
-        let threads = rayon::current_num_threads();
-        let macs = b * l_out * self.c_out * self.c_in * self.kernel;
-        if b > 1 && threads > 1 && macs >= PARALLEL_MACS {
-            // Batch elements split over the threads; each part streams the weights once.
-            let per = b.div_ceil(threads);
-            out.par_chunks_mut(per * y_len)
-                .zip(x.par_chunks(per * x_len))
-                .enumerate()
-                .for_each(|(i, (ys, xs))| part(i * per, xs, ys));
-        } else {
-            part(0, x, &mut out);
-        }
+        out.resize(b * l_out * self.c_out, 0.0);
         out
     }
 
-    /// One window on two threads: each half of the output channels on its own, then the rows
-    /// joined. The same bits as the whole (each output channel's sum is the same loop).
-    fn forward_split(
-        &self,
-        halves: &[PanelConv1d; 2],
-        x: &[f32],
-        l_in: usize,
-        finish: Finish<'_>,
-    ) -> Vec<f32> {
-        let mid = halves[0].c_out;
-        let part = |r: std::ops::Range<usize>| match finish {
-            Finish::Bias => Finish::Bias,
-            Finish::MishAffine {
-                scale,
-                shift,
-                shift_b,
-            } => Finish::MishAffine {
-                scale: &scale[r.clone()],
-                shift: &shift[r.clone()],
-                shift_b: shift_b.map(|t| &t[r]),
-            },
-        };
-        let (a, b) = rayon::join(
-            || halves[0].forward(x, 1, l_in, part(0..mid)),
-            || halves[1].forward(x, 1, l_in, part(mid..self.c_out)),
-        );
+    /// One window: both halves of the output channels on the two threads of the pool, if the
+    /// convolution is split and there are two, else the whole.
+    fn forward_one(&self, x: &[f32], l_in: usize, finish: Finish<'_>) -> Vec<f32> {
         let l_out = self.out_len(l_in);
+        if l_out == 0 || self.c_out == 0 {
+            return vec![0f32; l_out * self.c_out];
+        }
+        let Some(mid_panel) = self.split.filter(|_| rayon::current_num_threads() > 1) else {
+            return self.forward_rows(self.panels.all(), 0, x, l_in, finish);
+        };
+        // Each half on its own, then the rows joined: the same bits as the whole (each output
+        // channel's sum is the same loop).
+        let count = self.c_out.div_ceil(self.geometry.mr);
+        let mid = mid_panel * self.geometry.mr;
+        let (a, b) = rayon::join(
+            || {
+                let part = finish.part(0, self.c_out, 0..mid);
+                self.forward_rows(self.panels.from_panel(0..mid_panel), 0, x, l_in, part)
+            },
+            || {
+                let part = finish.part(0, self.c_out, mid..self.c_out);
+                let rows = self.panels.from_panel(mid_panel..count);
+                self.forward_rows(rows, mid, x, l_in, part)
+            },
+        );
         let mut out = Vec::with_capacity(l_out * self.c_out);
         for (ra, rb) in a.chunks_exact(mid).zip(b.chunks_exact(self.c_out - mid)) {
             out.extend_from_slice(ra);
             out.extend_from_slice(rb);
         }
+        out
+    }
+
+    /// The output channels of `rows` (the first is channel `m0`) of one window, `[l_out, rows.m]`.
+    fn forward_rows(
+        &self,
+        rows: PanelRows<'_>,
+        m0: usize,
+        x: &[f32],
+        l_in: usize,
+        finish: Finish<'_>,
+    ) -> Vec<f32> {
+        let l_out = self.out_len(l_in);
+        let mut out = vec![0f32; l_out * rows.m];
+        let ep = Epilogue::new(&self.bias[m0..], rows.m, rows.mr, finish);
+        with_scratch(|scratch| {
+            kernels::vectorized(ConvPart {
+                scratch,
+                conv: self,
+                rows,
+                x,
+                l_in,
+                l_out,
+                out: &mut out,
+                epilogue: &ep,
+            })
+        });
         out
     }
 }
@@ -389,7 +368,8 @@ impl PanelConvTranspose1d {
         (lo, hi.max(lo))
     }
 
-    /// The transposed convolution of `x` (`[b, l_in, C_in]`) plus bias, as `[b, l_out, C_out]`.
+    /// The transposed convolution of `x` (`[b, l_in, C_in]`) plus bias, as `[b, l_out, C_out]`,
+    /// one window after the other.
     ///
     /// # Panics
     /// If `x.len() != b·l_in·C_in`.
@@ -400,10 +380,11 @@ impl PanelConvTranspose1d {
         if l_out == 0 || self.c_out == 0 || l_in == 0 {
             return out;
         }
-        let ep = Epilogue::new(&self.bias, self.c_out, self.geometry.mr, Finish::Bias, b);
-        let x_len = l_in * self.c_in;
-        let y_len = l_out * self.c_out;
-        let part = |b0: usize, xs: &[f32], ys: &mut [f32]| {
+        let ep = Epilogue::new(&self.bias, self.c_out, self.geometry.mr, Finish::Bias);
+        for (xs, ys) in x
+            .chunks_exact(l_in * self.c_in.max(1))
+            .zip(out.chunks_exact_mut(l_out * self.c_out))
+        {
             with_scratch(|scratch| {
                 kernels::vectorized(ConvTransposePart {
                     scratch,
@@ -413,85 +394,66 @@ impl PanelConvTranspose1d {
                     l_out,
                     out: ys,
                     epilogue: &ep,
-                    b0,
-                    batched: b > 1,
                 })
-            })
-        };
-        let threads = rayon::current_num_threads();
-        let macs = b * l_in * self.c_out * self.c_in * self.kernel;
-        if b > 1 && threads > 1 && macs >= PARALLEL_MACS {
-            let per = b.div_ceil(threads);
-            out.par_chunks_mut(per * y_len)
-                .zip(x.par_chunks(per * x_len))
-                .enumerate()
-                .for_each(|(i, (ys, xs))| part(i * per, xs, ys));
-        } else {
-            part(0, x, &mut out);
+            });
         }
         out
     }
 }
 
-/// Bias, scale and shift of every channel, padded to whole panels; the shift per batch
-/// element (the time term folded in).
+/// Bias, scale and shift of every channel, padded to whole panels (the time term folded into
+/// the shift).
 struct Epilogue {
     bias: Vec<f32>,
     mish: bool,
     scale: Vec<f32>,
-    /// `[B][C padded]`.
     shift: Vec<f32>,
-    c_pad: usize,
 }
 
 impl Epilogue {
-    fn new(bias: &[f32], c_out: usize, mr: usize, finish: Finish<'_>, b: usize) -> Self {
+    /// For `c_out` channels; `bias` is padded to whole panels of `mr`, `finish`'s slices hold
+    /// at least `c_out` channels of one window.
+    fn new(bias: &[f32], c_out: usize, mr: usize, finish: Finish<'_>) -> Self {
         let c_pad = c_out.div_ceil(mr) * mr;
+        let bias = bias[..c_pad].to_vec();
         match finish {
             Finish::Bias => Self {
-                bias: bias.to_vec(),
+                bias,
                 mish: false,
                 scale: Vec::new(),
                 shift: Vec::new(),
-                c_pad,
             },
             Finish::MishAffine {
                 scale,
                 shift,
                 shift_b,
             } => {
-                let mut per_b = vec![0f32; b * c_pad];
-                for (bi, row) in per_b.chunks_exact_mut(c_pad).enumerate() {
-                    for c in 0..c_out {
-                        row[c] = shift[c] + shift_b.map_or(0.0, |t| t[bi * c_out + c]);
-                    }
+                let mut sum = vec![0f32; c_pad];
+                for (c, s) in sum.iter_mut().enumerate().take(c_out) {
+                    *s = shift[c] + shift_b.map_or(0.0, |t| t[c]);
                 }
                 Self {
-                    bias: bias.to_vec(),
+                    bias,
                     mish: true,
                     scale: padded(scale, c_out, mr),
-                    shift: per_b,
-                    c_pad,
+                    shift: sum,
                 }
             }
         }
     }
 }
 
-/// Batch elements `b0 ..` of a [`PanelConv1d`] (as many as `x` holds), as one dispatched op.
+/// One window of the output channels `rows` of a [`PanelConv1d`], as one dispatched op.
 struct ConvPart<'a> {
     /// This thread's scratch buffer ([`with_scratch`]).
     scratch: &'a mut Vec<f32>,
     conv: &'a PanelConv1d,
+    rows: PanelRows<'a>,
     x: &'a [f32],
     l_in: usize,
     l_out: usize,
     out: &'a mut [f32],
     epilogue: &'a Epilogue,
-    b0: usize,
-    /// Part of a batch of several windows: the tile shape and the order of the sums follow the
-    /// whole batch, not the part, so that results do not depend on the threads.
-    batched: bool,
 }
 
 impl WithSimd for ConvPart<'_> {
@@ -501,59 +463,41 @@ impl WithSimd for ConvPart<'_> {
     fn with_simd<S: Simd>(self) {
         let c = self.conv;
         let ci = c.c_in;
-        let bs = self.x.len() / (self.l_in * ci);
-        // The zero-padded input of every batch element, unless there is no padding.
+        // The zero-padded input, unless there is no padding.
         let lp = self.l_in + 2 * c.padding;
         let padded_x;
         let xp: &[f32] = if c.padding == 0 {
             self.x
         } else {
-            let mut v = vec![0f32; bs * lp * ci];
-            for (dst, src) in v
-                .chunks_exact_mut(lp * ci)
-                .zip(self.x.chunks_exact(self.l_in * ci))
-            {
-                dst[c.padding * ci..][..self.l_in * ci].copy_from_slice(src);
-            }
+            let mut v = vec![0f32; lp * ci];
+            v[c.padding * ci..][..self.l_in * ci].copy_from_slice(&self.x[..self.l_in * ci]);
             padded_x = v;
             &padded_x
         };
-        let segments: Vec<Segment<'_>> = (0..bs)
-            .map(|bi| Segment {
-                x: &xp[bi * lp * ci..],
-                rows: self.l_out,
-                out: bi * self.l_out * c.c_out,
-                b: self.b0 + bi,
-            })
-            .collect();
-        // Stride 1: one row per tap (the taps of neighbouring outputs overlap); else the whole
-        // im2col row as one tap.
-        let (taps, cin) = if c.stride == 1 {
-            (c.kernel, ci)
-        } else {
-            (1, c.kernel * ci)
+        let segment = Segment {
+            x: xp,
+            rows: self.l_out,
+            out: 0,
         };
+        // The whole im2col row of an output frame is one contiguous slice.
         let job = Job {
             row_stride: c.stride * ci,
-            taps,
-            cin,
-            out_row_stride: c.c_out,
-            c_out: c.c_out,
+            k: c.kernel * ci,
+            out_row_stride: self.rows.m,
+            c_out: self.rows.m,
         };
         run_panels::<S>(
-            &c.panels,
-            c.geometry,
+            self.rows,
             &job,
-            &segments,
+            &segment,
             self.out,
             self.epilogue,
-            self.batched,
             self.scratch,
         );
     }
 }
 
-/// Batch elements `b0 ..` of a [`PanelConvTranspose1d`], as one dispatched op.
+/// One window of a [`PanelConvTranspose1d`], as one dispatched op.
 struct ConvTransposePart<'a> {
     /// This thread's scratch buffer ([`with_scratch`]).
     scratch: &'a mut Vec<f32>,
@@ -563,10 +507,6 @@ struct ConvTransposePart<'a> {
     l_out: usize,
     out: &'a mut [f32],
     epilogue: &'a Epilogue,
-    b0: usize,
-    /// Part of a batch of several windows: the tile shape and the order of the sums follow the
-    /// whole batch, not the part, so that results do not depend on the threads.
-    batched: bool,
 }
 
 impl WithSimd for ConvTransposePart<'_> {
@@ -576,7 +516,6 @@ impl WithSimd for ConvTransposePart<'_> {
     fn with_simd<S: Simd>(self) {
         let c = self.conv;
         let ci = c.c_in;
-        let bs = self.x.len() / (self.l_in * ci);
         // Input frame u − (taps − 1) + j for every phase's u range, zero outside [0, l_in).
         let ranges: Vec<(usize, usize)> = c
             .phases
@@ -596,14 +535,8 @@ impl WithSimd for ConvTransposePart<'_> {
             .max()
             .unwrap_or(0);
         let lp = front + self.l_in + back;
-        let mut xp = vec![0f32; bs * lp * ci];
-        for (dst, src) in xp
-            .chunks_exact_mut(lp * ci)
-            .zip(self.x.chunks_exact(self.l_in * ci))
-        {
-            dst[front * ci..][..self.l_in * ci].copy_from_slice(src);
-        }
-        let y_len = self.l_out * c.c_out;
+        let mut xp = vec![0f32; lp * ci];
+        xp[front * ci..][..self.l_in * ci].copy_from_slice(&self.x[..self.l_in * ci]);
         for (ph, &(lo, hi)) in c.phases.iter().zip(&ranges) {
             if hi <= lo {
                 continue;
@@ -611,131 +544,95 @@ impl WithSimd for ConvTransposePart<'_> {
             let o0 = c.stride * lo + ph.r - c.padding;
             if ph.taps == 0 {
                 // No tap lands on these outputs: the bias alone.
-                for bi in 0..bs {
-                    for u in 0..hi - lo {
-                        let at = bi * y_len + (o0 + u * c.stride) * c.c_out;
-                        self.out[at..][..c.c_out].copy_from_slice(&self.epilogue.bias[..c.c_out]);
-                    }
+                for u in 0..hi - lo {
+                    let at = (o0 + u * c.stride) * c.c_out;
+                    self.out[at..][..c.c_out].copy_from_slice(&self.epilogue.bias[..c.c_out]);
                 }
                 continue;
             }
             let first = front + lo + 1 - ph.taps;
-            let segments: Vec<Segment<'_>> = (0..bs)
-                .map(|bi| Segment {
-                    x: &xp[(bi * lp + first) * ci..],
-                    rows: hi - lo,
-                    out: bi * y_len + o0 * c.c_out,
-                    b: self.b0 + bi,
-                })
-                .collect();
+            let segment = Segment {
+                x: &xp[first * ci..],
+                rows: hi - lo,
+                out: o0 * c.c_out,
+            };
             let job = Job {
                 row_stride: ci,
-                taps: ph.taps,
-                cin: ci,
+                k: ph.taps * ci,
                 out_row_stride: c.stride * c.c_out,
                 c_out: c.c_out,
             };
             run_panels::<S>(
-                &ph.panels,
-                c.geometry,
+                ph.panels.all(),
                 &job,
-                &segments,
+                &segment,
                 self.out,
                 self.epilogue,
-                self.batched,
                 self.scratch,
             );
         }
     }
 }
 
-/// Output rows `0 .. rows` of one batch element: row `n` reads `x[n·row_stride ..][.. k]` and is
-/// stored at `out[out + n·out_row_stride ..]`.
+/// Output rows `0 .. rows` of one window: row `n` reads `x[n·row_stride ..][.. k]` and is stored
+/// at `out[out + n·out_row_stride ..]`.
 struct Segment<'a> {
     x: &'a [f32],
     rows: usize,
     out: usize,
-    /// The batch element (its time term).
-    b: usize,
 }
 
-/// The shape of a panel product: output row `n` of a segment is `Σ_{tap, c} x[(n + tap)·row_stride
-/// + c]·W[m, tap·cin + c]` (`k = taps·cin` weights per output channel), stored at
-/// `out[n·out_row_stride + m]`. A stride-1 convolution has `taps` = its kernel and `cin` = its
-/// input channels (`row_stride = cin`); a strided one is read as one tap over its whole im2col
-/// row (`taps = 1`, `cin = k`, `row_stride = stride·C_in`).
+/// The shape of a panel product: output row `n` of a segment is `Σ_j x[n·row_stride + j]·W[m, j]`
+/// (`k` weights per output channel: a convolution's whole im2col row), stored at
+/// `out[n·out_row_stride + m]`.
 struct Job {
     row_stride: usize,
-    taps: usize,
-    cin: usize,
+    k: usize,
     out_row_stride: usize,
     c_out: usize,
 }
 
-/// All panels × all frame tiles of every segment. The input rows of every tile are first
+/// Frames per register tile: one vector of channels × up to 13 frames (13 accumulators), so
+/// that every weight loaded serves every frame of the UNet's smallest level.
+const NR: usize = 13;
+
+/// All panels × all frame tiles of one window. The input rows of every tile are first
 /// interleaved into this thread's scratch buffer (`[k][w]` per tile, so that the tile loop reads
-/// one contiguous stream per operand), then each panel runs over every tile of every segment
-/// while it is in cache: the weights are streamed once per call, whatever the batch.
+/// one contiguous stream per operand), then each panel runs over every tile while it is in
+/// cache: the weights are streamed once per call. The weights stream from L3 or memory once per
+/// forward and their bandwidth bounds the layer; a panel's second half is then read from L2.
 #[inline(always)]
-#[allow(clippy::too_many_arguments)]
 fn run_panels<S: Simd>(
-    panels: &Panels,
-    g: Geometry,
+    panels: PanelRows<'_>,
     job: &Job,
-    segments: &[Segment<'_>],
+    seg: &Segment<'_>,
     out: &mut [f32],
     ep: &Epilogue,
-    batched: bool,
     bt: &mut Vec<f32>,
 ) {
     let lanes = <f32 as Scalar>::lanes::<S>();
+    let mr = panels.mr;
     // Weights packed for another vector width (only in tests, which pack for every geometry):
     // the portable tile.
-    let vector = g.mr == 2 * lanes;
-    // One window: tiles of one vector of channels × up to 13 frames (13 accumulators), so that
-    // every weight loaded serves as many frames as the registers hold — at batch 1 the weights
-    // stream from L3 or memory once per forward and their bandwidth bounds the layer; the
-    // panel's second half is then read from L2. Several windows: both halves × 6 frames with 16
-    // registers (12 with 32): more use of each broadcast input, the weights staying in cache
-    // across the batch.
-    let (halves, nr) = if !vector || !batched {
-        (true, 13)
-    } else if lanes >= 16 {
-        (false, 12)
-    } else {
-        (false, 6)
-    };
-    // One window: the whole im2col row as one tap (one input stream per tile; with the taps
-    // apart, the 13-accumulator tile runs out of registers). Several windows: one input row per
-    // tap, packed once for all taps (`taps`× less to pack).
-    let (taps, cin) = if !batched {
-        (1, job.taps * job.cin)
-    } else {
-        (job.taps, job.cin)
-    };
-    // Every tile: (segment, first row, width, offset of its inputs in `bt`), near-equal widths
-    // per segment. A tile's inputs are `T[c][f] = x[(n + f)·row_stride + c]` for the
-    // `w + taps − 1` rows `f` its outputs read: output `j`'s tap `tap` is `T[c][tap + j]`.
-    let mut tiles = Vec::new();
-    let mut total = 0;
-    for (si, seg) in segments.iter().enumerate() {
-        let count = seg.rows.div_ceil(nr);
-        let mut n = 0;
-        for t in 0..count {
-            let w = seg.rows / count + usize::from(t < seg.rows % count);
-            tiles.push((si, n, w, total));
-            total += cin * (w + taps - 1);
-            n += w;
-        }
+    let vector = mr == 2 * lanes;
+    let k = job.k;
+    // Every tile: (first row, width, offset of its inputs in `bt`), near-equal widths. A tile's
+    // inputs are `T[c][f] = x[(n + f)·row_stride + c]`.
+    let count = seg.rows.div_ceil(NR);
+    let mut tiles = Vec::with_capacity(count);
+    let (mut n, mut total) = (0, 0);
+    for t in 0..count {
+        let w = seg.rows / count + usize::from(t < seg.rows % count);
+        tiles.push((n, w, total));
+        total += k * w;
+        n += w;
     }
     bt.clear();
     bt.resize(total, 0.0);
-    for &(si, n, w, at) in &tiles {
-        let seg = &segments[si];
-        let wp = w + taps - 1;
-        let rows = |f: usize| &seg.x[(n + f) * job.row_stride..][..cin];
-        let dst = &mut bt[at..][..cin * wp];
-        match wp {
+    for &(n, w, at) in &tiles {
+        let rows = |f: usize| &seg.x[(n + f) * job.row_stride..][..k];
+        let dst = &mut bt[at..][..k * w];
+        match w {
             1 => pack::<1>(dst, rows),
             2 => pack::<2>(dst, rows),
             3 => pack::<3>(dst, rows),
@@ -748,130 +645,60 @@ fn run_panels<S: Simd>(
             10 => pack::<10>(dst, rows),
             11 => pack::<11>(dst, rows),
             12 => pack::<12>(dst, rows),
-            13 => pack::<13>(dst, rows),
-            _ => {
-                // Wide kernels (taps > 8 with six-frame tiles): the general loop.
-                for (c, d) in dst.chunks_exact_mut(wp).enumerate() {
-                    for (f, df) in d.iter_mut().enumerate() {
-                        *df = rows(f)[c];
-                    }
-                }
-            }
+            _ => pack::<13>(dst, rows),
         }
     }
-    // Several windows: the sum over input channels in blocks, so that one block of every
-    // tile's inputs stays in L2 while all panels pass over it; one window's inputs fit whole.
-    let cb = if vector && batched {
-        (KC / taps).max(1)
-    } else {
-        cin
-    };
-    let mut c0 = 0;
-    while c0 < cin {
-        let nc = cb.min(cin - c0);
-        for p in 0..panels.count() {
-            let panel = &panels.starting_at(p)[c0 * g.mr..];
-            // (first channel, channels, half): the whole panel, or each half that exists.
-            let m0 = p * g.mr;
-            let parts: &[(usize, usize)] = if !halves {
-                &[(0, 2)]
-            } else if m0 + lanes < job.c_out {
-                &[(0, 1), (1, 1)]
-            } else {
-                &[(0, 1)]
-            };
-            for &(half, v) in parts {
-                let ch = m0 + half * lanes;
-                for (ti, &(si, n, w, at)) in tiles.iter().enumerate() {
-                    let seg = &segments[si];
-                    let fin = TileFinish {
-                        bias: &ep.bias[ch..],
-                        scale: if ep.mish { &ep.scale[ch..] } else { &[] },
-                        shift: if ep.mish {
-                            &ep.shift[seg.b * ep.c_pad + ch..]
-                        } else {
-                            &[]
-                        },
-                        valid: (v * lanes).min(job.c_out - ch),
-                        out_row_stride: job.out_row_stride,
-                    };
-                    let wp = w + taps - 1;
-                    let x = &bt[at + c0 * wp..][..nc * wp];
-                    let o = &mut out[seg.out + n * job.out_row_stride + ch..];
-                    if !vector {
-                        let fin = TileFinish {
-                            valid: g.mr.min(job.c_out - m0),
-                            ..fin
-                        };
-                        tile_portable(panel, g.mr, w, (taps, cin), x, o, &fin);
-                        continue;
-                    }
-                    let part = Part {
-                        taps,
-                        tap_stride: cin * g.mr,
-                        nc,
-                        // The first tile of a panel reads it from L3 or memory; the others
-                        // from L1/L2.
-                        far: ti == 0 && half == 0,
-                        first: c0 == 0,
-                        last: c0 + nc == cin,
-                    };
-                    match (v, w) {
-                        (1, 1) => tile::<S, 1>(panel, half, part, x, o, &fin),
-                        (1, 2) => tile::<S, 2>(panel, half, part, x, o, &fin),
-                        (1, 3) => tile::<S, 3>(panel, half, part, x, o, &fin),
-                        (1, 4) => tile::<S, 4>(panel, half, part, x, o, &fin),
-                        (1, 5) => tile::<S, 5>(panel, half, part, x, o, &fin),
-                        (1, 6) => tile::<S, 6>(panel, half, part, x, o, &fin),
-                        (1, 7) => tile::<S, 7>(panel, half, part, x, o, &fin),
-                        (1, 8) => tile::<S, 8>(panel, half, part, x, o, &fin),
-                        (1, 9) => tile::<S, 9>(panel, half, part, x, o, &fin),
-                        (1, 10) => tile::<S, 10>(panel, half, part, x, o, &fin),
-                        (1, 11) => tile::<S, 11>(panel, half, part, x, o, &fin),
-                        (1, 12) => tile::<S, 12>(panel, half, part, x, o, &fin),
-                        (1, 13) => tile::<S, 13>(panel, half, part, x, o, &fin),
-                        (2, 1) => tile_taps::<S, 1>(panel, part, x, o, &fin),
-                        (2, 2) => tile_taps::<S, 2>(panel, part, x, o, &fin),
-                        (2, 3) => tile_taps::<S, 3>(panel, part, x, o, &fin),
-                        (2, 4) => tile_taps::<S, 4>(panel, part, x, o, &fin),
-                        (2, 5) => tile_taps::<S, 5>(panel, part, x, o, &fin),
-                        (2, 6) => tile_taps::<S, 6>(panel, part, x, o, &fin),
-                        (2, 7) => tile_taps::<S, 7>(panel, part, x, o, &fin),
-                        (2, 8) => tile_taps::<S, 8>(panel, part, x, o, &fin),
-                        (2, 9) => tile_taps::<S, 9>(panel, part, x, o, &fin),
-                        (2, 10) => tile_taps::<S, 10>(panel, part, x, o, &fin),
-                        (2, 11) => tile_taps::<S, 11>(panel, part, x, o, &fin),
-                        (2, 12) => tile_taps::<S, 12>(panel, part, x, o, &fin),
-                        _ => unreachable!("no tile of {v} vectors × {w} frames"),
-                    }
-                }
+    for p in 0..panels.count() {
+        let panel = panels.starting_at(p);
+        let m0 = p * mr;
+        // Each vector half of the panel that holds channels (one, if the scalar tile takes the
+        // whole panel).
+        let halves = if vector && m0 + lanes < job.c_out {
+            2
+        } else {
+            1
+        };
+        for half in 0..halves {
+            let ch = m0 + half * lanes;
+            for (ti, &(n, w, at)) in tiles.iter().enumerate() {
+                let fin = TileFinish {
+                    bias: &ep.bias[ch..],
+                    scale: if ep.mish { &ep.scale[ch..] } else { &[] },
+                    shift: if ep.mish { &ep.shift[ch..] } else { &[] },
+                    valid: lanes.min(job.c_out - ch),
+                    out_row_stride: job.out_row_stride,
+                };
+                let x = &bt[at..][..k * w];
+                let o = &mut out[seg.out + n * job.out_row_stride + ch..];
                 if !vector {
-                    break;
+                    let fin = TileFinish {
+                        valid: mr.min(job.c_out - m0),
+                        ..fin
+                    };
+                    tile_portable(panel, mr, w, k, x, o, &fin);
+                    continue;
+                }
+                // The first tile of a panel reads it from L3 or memory (and prefetches ahead);
+                // the others from L1/L2.
+                let far = ti == 0 && half == 0;
+                match w {
+                    1 => tile::<S, 1>(panel, half, k, far, x, o, &fin),
+                    2 => tile::<S, 2>(panel, half, k, far, x, o, &fin),
+                    3 => tile::<S, 3>(panel, half, k, far, x, o, &fin),
+                    4 => tile::<S, 4>(panel, half, k, far, x, o, &fin),
+                    5 => tile::<S, 5>(panel, half, k, far, x, o, &fin),
+                    6 => tile::<S, 6>(panel, half, k, far, x, o, &fin),
+                    7 => tile::<S, 7>(panel, half, k, far, x, o, &fin),
+                    8 => tile::<S, 8>(panel, half, k, far, x, o, &fin),
+                    9 => tile::<S, 9>(panel, half, k, far, x, o, &fin),
+                    10 => tile::<S, 10>(panel, half, k, far, x, o, &fin),
+                    11 => tile::<S, 11>(panel, half, k, far, x, o, &fin),
+                    12 => tile::<S, 12>(panel, half, k, far, x, o, &fin),
+                    _ => tile::<S, 13>(panel, half, k, far, x, o, &fin),
                 }
             }
         }
-        c0 += nc;
     }
-}
-
-/// The block of the sums over a layer's `k` for several windows ([`run_panels`]), in weights
-/// per output channel: 256 inputs × 208 rows (16 windows of 13 frames) is 208 KiB.
-const KC: usize = 256;
-
-/// Which part of a tile's sum one call computes: input channels `c0 .. c0 + nc` of every tap.
-#[derive(Clone, Copy)]
-struct Part {
-    taps: usize,
-    /// Distance between taps in the panel (`cin·mr`).
-    tap_stride: usize,
-    /// Input channels summed in this call.
-    nc: usize,
-    /// Prefetch the weights ahead ([`PREFETCH_AHEAD`]).
-    far: bool,
-    /// The sums start at zero (else at the partial sums stored in the output).
-    first: bool,
-    /// The sums are complete: finish and store them (else store the partial sums).
-    last: bool,
 }
 
 /// `dst[c][f] = rows(f)[c]` for the `F` rows of a tile: written in order, read from `F`
@@ -913,25 +740,26 @@ struct TileFinish<'a> {
     out_row_stride: usize,
 }
 
-/// One register tile of one window: one vector of output channels (`half` of the panel) × `W`
-/// frames, the sums over the whole im2col row (one tap, `x` as `[k][W]`) kept in `W` vector
-/// registers, then finished and stored.
+/// One register tile: one vector of output channels (`half` of the panel) × `W` frames, the
+/// sums over the whole im2col row (`k` weights, `x` as `[k][W]`) kept in `W` vector registers,
+/// then finished and stored. `far`: prefetch the weights ahead ([`PREFETCH_AHEAD`]).
 #[inline(always)]
 fn tile<S: Simd, const W: usize>(
     panel: &[f32],
     half: usize,
-    part: Part,
+    k: usize,
+    far: bool,
     x: &[f32],
     out: &mut [f32],
     fin: &TileFinish<'_>,
 ) {
     let lanes = <f32 as Scalar>::lanes::<S>();
     let mr = 2 * lanes;
-    let pa = &panel[..part.nc * mr];
-    let x = &x[..part.nc * W];
+    let pa = &panel[..k * mr];
+    let x = &x[..k * W];
     let mut acc = [0f32.splat::<S>(); W];
     for (c, (a, xk)) in pa.chunks_exact(mr).zip(x.chunks_exact(W)).enumerate() {
-        if part.far {
+        if far {
             prefetch(panel, c * mr + PREFETCH_AHEAD);
         }
         let a = load::<S>(&a[half * lanes..]);
@@ -939,100 +767,38 @@ fn tile<S: Simd, const W: usize>(
             acc[j] = a.mul_add(xk[j].splat::<S>(), acc[j]);
         }
     }
-    finish::<S, 1, W>(acc.map(|a| [a]), part, out, fin);
-}
-
-/// One register tile of several windows: both vectors of a panel × `W` frames, the sums over
-/// input channels `c0 .. c0 + nc` of every tap (`x` as `[c][W + taps − 1]`) kept in `2·W`
-/// vector registers, then finished and stored (or kept as partial sums in `out`).
-#[inline(always)]
-fn tile_taps<S: Simd, const W: usize>(
-    panel: &[f32],
-    part: Part,
-    x: &[f32],
-    out: &mut [f32],
-    fin: &TileFinish<'_>,
-) {
-    let lanes = <f32 as Scalar>::lanes::<S>();
-    let mr = 2 * lanes;
-    let wp = W + part.taps - 1;
-    let zero = 0f32.splat::<S>();
-    let mut acc = [[zero; 2]; W];
-    for tap in 0..part.taps {
-        let at = tap * part.tap_stride;
-        let pa = &panel[at..][..part.nc * mr];
-        let xa = &x[tap..];
-        for (c, a) in pa.chunks_exact(mr).enumerate() {
-            if part.far {
-                prefetch(panel, at + c * mr + PREFETCH_AHEAD);
-            }
-            let xk: &[f32] = &xa[c * wp..][..W];
-            let (a0, a1) = (load::<S>(a), load::<S>(&a[lanes..]));
-            for j in 0..W {
-                let xb = xk[j].splat::<S>();
-                acc[j][0] = a0.mul_add(xb, acc[j][0]);
-                acc[j][1] = a1.mul_add(xb, acc[j][1]);
-            }
-        }
-    }
-    finish::<S, 2, W>(acc, part, out, fin);
-}
-
-/// A tile's epilogue: bias, the partial sums of earlier blocks, Mish and the affine map, one
-/// store per row (only the channels that exist).
-#[inline(always)]
-fn finish<S: Simd, const V: usize, const W: usize>(
-    acc: [[Vector<S, f32>; V]; W],
-    part: Part,
-    out: &mut [f32],
-    fin: &TileFinish<'_>,
-) {
-    let lanes = <f32 as Scalar>::lanes::<S>();
-    // Room for the widest tile's row (AVX-512: 32 channels).
+    // Bias, Mish and the affine map, one store per row (only the channels that exist).
+    // Room for the widest vector (AVX-512: 16 channels).
     let mut row = [0f32; 64];
-    let bias: [Vector<S, f32>; V] = std::array::from_fn(|v| load::<S>(&fin.bias[v * lanes..]));
+    let bias = load::<S>(fin.bias);
     for (j, a) in acc.iter().enumerate() {
-        for v in 0..V {
-            let value = if part.last { a[v] + bias[v] } else { a[v] };
-            store::<S>(&mut row[v * lanes..], value);
-        }
+        store::<S>(&mut row, *a + bias);
         let row = &mut row[..fin.valid];
-        let dst = &mut out[j * fin.out_row_stride..][..fin.valid];
-        if !part.first {
-            // The partial sums of the blocks before.
-            for (r, &d) in row.iter_mut().zip(dst.iter()) {
-                *r += d;
-            }
-        }
-        if part.last && !fin.scale.is_empty() {
+        if !fin.scale.is_empty() {
             for ((v, &sc), &sh) in row.iter_mut().zip(fin.scale).zip(fin.shift) {
                 *v = mish(*v) * sc + sh;
             }
         }
-        dst.copy_from_slice(row);
+        out[j * fin.out_row_stride..][..fin.valid].copy_from_slice(row);
     }
 }
 
 /// [`tile`] in plain scalar code, for any panel width (weights packed for another CPU), over
-/// the whole sum (`x` from input channel 0).
+/// the whole panel.
 fn tile_portable(
     panel: &[f32],
     mr: usize,
     w: usize,
-    (taps, cin): (usize, usize),
+    k: usize,
     x: &[f32],
     out: &mut [f32],
     fin: &TileFinish<'_>,
 ) {
-    let wp = w + taps - 1;
     for j in 0..w {
         for i in 0..fin.valid {
             let mut v = 0f32;
-            for tap in 0..taps {
-                for c in 0..cin {
-                    let wt = panel[(tap * cin + c) * mr + i];
-                    v = wt.mul_add(x[c * wp + tap + j], v);
-                }
+            for c in 0..k {
+                v = panel[c * mr + i].mul_add(x[c * w + j], v);
             }
             v += fin.bias[i];
             if !fin.scale.is_empty() {

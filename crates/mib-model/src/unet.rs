@@ -601,38 +601,132 @@ impl SimpleUnet {
         &self,
         x: Tensor<3>,
         cond: &TimeConditioning,
-        mut trace: Option<&mut UnetTrace>,
+        trace: Option<&mut UnetTrace>,
     ) -> Tensor<3> {
-        let mut h = self.conv0.forward(x);
+        walk(self, &x, &cond.downs, &cond.ups, trace)
+    }
+}
+
+/// The operations one forward pass of the UNet is made of, on one implementation: the
+/// reference on burn's ops ([`SimpleUnet`]) and mib's two host paths (`unet_packed.rs`: panel
+/// convolutions for one window, GEMMs for batches). [`walk`] runs them in the network's order,
+/// so the order of levels, skips and the trace is written once.
+pub(crate) trait UnetExecutor {
+    /// One activation (`[B, C, L]` in the implementation's own layout).
+    type Act: Clone;
+    /// One down or up block.
+    type Block;
+    /// A block's time term for every window of the batch.
+    type Time;
+    /// `conv0`.
+    fn conv0(&self, x: &Self::Act) -> Self::Act;
+    /// The down blocks, first to last.
+    fn downs(&self) -> &[Self::Block];
+    /// The up blocks, first to last.
+    fn ups(&self) -> &[Self::Block];
+    /// One block ([`Block::forward`]).
+    fn block(&self, block: &Self::Block, x: &Self::Act, time: &Self::Time) -> Self::Act;
+    /// The first `min(len h, len skip)` frames of `h` and of `skip`, concatenated on channels
+    /// (`h` first): an up block's input.
+    fn join(&self, h: &Self::Act, skip: &Self::Act) -> Self::Act;
+    /// The 1×1 convolution `output`.
+    fn output(&self, h: &Self::Act) -> Self::Act;
+    /// The per-frame `output_linear`.
+    fn output_linear(&self, h: &Self::Act) -> Self::Act;
+    /// `output_linear ∘ output` (the fast paths fold the two into one convolution).
+    fn head(&self, h: &Self::Act) -> Self::Act {
+        self.output_linear(&self.output(h))
+    }
+    /// `a` as a burn tensor `[B, C, L]` (the trace and the result).
+    fn record(&self, a: &Self::Act) -> Tensor<3>;
+}
+
+/// The UNet's forward pass on executor `e`: `conv0`, the down blocks (each output kept as a
+/// skip), the up blocks (each on the current activation joined with the last skip not yet
+/// used; the first one's skip is the current activation itself), then the head. With `trace`,
+/// every level's output is recorded, and the head runs unfolded so that the 1×1
+/// convolution's output is recorded too. Returns the output as a tensor `[B, J*6, N]`.
+pub(crate) fn walk<E: UnetExecutor>(
+    e: &E,
+    x: &E::Act,
+    time_downs: &[E::Time],
+    time_ups: &[E::Time],
+    mut trace: Option<&mut UnetTrace>,
+) -> Tensor<3> {
+    let mut h = e.conv0(x);
+    if let Some(tr) = trace.as_deref_mut() {
+        tr.conv0 = e.record(&h);
+    }
+    let mut skips = Vec::with_capacity(e.downs().len());
+    for (block, time) in e.downs().iter().zip(time_downs) {
+        h = e.block(block, &h, time);
         if let Some(tr) = trace.as_deref_mut() {
-            tr.conv0 = h.clone();
+            tr.downs.push(e.record(&h));
         }
-        let mut skips = Vec::with_capacity(self.downs.len());
-        for (block, time) in self.downs.iter().zip(&cond.downs) {
-            h = block.forward(h, time.clone());
-            skips.push(h.clone());
-            if let Some(tr) = trace.as_deref_mut() {
-                tr.downs.push(h.clone());
-            }
+        skips.push(h.clone());
+    }
+    for (block, time) in e.ups().iter().zip(time_ups) {
+        let skip = skips.pop();
+        let joined = e.join(&h, skip.as_ref().unwrap_or(&h));
+        h = e.block(block, &joined, time);
+        if let Some(tr) = trace.as_deref_mut() {
+            tr.ups.push(e.record(&h));
         }
-        for (block, time) in self.ups.iter().zip(&cond.ups) {
-            // Every up block pops one skip; the first one's skip is the current tensor itself.
-            let skip = skips.pop().unwrap_or_else(|| h.clone());
-            let n = h.dims()[2].min(skip.dims()[2]);
-            let joined = Tensor::cat(vec![h.narrow(2, 0, n), skip.narrow(2, 0, n)], 1);
-            h = block.forward(joined, time.clone());
-            if let Some(tr) = trace.as_deref_mut() {
-                tr.ups.push(h.clone());
-            }
+    }
+    let y = match trace {
+        Some(tr) => {
+            let out = e.output(&h);
+            tr.output_conv = e.record(&out);
+            e.output_linear(&out)
         }
-        let h = self.output.forward(h);
-        if let Some(tr) = trace {
-            tr.output_conv = h.clone();
-        }
-        // The per-frame Linear: [B, C, N] → [B, N, C] → Linear → [B, C, N].
+        None => e.head(&h),
+    };
+    e.record(&y)
+}
+
+/// The reference: every operation on burn's ops, channels-first.
+impl UnetExecutor for SimpleUnet {
+    type Act = Tensor<3>;
+    type Block = Block;
+    type Time = Tensor<3>;
+
+    fn conv0(&self, x: &Tensor<3>) -> Tensor<3> {
+        self.conv0.forward(x.clone())
+    }
+
+    fn downs(&self) -> &[Block] {
+        &self.downs
+    }
+
+    fn ups(&self) -> &[Block] {
+        &self.ups
+    }
+
+    fn block(&self, block: &Block, x: &Tensor<3>, time: &Tensor<3>) -> Tensor<3> {
+        block.forward(x.clone(), time.clone())
+    }
+
+    fn join(&self, h: &Tensor<3>, skip: &Tensor<3>) -> Tensor<3> {
+        let n = h.dims()[2].min(skip.dims()[2]);
+        Tensor::cat(
+            vec![h.clone().narrow(2, 0, n), skip.clone().narrow(2, 0, n)],
+            1,
+        )
+    }
+
+    fn output(&self, h: &Tensor<3>) -> Tensor<3> {
+        self.output.forward(h.clone())
+    }
+
+    fn output_linear(&self, h: &Tensor<3>) -> Tensor<3> {
+        // [B, C, N] → [B, N, C] → Linear → [B, C, N].
         self.output_linear
-            .forward(h.swap_dims(1, 2))
+            .forward(h.clone().swap_dims(1, 2))
             .swap_dims(1, 2)
+    }
+
+    fn record(&self, a: &Tensor<3>) -> Tensor<3> {
+        a.clone()
     }
 }
 

@@ -1,15 +1,18 @@
 //! mib's fast path for the rotation UNet ([`Kernels::Mib`](crate::Kernels::Mib)): the weights of a
 //! loaded [`SimpleUnet`] packed once, the time conditioning of each diffusion step computed once
-//! and cached, and two forward passes on them:
+//! and cached, and the network's one walk ([`walk`]) on two families of host kernels:
 //!
 //! - **one window** (what a fill or a transition runs 5–50 times in a row): the panel
-//!   convolutions of `panel.rs` — activations channels-last (`[1, L, C]`) from the first
-//!   convolution to the head, every convolution a direct product on weights packed into
+//!   convolutions of `panel.rs` ([`Panel`]) — activations channels-last (`[1, L, C]`) from the
+//!   first convolution to the head, every convolution a direct product on weights packed into
 //!   output-channel panels (each weight streamed once per forward, prefetched, into register
 //!   tiles over channels), bias, Mish, BatchNorm and the block's time term applied before the
 //!   store, every transposed convolution split into its stride phases;
-//! - **several windows** (`mib eval`, `fill_many`, long clips): `unet_gemm.rs`, one GEMM per
-//!   layer over the whole batch.
+//! - **several windows** (`mib eval`, `fill_many`, long clips): the GEMM convolutions of
+//!   `kernels.rs` ([`Gemm`]) — every convolution one im2col copy and **one** GEMM over the whole
+//!   batch against the PyTorch weight as it is stored, every transposed convolution one GEMM and
+//!   a col2im pass, channels-first activations. A batch of `B` windows is one product with `B·L`
+//!   columns, so the weights are read once per layer whatever the batch.
 //!
 //! Both fold the 1×1 head and the per-frame Linear into one convolution. The reference on
 //! burn's ops is `unet.rs`; the choice between the two is made in
@@ -20,37 +23,33 @@ use std::collections::HashMap;
 use std::fmt;
 use std::sync::{Arc, Mutex};
 
-use burn::nn::conv::Conv1d;
+use burn::nn::conv::{Conv1d, ConvTranspose1d};
 use burn::nn::{Linear, PaddingConfig1d};
 use burn::tensor::{Device, Tensor, TensorData};
 
 use crate::error::{Error, Result};
-use crate::kernels::host_f32;
-use crate::panel::{Finish, Geometry, PanelConv1d, PanelConvTranspose1d};
+use crate::kernels::{Conv1dPacked, ConvTranspose1dPacked, Finish, host_f32};
+use crate::panel::{Geometry, PanelConv1d, PanelConvTranspose1d};
 use crate::time_embedding::TimeEmbedding;
-use crate::unet::{BatchNorm1d, Block, SimpleUnet, TimeConditioning, UnetTrace, time_term};
-use crate::unet_gemm::GemmUnet;
-use crate::weights::to_host;
+use crate::unet::{
+    BatchNorm1d, Block, SimpleUnet, TimeConditioning, UnetExecutor, UnetTrace, time_term, walk,
+};
+use crate::weights::{to_host, transpose};
 
 /// A [`SimpleUnet`]'s weights packed for mib's CPU kernels ([`Kernels::Mib`](crate::Kernels::Mib)):
-/// every convolution and transposed convolution as output-channel panels for this CPU's
-/// register tile ([`Geometry`]), each BatchNorm reduced to its per-channel `(scale, shift)`, the
-/// per-frame Linear as a 1×1 convolution. Built once by [`PackedUnet::pack`] when a bundle
-/// loads; the time MLPs stay burn modules, clones of the reference's (they run once per step on
-/// `[B, 32]`).
+/// the panel network for one window and the GEMM network for batches, each BatchNorm reduced
+/// to its per-channel `(scale, shift)`, the per-frame Linear as a 1×1 convolution folded into
+/// the head. Built once by [`PackedUnet::pack`] when a bundle loads; the time MLPs stay burn
+/// modules, clones of the reference's (they run once per step on `[B, 32]`).
 pub(crate) struct PackedUnet {
     /// The reference's `time_mlp`.
     time_mlp: TimeEmbedding,
-    conv0: PanelConv1d,
-    downs: Vec<PackedBlock>,
-    ups: Vec<PackedBlock>,
-    output: PanelConv1d,
-    output_linear: PanelConv1d,
-    /// `output_linear ∘ output` folded into one 1×1 convolution (both are linear per frame):
-    /// `W = W_lin·W_out`, `b = W_lin·b_out + b_lin`, computed in f64 at load.
-    head: PanelConv1d,
-    /// The same convolutions for batches of several windows (GEMMs over the whole batch).
-    batch: GemmUnet,
+    /// The reference blocks' `time_mlp`s, down then up.
+    block_time_mlps: Vec<Linear>,
+    /// One window.
+    panel: HostUnet<Panel>,
+    /// Several windows.
+    batch: HostUnet<Gemm>,
     /// Time terms per diffusion step (by the step's f32 bits): a sampler visits the same steps
     /// in every fill, so each is computed once per model.
     time_cache: Mutex<HashMap<u32, Arc<Vec<Vec<f32>>>>>,
@@ -62,42 +61,131 @@ const TIME_CACHE_STEPS: usize = 4096;
 impl fmt::Debug for PackedUnet {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         f.debug_struct("PackedUnet")
-            .field("conv0", &[self.conv0.c_in, self.conv0.c_out])
-            .field("downs", &self.downs.len())
-            .field("ups", &self.ups.len())
+            .field("conv0", &[self.panel.conv0.c_in, self.panel.conv0.c_out])
+            .field("downs", &self.panel.downs.len())
+            .field("ups", &self.panel.ups.len())
             .finish_non_exhaustive()
     }
 }
 
-struct PackedBlock {
-    /// The reference block's `time_mlp`.
-    time_mlp: Linear,
-    conv1: PanelConv1d,
-    conv2: PanelConv1d,
-    bn1: (Vec<f32>, Vec<f32>),
-    bn2: (Vec<f32>, Vec<f32>),
-    transform: Option<PanelConvTranspose1d>,
+/// A convolution's (or a transposed convolution's) weight on the host as PyTorch stores it
+/// (`[C_out, C_in, k]`, transposed: `[C_in, C_out, k]`), with the bias and the geometry: what
+/// both kernel families are packed from.
+struct ConvWeights {
+    weight: Arc<[f32]>,
+    bias: Vec<f32>,
+    shape: [usize; 3],
+    stride: usize,
+    padding: usize,
 }
 
-/// One activation on the host, channels-last: data `[b, l, c]`.
+fn unsupported(message: &str) -> Error {
+    Error::Config {
+        what: "unet",
+        message: format!("mib's kernels need {message}"),
+    }
+}
+
+fn host(t: Tensor<1>) -> Result<Vec<f32>> {
+    Ok(to_host(t)?.data)
+}
+
+fn bias_of(bias: &Option<burn::module::Param<Tensor<1>>>, c_out: usize) -> Result<Vec<f32>> {
+    match bias {
+        Some(b) => host(b.val()),
+        None => Ok(vec![0.0; c_out]),
+    }
+}
+
+impl ConvWeights {
+    /// A `Conv1d` with groups 1, dilation 1 and symmetric zero padding.
+    fn conv(conv: &Conv1d) -> Result<Self> {
+        let shape = conv.weight.val().dims();
+        let padding = match conv.padding {
+            PaddingConfig1d::Explicit(a, b) if a == b => a,
+            PaddingConfig1d::Valid => 0,
+            ref other => {
+                return Err(unsupported(&format!(
+                    "symmetric explicit padding, got {other:?}"
+                )));
+            }
+        };
+        if conv.groups != 1 || conv.dilation != 1 {
+            return Err(unsupported("groups 1 and dilation 1"));
+        }
+        Ok(Self {
+            weight: to_host(conv.weight.val())?.data.into(),
+            bias: bias_of(&conv.bias, shape[0])?,
+            shape,
+            stride: conv.stride,
+            padding,
+        })
+    }
+
+    /// A `ConvTranspose1d` with groups 1, dilation 1 and no output padding.
+    fn conv_transpose(t: &ConvTranspose1d) -> Result<Self> {
+        let shape = t.weight.val().dims();
+        if t.groups != 1 || t.dilation != 1 || t.padding_out != 0 {
+            return Err(unsupported(
+                "transposed convolutions with groups 1, dilation 1 and no output padding",
+            ));
+        }
+        Ok(Self {
+            weight: to_host(t.weight.val())?.data.into(),
+            bias: bias_of(&t.bias, shape[1])?,
+            shape,
+            stride: t.stride,
+            padding: t.padding,
+        })
+    }
+
+    /// A per-frame `Linear` as a 1×1 convolution. burn stores its weight as `[in, out]`;
+    /// PyTorch's `[out, in]` is its transpose (the layout surgery of `weights.rs`, undone).
+    fn linear(linear: &Linear) -> Result<Self> {
+        let w = to_host(linear.weight.val())?;
+        let (d_in, d_out) = (w.shape[0], w.shape[1]);
+        Ok(Self {
+            weight: transpose(&w.data, d_in, d_out).into(),
+            bias: bias_of(&linear.bias, d_out)?,
+            shape: [d_out, d_in, 1],
+            stride: 1,
+            padding: 0,
+        })
+    }
+
+    /// The 1×1 convolution `second ∘ first` (both 1×1), in f64: `W = W₂·W₁`, `b = W₂·b₁ + b₂`.
+    fn fold_1x1(second: &Self, first: &Self) -> Self {
+        let ([cm, ci, _], [co, _, _]) = (first.shape, second.shape);
+        let mut weight = vec![0f32; co * ci];
+        let mut bias = vec![0f32; co];
+        for o in 0..co {
+            for i in 0..ci {
+                weight[o * ci + i] = (0..cm)
+                    .map(|m| second.weight[o * cm + m] as f64 * first.weight[m * ci + i] as f64)
+                    .sum::<f64>() as f32;
+            }
+            bias[o] = ((0..cm)
+                .map(|m| second.weight[o * cm + m] as f64 * first.bias[m] as f64)
+                .sum::<f64>()
+                + second.bias[o] as f64) as f32;
+        }
+        Self {
+            weight: weight.into(),
+            bias,
+            shape: [co, ci, 1],
+            stride: 1,
+            padding: 0,
+        }
+    }
+}
+
+/// One activation on the host, `[b, l, c]` for [`Panel`], `[b, c, l]` for [`Gemm`].
+#[derive(Debug, Clone)]
 struct Act {
     data: Vec<f32>,
     b: usize,
     c: usize,
     l: usize,
-}
-
-impl Act {
-    /// As a burn tensor in the reference's `[b, c, l]` layout (the trace).
-    fn tensor(&self, device: &Device) -> Tensor<3> {
-        Tensor::from_data(
-            TensorData::new(
-                transpose_frames(&self.data, self.b, self.l, self.c),
-                [self.b, self.c, self.l],
-            ),
-            device,
-        )
-    }
 }
 
 /// `[b, rows, cols]` → `[b, cols, rows]`: channels-first ↔ channels-last.
@@ -117,150 +205,328 @@ fn transpose_frames(x: &[f32], b: usize, rows: usize, cols: usize) -> Vec<f32> {
     out
 }
 
-fn host(t: Tensor<1>) -> Result<Vec<f32>> {
-    Ok(to_host(t)?.data)
+/// A family of host convolutions and the activation layout it works in.
+trait HostKernels {
+    /// A packed `Conv1d`.
+    type Conv;
+    /// A packed `ConvTranspose1d`.
+    type ConvTranspose;
+    /// Activations are `[b, l, c]` (else `[b, c, l]`).
+    const CHANNELS_LAST: bool;
+    /// Packs a convolution for register tile `g` (if the family has one).
+    fn pack_conv(w: &ConvWeights, g: Geometry) -> Self::Conv;
+    /// Packs a transposed convolution.
+    fn pack_conv_transpose(w: &ConvWeights, g: Geometry) -> Self::ConvTranspose;
+    /// The convolution of `x` with `finish` applied.
+    fn conv(conv: &Self::Conv, x: &Act, finish: Finish<'_>) -> Act;
+    /// The transposed convolution of `x` plus bias.
+    fn conv_transpose(conv: &Self::ConvTranspose, x: &Act) -> Act;
 }
 
-/// A convolution's weights as PyTorch stores them, before packing.
-struct ConvWeights {
-    /// `[C_out, C_in, k]`.
-    weight: Vec<f32>,
-    bias: Vec<f32>,
-    shape: [usize; 3],
-    stride: usize,
-    padding: usize,
-}
+/// The panel convolutions of `panel.rs`, channels-last: one window.
+struct Panel;
 
-impl ConvWeights {
-    fn of(conv: &Conv1d) -> Result<Self> {
-        let [c_out, c_in, kernel] = conv.weight.val().dims();
-        let padding = match conv.padding {
-            PaddingConfig1d::Explicit(a, b) if a == b => a,
-            PaddingConfig1d::Valid => 0,
-            ref other => {
-                return Err(Error::Config {
-                    what: "unet",
-                    message: format!(
-                        "mib's kernels need symmetric explicit padding, got {other:?}"
-                    ),
-                });
-            }
-        };
-        if conv.groups != 1 || conv.dilation != 1 {
-            return Err(Error::Config {
-                what: "unet",
-                message: "mib's kernels need groups 1 and dilation 1".into(),
-            });
+impl HostKernels for Panel {
+    type Conv = PanelConv1d;
+    type ConvTranspose = PanelConvTranspose1d;
+    const CHANNELS_LAST: bool = true;
+
+    fn pack_conv(w: &ConvWeights, g: Geometry) -> PanelConv1d {
+        PanelConv1d::from_pytorch(&w.weight, &w.bias, w.shape, w.stride, w.padding, g)
+    }
+
+    fn pack_conv_transpose(w: &ConvWeights, g: Geometry) -> PanelConvTranspose1d {
+        PanelConvTranspose1d::from_pytorch(&w.weight, &w.bias, w.shape, w.stride, w.padding, g)
+    }
+
+    fn conv(conv: &PanelConv1d, x: &Act, finish: Finish<'_>) -> Act {
+        Act {
+            data: conv.forward(&x.data, x.b, x.l, finish),
+            b: x.b,
+            c: conv.c_out,
+            l: conv.out_len(x.l),
         }
-        let bias = match &conv.bias {
-            Some(b) => host(b.val())?,
-            None => vec![0.0; c_out],
-        };
-        Ok(Self {
-            weight: to_host(conv.weight.val())?.data,
-            bias,
-            shape: [c_out, c_in, kernel],
-            stride: conv.stride,
-            padding,
-        })
     }
 
-    fn pack(&self, g: Geometry) -> PanelConv1d {
-        PanelConv1d::from_pytorch(
-            &self.weight,
-            &self.bias,
-            self.shape,
-            self.stride,
-            self.padding,
-            g,
-        )
+    fn conv_transpose(conv: &PanelConvTranspose1d, x: &Act) -> Act {
+        Act {
+            data: conv.forward(&x.data, x.b, x.l),
+            b: x.b,
+            c: conv.c_out,
+            l: conv.out_len(x.l),
+        }
     }
 }
 
-fn pack_conv(conv: &Conv1d, g: Geometry) -> Result<PanelConv1d> {
-    Ok(ConvWeights::of(conv)?.pack(g))
-}
+/// The GEMM convolutions of `kernels.rs`, channels-first: batches. A convolution reads the
+/// PyTorch weight it was packed from (shared, not copied).
+struct Gemm;
 
-impl PackedBlock {
-    fn pack(block: &Block, g: Geometry) -> Result<Self> {
-        let affine = |bn: &BatchNorm1d| -> Result<(Vec<f32>, Vec<f32>)> {
-            let (scale, shift) = bn.affine();
-            Ok((host(scale)?, host(shift)?))
-        };
-        let transform = match &block.transform {
-            Some(t) => {
-                let [c_in, c_out, kernel] = t.weight.val().dims();
-                let bias = match &t.bias {
-                    Some(b) => host(b.val())?,
-                    None => vec![0.0; c_out],
-                };
-                if t.groups != 1 || t.dilation != 1 || t.padding_out != 0 {
-                    return Err(Error::Config {
-                        what: "unet",
-                        message: "mib's kernels need transposed convolutions with groups 1, \
-                                  dilation 1 and no output padding"
-                            .into(),
-                    });
-                }
-                Some(PanelConvTranspose1d::from_pytorch(
-                    &to_host(t.weight.val())?.data,
-                    &bias,
-                    [c_in, c_out, kernel],
-                    t.stride,
-                    t.padding,
-                    g,
-                ))
-            }
-            None => None,
-        };
-        Ok(Self {
-            time_mlp: block.time_mlp.clone(),
-            conv1: pack_conv(&block.conv1, g)?,
-            conv2: pack_conv(&block.conv2, g)?,
-            bn1: affine(&block.bnorm1)?,
-            bn2: affine(&block.bnorm2)?,
-            transform,
-        })
+impl HostKernels for Gemm {
+    type Conv = Conv1dPacked;
+    type ConvTranspose = ConvTranspose1dPacked;
+    const CHANNELS_LAST: bool = false;
+
+    fn pack_conv(w: &ConvWeights, _: Geometry) -> Conv1dPacked {
+        let [c_out, c_in, kernel] = w.shape;
+        Conv1dPacked {
+            c_in,
+            c_out,
+            kernel,
+            stride: w.stride,
+            padding: w.padding,
+            weight: w.weight.clone(),
+            bias: w.bias.clone(),
+        }
     }
 
+    fn pack_conv_transpose(w: &ConvWeights, _: Geometry) -> ConvTranspose1dPacked {
+        ConvTranspose1dPacked::from_pytorch(&w.weight, w.bias.clone(), w.shape, w.stride, w.padding)
+    }
+
+    fn conv(conv: &Conv1dPacked, x: &Act, finish: Finish<'_>) -> Act {
+        Act {
+            data: conv.forward(&x.data, x.b, x.l, finish),
+            b: x.b,
+            c: conv.c_out,
+            l: conv.out_len(x.l),
+        }
+    }
+
+    fn conv_transpose(conv: &ConvTranspose1dPacked, x: &Act) -> Act {
+        Act {
+            data: conv.forward(&x.data, x.b, x.l),
+            b: x.b,
+            c: conv.c_out,
+            l: conv.out_len(x.l),
+        }
+    }
+}
+
+/// One UNet level packed for kernel family `K`.
+struct HostBlock<K: HostKernels> {
+    conv1: K::Conv,
+    conv2: K::Conv,
+    bn1: (Vec<f32>, Vec<f32>),
+    bn2: (Vec<f32>, Vec<f32>),
+    transform: Option<K::ConvTranspose>,
+}
+
+impl<K: HostKernels> HostBlock<K> {
     /// `transform(bnorm2(mish(conv2(bnorm1(mish(conv1(x))) + time))))`, `time` as `[b, C_out]`.
     fn forward(&self, x: &Act, time: &[f32]) -> Act {
-        let l1 = self.conv1.out_len(x.l);
-        let h = self.conv1.forward(
-            &x.data,
-            x.b,
-            x.l,
+        let h = K::conv(
+            &self.conv1,
+            x,
             Finish::MishAffine {
                 scale: &self.bn1.0,
                 shift: &self.bn1.1,
                 shift_b: Some(time),
             },
         );
-        let h = self.conv2.forward(
+        let h = K::conv(
+            &self.conv2,
             &h,
-            x.b,
-            l1,
             Finish::MishAffine {
                 scale: &self.bn2.0,
                 shift: &self.bn2.1,
                 shift_b: None,
             },
         );
-        let c = self.conv2.c_out;
         match &self.transform {
-            Some(t) => Act {
-                data: t.forward(&h, x.b, l1),
-                b: x.b,
-                c: t.c_out,
-                l: t.out_len(l1),
-            },
-            None => Act {
-                data: h,
-                b: x.b,
-                c,
-                l: l1,
-            },
+            Some(t) => K::conv_transpose(t, &h),
+            None => h,
         }
+    }
+}
+
+/// A block's weights on the host, what both families are packed from.
+struct BlockWeights {
+    conv1: ConvWeights,
+    conv2: ConvWeights,
+    bn1: (Vec<f32>, Vec<f32>),
+    bn2: (Vec<f32>, Vec<f32>),
+    transform: Option<ConvWeights>,
+}
+
+impl BlockWeights {
+    fn of(block: &Block) -> Result<Self> {
+        let affine = |bn: &BatchNorm1d| -> Result<(Vec<f32>, Vec<f32>)> {
+            let (scale, shift) = bn.affine();
+            Ok((host(scale)?, host(shift)?))
+        };
+        Ok(Self {
+            conv1: ConvWeights::conv(&block.conv1)?,
+            conv2: ConvWeights::conv(&block.conv2)?,
+            bn1: affine(&block.bnorm1)?,
+            bn2: affine(&block.bnorm2)?,
+            transform: block
+                .transform
+                .as_ref()
+                .map(ConvWeights::conv_transpose)
+                .transpose()?,
+        })
+    }
+
+    fn pack<K: HostKernels>(&self, g: Geometry) -> HostBlock<K> {
+        HostBlock {
+            conv1: K::pack_conv(&self.conv1, g),
+            conv2: K::pack_conv(&self.conv2, g),
+            bn1: self.bn1.clone(),
+            bn2: self.bn2.clone(),
+            transform: self
+                .transform
+                .as_ref()
+                .map(|t| K::pack_conv_transpose(t, g)),
+        }
+    }
+}
+
+/// A whole UNet's weights on the host (the convolutions in PyTorch's layout), read once from
+/// the burn modules and packed into both families.
+struct UnetWeights {
+    conv0: ConvWeights,
+    downs: Vec<BlockWeights>,
+    ups: Vec<BlockWeights>,
+    output: ConvWeights,
+    output_linear: ConvWeights,
+    head: ConvWeights,
+}
+
+impl UnetWeights {
+    fn of(unet: &SimpleUnet) -> Result<Self> {
+        let output = ConvWeights::conv(&unet.output)?;
+        if output.shape[2] != 1 || output.stride != 1 || output.padding != 0 {
+            return Err(unsupported("a 1×1 output convolution"));
+        }
+        let output_linear = ConvWeights::linear(&unet.output_linear)?;
+        let head = ConvWeights::fold_1x1(&output_linear, &output);
+        let blocks = |b: &[Block]| b.iter().map(BlockWeights::of).collect::<Result<_>>();
+        Ok(Self {
+            conv0: ConvWeights::conv(&unet.conv0)?,
+            downs: blocks(&unet.downs)?,
+            ups: blocks(&unet.ups)?,
+            output,
+            output_linear,
+            head,
+        })
+    }
+}
+
+/// A UNet packed for kernel family `K`.
+struct HostUnet<K: HostKernels> {
+    conv0: K::Conv,
+    downs: Vec<HostBlock<K>>,
+    ups: Vec<HostBlock<K>>,
+    output: K::Conv,
+    output_linear: K::Conv,
+    /// `output_linear ∘ output` folded into one 1×1 convolution (both are linear per frame),
+    /// computed in f64 at load.
+    head: K::Conv,
+}
+
+impl<K: HostKernels> HostUnet<K> {
+    fn pack(w: &UnetWeights, g: Geometry) -> Self {
+        Self {
+            conv0: K::pack_conv(&w.conv0, g),
+            downs: w.downs.iter().map(|b| b.pack(g)).collect(),
+            ups: w.ups.iter().map(|b| b.pack(g)).collect(),
+            output: K::pack_conv(&w.output, g),
+            output_linear: K::pack_conv(&w.output_linear, g),
+            head: K::pack_conv(&w.head, g),
+        }
+    }
+
+    /// The forward pass of `x` (`[b, C_in, N]`, the reference's layout) with the time terms
+    /// `time` (one `[b, C]` vector per down then up block), recording into `trace`.
+    fn forward(&self, x: Tensor<3>, time: &[Vec<f32>], trace: Option<&mut UnetTrace>) -> Tensor<3> {
+        let device = x.device();
+        let [b, c, l] = x.dims();
+        let data = host_f32(x);
+        let data = if K::CHANNELS_LAST {
+            transpose_frames(&data, b, c, l)
+        } else {
+            data
+        };
+        let run = HostRun { net: self, device };
+        let (downs, ups) = time.split_at(self.downs.len());
+        walk(&run, &Act { data, b, c, l }, downs, ups, trace)
+    }
+}
+
+/// A [`HostUnet`] running one forward pass on the host; its results become tensors on
+/// `device`.
+struct HostRun<'a, K: HostKernels> {
+    net: &'a HostUnet<K>,
+    device: Device,
+}
+
+impl<K: HostKernels> UnetExecutor for HostRun<'_, K> {
+    type Act = Act;
+    type Block = HostBlock<K>;
+    type Time = Vec<f32>;
+
+    fn conv0(&self, x: &Act) -> Act {
+        K::conv(&self.net.conv0, x, Finish::Bias)
+    }
+
+    fn downs(&self) -> &[HostBlock<K>] {
+        &self.net.downs
+    }
+
+    fn ups(&self) -> &[HostBlock<K>] {
+        &self.net.ups
+    }
+
+    fn block(&self, block: &HostBlock<K>, x: &Act, time: &Vec<f32>) -> Act {
+        block.forward(x, time)
+    }
+
+    fn join(&self, h: &Act, skip: &Act) -> Act {
+        let (b, n) = (h.b, h.l.min(skip.l));
+        let mut joined = Vec::with_capacity(b * (h.c + skip.c) * n);
+        for bi in 0..b {
+            if K::CHANNELS_LAST {
+                // The concatenation along channels joins each frame's two rows.
+                for f in 0..n {
+                    joined.extend_from_slice(&h.data[(bi * h.l + f) * h.c..][..h.c]);
+                    joined.extend_from_slice(&skip.data[(bi * skip.l + f) * skip.c..][..skip.c]);
+                }
+            } else {
+                for a in [h, skip] {
+                    for ci in 0..a.c {
+                        joined.extend_from_slice(&a.data[(bi * a.c + ci) * a.l..][..n]);
+                    }
+                }
+            }
+        }
+        Act {
+            data: joined,
+            b,
+            c: h.c + skip.c,
+            l: n,
+        }
+    }
+
+    fn output(&self, h: &Act) -> Act {
+        K::conv(&self.net.output, h, Finish::Bias)
+    }
+
+    fn output_linear(&self, h: &Act) -> Act {
+        K::conv(&self.net.output_linear, h, Finish::Bias)
+    }
+
+    fn head(&self, h: &Act) -> Act {
+        K::conv(&self.net.head, h, Finish::Bias)
+    }
+
+    fn record(&self, a: &Act) -> Tensor<3> {
+        let data = if K::CHANNELS_LAST {
+            transpose_frames(&a.data, a.b, a.l, a.c)
+        } else {
+            a.data.clone()
+        };
+        Tensor::from_data(TensorData::new(data, [a.b, a.c, a.l]), &self.device)
     }
 }
 
@@ -272,45 +538,17 @@ impl PackedUnet {
 
     /// Packs the weights of `unet` for register tile `g`.
     fn pack_for(unet: &SimpleUnet, g: Geometry) -> Result<Self> {
-        // output_linear is stored as burn's `[in, out]`; PyTorch's `[out, in]` is its transpose
-        // (the layout surgery of `weights.rs`, undone).
-        let lw = to_host(unet.output_linear.weight.val())?;
-        let (d_in, d_out) = (lw.shape[0], lw.shape[1]);
-        let linear = ConvWeights {
-            weight: crate::weights::transpose(&lw.data, d_in, d_out),
-            bias: match &unet.output_linear.bias {
-                Some(b) => host(b.val())?,
-                None => vec![0.0; d_out],
-            },
-            shape: [d_out, d_in, 1],
-            stride: 1,
-            padding: 0,
-        };
-        let output = ConvWeights::of(&unet.output)?;
-        if output.shape[2] != 1 || output.stride != 1 || output.padding != 0 {
-            return Err(Error::Config {
-                what: "unet",
-                message: "mib's kernels need a 1×1 output convolution".into(),
-            });
-        }
-        let head = fold_1x1(&linear, &output);
+        let weights = UnetWeights::of(unet)?;
         Ok(Self {
             time_mlp: unet.time_mlp.clone(),
-            conv0: pack_conv(&unet.conv0, g)?,
-            downs: unet
+            block_time_mlps: unet
                 .downs
                 .iter()
-                .map(|b| PackedBlock::pack(b, g))
-                .collect::<Result<_>>()?,
-            ups: unet
-                .ups
-                .iter()
-                .map(|b| PackedBlock::pack(b, g))
-                .collect::<Result<_>>()?,
-            output: output.pack(g),
-            output_linear: linear.pack(g),
-            head: head.pack(g),
-            batch: GemmUnet::pack(unet)?,
+                .chain(&unet.ups)
+                .map(|b| b.time_mlp.clone())
+                .collect(),
+            panel: HostUnet::pack(&weights, g),
+            batch: HostUnet::pack(&weights, g),
             time_cache: Mutex::new(HashMap::new()),
         })
     }
@@ -321,15 +559,15 @@ impl PackedUnet {
         let emb = self
             .time_mlp
             .forward(t, &self.time_mlp.linear.weight.val().device());
-        let terms = |blocks: &[PackedBlock]| -> Vec<Tensor<3>> {
-            blocks
-                .iter()
-                .map(|b| time_term(&b.time_mlp, emb.clone()))
-                .collect()
-        };
+        let mut terms: Vec<Tensor<3>> = self
+            .block_time_mlps
+            .iter()
+            .map(|l| time_term(l, emb.clone()))
+            .collect();
+        let ups = terms.split_off(self.panel.downs.len());
         TimeConditioning {
-            downs: terms(&self.downs),
-            ups: terms(&self.ups),
+            downs: terms,
+            ups,
             emb,
         }
     }
@@ -396,127 +634,25 @@ impl PackedUnet {
                 })
             })
             .collect();
-        let blocks = self.downs.len() + self.ups.len();
-        (0..blocks)
+        (0..self.block_time_mlps.len())
             .map(|i| per_step.iter().flat_map(|s| s[i].iter().copied()).collect())
             .collect()
     }
 
-    /// The forward pass of the reference's `SimpleUnet::run` on mib's kernels; `time` from
+    /// The forward pass of the reference's [`walk`] on mib's kernels; `time` from
     /// [`PackedUnet::time_terms`]. One window: the panel convolutions (each weight streamed once
     /// per forward, into register tiles over channels); several: one GEMM per layer over the
-    /// whole batch ([`GemmUnet`]), faster there (BENCHMARKS.md, issue 16).
+    /// whole batch, faster there (BENCHMARKS.md, issue 16).
     fn run(&self, x: Tensor<3>, time: &[Vec<f32>], trace: Option<&mut UnetTrace>) -> Tensor<3> {
         if x.dims()[0] > 1 {
-            self.batch.run(x, time, trace)
+            self.batch.forward(x, time, trace)
         } else if rayon::current_num_threads() > 1 && rayon::current_thread_index().is_none() {
             // On one of the pool's threads, so that the large convolutions hand half their
-            // channels to the other one cheaply (`PanelConv1d::forward_split`).
-            rayon::scope(|_| self.run_panel(x, time, trace))
+            // channels to the other one cheaply (`PanelConv1d::forward`).
+            rayon::scope(|_| self.panel.forward(x, time, trace))
         } else {
-            self.run_panel(x, time, trace)
+            self.panel.forward(x, time, trace)
         }
-    }
-
-    /// [`PackedUnet::run`] on the panel convolutions, channels-last.
-    fn run_panel(
-        &self,
-        x: Tensor<3>,
-        time: &[Vec<f32>],
-        mut trace: Option<&mut UnetTrace>,
-    ) -> Tensor<3> {
-        let device = x.device();
-        let [b, c_in, l] = x.dims();
-        let input = transpose_frames(&host_f32(x), b, c_in, l);
-        let (time_downs, time_ups) = time.split_at(self.downs.len());
-        let mut h = Act {
-            data: self.conv0.forward(&input, b, l, Finish::Bias),
-            b,
-            c: self.conv0.c_out,
-            l: self.conv0.out_len(l),
-        };
-        if let Some(tr) = trace.as_deref_mut() {
-            tr.conv0 = h.tensor(&device);
-        }
-        let mut skips = Vec::with_capacity(self.downs.len());
-        for (block, t) in self.downs.iter().zip(time_downs) {
-            h = block.forward(&h, t);
-            if let Some(tr) = trace.as_deref_mut() {
-                tr.downs.push(h.tensor(&device));
-            }
-            skips.push(Act {
-                data: h.data.clone(),
-                ..h
-            });
-        }
-        for (block, t) in self.ups.iter().zip(time_ups) {
-            // As in `SimpleUnet::run`: the first up block's skip is the current activation.
-            let skip = skips.pop();
-            let skip = skip.as_ref().unwrap_or(&h);
-            let n = h.l.min(skip.l);
-            // Channels-last, the concatenation along channels joins each frame's two rows.
-            let mut joined = Vec::with_capacity(b * (h.c + skip.c) * n);
-            for bi in 0..b {
-                for f in 0..n {
-                    joined.extend_from_slice(&h.data[(bi * h.l + f) * h.c..][..h.c]);
-                    joined.extend_from_slice(&skip.data[(bi * skip.l + f) * skip.c..][..skip.c]);
-                }
-            }
-            let joined = Act {
-                data: joined,
-                b,
-                c: h.c + skip.c,
-                l: n,
-            };
-            h = block.forward(&joined, t);
-            if let Some(tr) = trace.as_deref_mut() {
-                tr.ups.push(h.tensor(&device));
-            }
-        }
-        let y = match trace {
-            Some(tr) => {
-                // Unfolded, to record the 1×1 convolution's output.
-                let out = Act {
-                    data: self.output.forward(&h.data, b, h.l, Finish::Bias),
-                    b,
-                    c: self.output.c_out,
-                    l: h.l,
-                };
-                tr.output_conv = out.tensor(&device);
-                self.output_linear.forward(&out.data, b, h.l, Finish::Bias)
-            }
-            None => self.head.forward(&h.data, b, h.l, Finish::Bias),
-        };
-        let c_out = self.output_linear.c_out;
-        Tensor::from_data(
-            TensorData::new(transpose_frames(&y, b, h.l, c_out), [b, c_out, h.l]),
-            &device,
-        )
-    }
-}
-
-/// The 1×1 convolution `second ∘ first`, in f64.
-fn fold_1x1(second: &ConvWeights, first: &ConvWeights) -> ConvWeights {
-    let ([cm, ci, _], [co, _, _]) = (first.shape, second.shape);
-    let mut weight = vec![0f32; co * ci];
-    let mut bias = vec![0f32; co];
-    for o in 0..co {
-        for i in 0..ci {
-            weight[o * ci + i] = (0..cm)
-                .map(|m| second.weight[o * cm + m] as f64 * first.weight[m * ci + i] as f64)
-                .sum::<f64>() as f32;
-        }
-        bias[o] = ((0..cm)
-            .map(|m| second.weight[o * cm + m] as f64 * first.bias[m] as f64)
-            .sum::<f64>()
-            + second.bias[o] as f64) as f32;
-    }
-    ConvWeights {
-        weight,
-        bias,
-        shape: [co, ci, 1],
-        stride: 1,
-        padding: 0,
     }
 }
 
