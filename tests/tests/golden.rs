@@ -31,7 +31,7 @@ fn unet_case(name: &str) {
         let bundle = g
             .bundle(&device)
             .unwrap_or_else(|e| panic!("{name}: bundle does not load: {e}"));
-        let cfg = bundle.unet.config().clone();
+        let cfg = bundle.unet().config().clone();
         let input: Tensor<3> = g.tensor("input", &device);
         assert_eq!(input.dims()[1], cfg.in_channels(), "{name}: input channels");
         let t = g.host("t").data;
@@ -87,7 +87,7 @@ fn unet_hermite_base_and_forward_match_pytorch() {
     let bundle = g
         .bundle(&Backend::Flex.device())
         .expect("unet_hermite loads");
-    assert_eq!(bundle.unet.config().base, ResidualBase::Hermite);
+    assert_eq!(bundle.unet().config().base, ResidualBase::Hermite);
     base_matches(&g, HermiteFalloff::Linear);
 }
 
@@ -252,7 +252,7 @@ fn sampler_case(name: &str, ddim: bool) {
         let known = sampler::known_mask(&known_bn, [b, c, n], &device).expect("mask fits");
         let pre: Option<Tensor<3>> = g.has("cond_pre").then(|| g.tensor("cond_pre", &device));
         let post: Option<Tensor<3>> = g.has("cond_post").then(|| g.tensor("cond_post", &device));
-        let cfg = bundle.unet.config().clone();
+        let cfg = bundle.unet().config().clone();
         assert_eq!(
             pre.is_some(),
             cfg.cond_pre_channels() > 0,
@@ -284,7 +284,7 @@ fn sampler_case(name: &str, ddim: bool) {
         } else {
             SamplerKind::Ddpm
         };
-        let sampler = kind.build(&bundle.schedule).expect("valid sampler");
+        let sampler = kind.build(bundle.schedule()).expect("valid sampler");
         let mut denoise = |x: Tensor<3>, t: usize| {
             let input = assemble_input(pre.as_ref(), x, post.as_ref());
             bundle.unet_forward(input, &vec![t as f32; b], Kernels::default())

@@ -48,7 +48,7 @@ fn full_size_bundle_matches_pytorch() {
         let start = std::time::Instant::now();
         let bundle = Bundle::from_file(dir.join("full.mib.safetensors"), &device)
             .unwrap_or_else(|e| panic!("the full-size bundle does not load: {e}"));
-        let cfg = bundle.unet.config();
+        let cfg = bundle.unet().config();
         assert_eq!(cfg.down_channels, vec![256, 512, 1024]);
         assert_eq!(cfg.n_joints, 22);
         eprintln!("{backend}: bundle loaded in {:.2?}", start.elapsed());

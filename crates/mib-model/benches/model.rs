@@ -50,7 +50,7 @@ fn sides(slow_ok: bool) -> Vec<(Backend, Kernels)> {
 fn forward_bundle(c: &mut Criterion, label: &str, bytes: &[u8], slow_ok: bool) {
     for (backend, kernels) in sides(slow_ok) {
         let bundle = Bundle::from_bytes(bytes, &backend.device()).expect("the bundle loads");
-        let x = random(bundle.unet.config().in_channels(), 1, backend);
+        let x = random(bundle.unet().config().in_channels(), 1, backend);
         c.bench_function(
             &format!("unet forward b1/{label}/{backend}/{kernels}"),
             |b| {
@@ -80,7 +80,7 @@ fn forwards(c: &mut Criterion) {
     for (backend, kernels) in sides(true) {
         let bundle = Bundle::from_bytes(mib_model::default_model::bytes(), &backend.device())
             .expect("the embedded bundle loads");
-        let lstm = bundle.lstm.as_ref().expect("the default model has an LSTM");
+        let lstm = bundle.lstm().expect("the default model has an LSTM");
         let x = random(3 * lstm.config().n_joints, 1, backend).mul_scalar(20.0);
         c.bench_function(
             &format!("lstm forward b1/default 3x256/{backend}/{kernels}"),

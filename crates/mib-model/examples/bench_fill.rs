@@ -138,7 +138,7 @@ fn run(args: &Args) -> Result<(), Box<dyn std::error::Error>> {
                 })
             }
             "lstm_b1" => {
-                if bundle.lstm.is_none() {
+                if bundle.lstm().is_none() {
                     eprintln!("bench_fill: {name} has no LSTM; skipping lstm_b1");
                     continue;
                 }
@@ -212,7 +212,7 @@ struct Inputs {
 
 impl Inputs {
     fn new(bundle: &Bundle, device: &Device) -> Self {
-        let cfg = bundle.unet.config();
+        let cfg = bundle.unet().config();
         let j = cfg.n_joints;
         let c6 = cfg.x_channels();
         let known_frames: Vec<bool> = (0..WINDOW)
@@ -270,12 +270,12 @@ impl Inputs {
         kernels: Kernels,
         phases: &mut Phases,
     ) -> mib_model::Result<Vec<f32>> {
-        if bundle.lstm.is_some() {
+        if bundle.lstm().is_some() {
             phases.time("lstm forward + host copy", || {
                 to_host(bundle.lstm_forward(self.lstm_input.clone(), Kernels::default())?)
             })?;
         }
-        let ddim = Ddim::new(bundle.schedule.clone(), steps)?;
+        let ddim = Ddim::new(bundle.schedule().clone(), steps)?;
         let network = |p: &Phases| p.get("input assembly (cat)") + p.get("unet forward");
         let network_before = network(phases);
         let t0 = Instant::now();
@@ -289,7 +289,7 @@ impl Inputs {
         };
         let out = sampler::sample(
             &ddim,
-            bundle.unet.config().prediction,
+            bundle.unet().config().prediction,
             &mut denoise,
             &self.x0,
             &self.known,
@@ -343,7 +343,7 @@ fn check(
 ) -> Result<(), Box<dyn std::error::Error>> {
     let bytes = std::fs::read(path).map_err(|e| format!("{path}: {e}"))?;
     let mut file = Weights::from_bytes(&bytes, device)?;
-    let cfg = bundle.unet.config();
+    let cfg = bundle.unet().config();
     let (c_in, c6, c3) = (cfg.in_channels(), cfg.x_channels(), 3 * cfg.n_joints);
     let mut cases: Vec<(&str, HostTensor, [usize; 3])> = Vec::new();
     for (case, b) in [("forward_b1", 1), ("forward_b16", 16)] {
@@ -355,7 +355,7 @@ fn check(
             [b, c6, WINDOW],
         ));
     }
-    if bundle.lstm.is_some() && file.names().any(|n| n == "lstm_b1.x") {
+    if bundle.lstm().is_some() && file.names().any(|n| n == "lstm_b1.x") {
         let x = file.tensor("lstm_b1.x", [1, c3, WINDOW])?;
         cases.push((
             "lstm_b1",

@@ -8,7 +8,7 @@
 
 use std::path::Path;
 
-use burn::tensor::Device;
+use burn::tensor::{Device, Tensor};
 use serde::{Deserialize, Serialize};
 
 use crate::error::{Error, Result};
@@ -16,10 +16,11 @@ use mib_core::retarget::{Calibration, CalibrationJson};
 use mib_core::{PosStats, ResolvedCanonical, Skeleton};
 use safetensors::SafeTensors;
 
-use crate::lstm::{LstmConfig, PositionLstm};
-use crate::networks::Packed;
+use crate::kernels::Kernels;
+use crate::lstm::{GateOrder, LstmConfig, PositionLstm};
+use crate::networks::Networks;
 use crate::schedule::{Schedule, ScheduleConfig};
-use crate::unet::{SimpleUnet, UnetConfig};
+use crate::unet::{SimpleUnet, UnetConfig, UnetTrace};
 use crate::weights::Weights;
 
 /// The `__metadata__` key holding the bundle JSON.
@@ -402,20 +403,14 @@ mod skeleton_json {
     }
 }
 
-/// A loaded model bundle: networks on one device, plus metadata and schedule.
+/// A loaded model bundle: networks on one device, plus metadata and schedule. The networks run
+/// through [`Bundle::unet_forward`] and [`Bundle::lstm_forward`] on either implementation
+/// ([`Kernels`]); the reference modules are [`Bundle::unet`] and [`Bundle::lstm`].
 #[derive(Debug)]
 pub struct Bundle {
-    /// The metadata.
-    pub meta: BundleMeta,
-    /// The rotation UNet.
-    pub unet: SimpleUnet,
-    /// The position LSTM, if the bundle has one.
-    pub lstm: Option<PositionLstm>,
-    /// The diffusion schedule.
-    pub schedule: Schedule,
-    /// `unet` and `lstm` packed for mib's kernels when the bundle loads (`networks.rs`);
-    /// replacing those fields afterwards leaves these as they were.
-    pub(crate) packed: Packed,
+    meta: BundleMeta,
+    schedule: Schedule,
+    networks: Networks,
 }
 
 impl Bundle {
@@ -453,14 +448,92 @@ impl Bundle {
         };
         weights.finish(ignore)?;
         let schedule = Schedule::new(&meta.schedule)?;
-        let packed = Packed::new(&unet, lstm.as_ref())?;
         Ok(Self {
             meta,
-            unet,
-            lstm,
             schedule,
-            packed,
+            networks: Networks::new(unet, lstm)?,
         })
+    }
+
+    /// The metadata.
+    pub fn meta(&self) -> &BundleMeta {
+        &self.meta
+    }
+
+    /// The diffusion schedule.
+    pub fn schedule(&self) -> &Schedule {
+        &self.schedule
+    }
+
+    /// The rotation UNet (the reference on burn's ops).
+    pub fn unet(&self) -> &SimpleUnet {
+        self.networks.unet()
+    }
+
+    /// The position LSTM (the reference on burn's ops), if the bundle has one.
+    pub fn lstm(&self) -> Option<&PositionLstm> {
+        self.networks.lstm()
+    }
+
+    /// The rotation UNet's prediction (ε or `x̂_0`, see [`UnetConfig::prediction`]) on the chosen
+    /// implementation: [`Kernels::Burn`] runs [`SimpleUnet::forward`], [`Kernels::Mib`] the
+    /// packed network, with the time conditioning of each diffusion step computed once per
+    /// bundle and cached.
+    ///
+    /// # Shapes
+    /// - `x`: `[B, C_in, N]`, the assembled input (see
+    ///   [`assemble_input`](crate::unet::assemble_input)), `C_in = config.in_channels()`,
+    ///   `N = config.window`
+    /// - `t`: `B` diffusion steps (the integer step as f32)
+    /// - output: `[B, J*6, N]`
+    ///
+    /// # Panics
+    /// If `x` does not have `C_in` channels or `t.len() != B`.
+    pub fn unet_forward(&self, x: Tensor<3>, t: &[f32], kernels: Kernels) -> Tensor<3> {
+        self.networks.unet_forward(x, t, kernels)
+    }
+
+    /// [`Bundle::unet_forward`] recording every intermediate activation (golden tests). With
+    /// [`Kernels::Mib`] the 1×1 head is run unfolded, to record its output, and the time
+    /// conditioning is computed afresh rather than read from the cache.
+    ///
+    /// # Shapes
+    /// As [`Bundle::unet_forward`].
+    pub fn unet_trace(&self, x: Tensor<3>, t: &[f32], kernels: Kernels) -> UnetTrace {
+        self.networks.unet_trace(x, t, kernels)
+    }
+
+    /// The position LSTM's prediction on the chosen implementation: [`Kernels::Burn`] runs
+    /// [`PositionLstm::forward`], [`Kernels::Mib`] the recurrence on the host (one GEMM for the
+    /// input projections of a layer, one vector–matrix product and one fused gate pass per step).
+    /// Fails with [`Error::Config`] when the bundle has no LSTM.
+    ///
+    /// # Shapes
+    /// - input: `[B, J*3, N]`, as [`PositionLstm::forward`]
+    /// - output: `[B, J*3, N]`
+    pub fn lstm_forward(&self, input: Tensor<3>, kernels: Kernels) -> Result<Tensor<3>> {
+        self.networks.lstm_forward(input, kernels)
+    }
+
+    /// This bundle on `device`: the reference modules copied there, the packed networks (host
+    /// memory) shared with `self`, not packed again. [`Kernels::Mib`] computes the time
+    /// conditioning with the time MLPs of the device the bundle was loaded on.
+    pub fn to_device(&self, device: &Device) -> Bundle {
+        Bundle {
+            meta: self.meta.clone(),
+            schedule: self.schedule.clone(),
+            networks: self.networks.to_device(device),
+        }
+    }
+
+    /// The same bundle with its LSTM reading the packed gates in `order`, on both
+    /// implementations ([`PositionLstm::with_gate_order`], then packed again). Only for proving
+    /// that the golden tests detect a wrong gate layout; a loaded bundle is always in
+    /// [`TORCH_GATE_ORDER`](crate::lstm::TORCH_GATE_ORDER). Fails with [`Error::Config`] when the
+    /// bundle has no LSTM.
+    pub fn with_lstm_gate_order(mut self, order: GateOrder) -> Result<Self> {
+        self.networks = self.networks.with_lstm_gate_order(order)?;
+        Ok(self)
     }
 }
 
@@ -568,9 +641,9 @@ pub(crate) mod tests {
         for with_lstm in [false, true] {
             let meta = small_meta(with_lstm);
             let b = Bundle::from_bytes(&small_bundle_bytes(&meta), &device).expect("loads");
-            assert_eq!(b.lstm.is_some(), with_lstm);
-            assert_eq!(b.schedule.steps(), 20);
-            assert_eq!(b.unet.config().n_joints, 3);
+            assert_eq!(b.lstm().is_some(), with_lstm);
+            assert_eq!(b.schedule().steps(), 20);
+            assert_eq!(b.unet().config().n_joints, 3);
         }
     }
 

@@ -31,7 +31,8 @@ use mib_core::{
 };
 
 use crate::error::{Error, Result};
-use crate::inbetweener::{FillOptions, GapPolicy, Inbetweener, Progress, check_gap_ends};
+use crate::inbetweener::{Inbetweener, Progress};
+use crate::options::{FillOptions, GapPolicy, check_gap_ends};
 
 /// Times closer than this fraction of a frame are the same instant.
 const SAME_INSTANT: f64 = 1e-6;
@@ -284,15 +285,7 @@ impl Inbetweener {
         check_motion(&character.skeleton, motion, known)?;
         known_frames(known)?;
         self.model_side()?;
-        // The options' own rules, on a trivial model-skeleton motion.
-        let j = self.skeleton().len();
-        let probe = Motion::new(
-            j,
-            motion.frame_time(),
-            vec![DQuat::IDENTITY; 2 * j],
-            [self.skeleton().offsets(), self.skeleton().offsets()].concat(),
-        )?;
-        self.check(&probe, &KnownFrames::all(2), opts)?;
+        opts.validate(self.meta())?;
         let frames = motion.frames();
         let dt = motion.frame_time();
         let gaps = known.ranges();

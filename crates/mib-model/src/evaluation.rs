@@ -16,7 +16,8 @@ use mib_core::{
 use serde::Serialize;
 
 use crate::error::{Error, Result};
-use crate::inbetweener::{FillOptions, Inbetweener};
+use crate::inbetweener::Inbetweener;
+use crate::options::FillOptions;
 
 /// A method under evaluation.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]

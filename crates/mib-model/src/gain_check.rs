@@ -16,7 +16,8 @@ use mib_core::{KnownFrames, Motion, forward_kinematics};
 
 use crate::character::Character;
 use crate::error::{Error, Result};
-use crate::inbetweener::{FillOptions, Inbetweener};
+use crate::inbetweener::Inbetweener;
+use crate::options::FillOptions;
 
 /// The gains a check compares: the base alone, half the network's departure from it, the model
 /// as trained.

@@ -60,7 +60,7 @@
 //! # fn main() -> Result<(), mib_model::Error> {
 //! let device = Backend::Flex.device();
 //! let bundle = Bundle::from_file("model.mib.safetensors", &device)?;
-//! let cfg = bundle.unet.config();
+//! let cfg = bundle.unet().config();
 //! // Predict the noise of a batch of two windows at diffusion step 999, on mib's kernels.
 //! let x = Tensor::<3>::zeros([2, cfg.in_channels(), cfg.window], &device);
 //! let eps = bundle.unet_forward(x, &[999.0, 999.0], Kernels::Mib);
@@ -92,6 +92,7 @@ mod kernels;
 pub mod lstm;
 mod lstm_packed;
 mod networks;
+pub mod options;
 mod panel;
 mod plan;
 pub mod rng;
@@ -111,11 +112,10 @@ pub use error::{Error, Result};
 pub use evaluation::{EvalResult, Evaluation, HumanoidEvaluation, HumanoidResult, Method};
 pub use export::{ExportSettings, ExportSummary, TrainingExport};
 pub use gain_check::{GAIN_CANDIDATES, GainCheck};
-pub use inbetweener::{
-    FillOptions, GapPolicy, HERMITE_ROTATION_SCALE, Inbetweener, MAX_SAMPLES, Progress, RootSource,
-};
+pub use inbetweener::{Inbetweener, Progress};
 pub use kernels::Kernels;
 pub use lstm::{LstmConfig, PositionLstm};
+pub use options::{FillOptions, GapPolicy, HERMITE_ROTATION_SCALE, MAX_SAMPLES, RootSource};
 pub use sampler::{DEFAULT_DDIM_STEPS, Ddim, Ddpm, Noise, Sampler, SamplerKind};
 pub use schedule::{Schedule, ScheduleConfig};
 pub use transition::{Placement, RootPlacement, Transition, TransitionOptions};

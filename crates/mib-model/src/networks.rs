@@ -1,15 +1,16 @@
-//! The one place where [`Kernels`] is chosen: [`Bundle`]'s network entry points run the reference
-//! modules ([`Bundle::unet`], [`Bundle::lstm`], burn's ops) for [`Kernels::Burn`] and the packed
-//! copies built from them when the bundle loads (`unet_packed.rs`, `lstm_packed.rs`, mib's CPU
-//! kernels) for [`Kernels::Mib`]. The samplers, the [`Inbetweener`](crate::Inbetweener), the
-//! golden tests and the benchmarks all call the networks through these methods.
+//! The one place where [`Kernels`] is chosen: a bundle's networks, the reference modules
+//! ([`SimpleUnet`], [`PositionLstm`], burn's ops) for [`Kernels::Burn`] and the packed copies
+//! built from them when the bundle loads (`unet_packed.rs`, `lstm_packed.rs`, mib's CPU kernels)
+//! for [`Kernels::Mib`]. [`Bundle`](crate::Bundle)'s network entry points
+//! ([`Bundle::unet_forward`](crate::Bundle::unet_forward) and the others) call these; the
+//! samplers, the [`Inbetweener`](crate::Inbetweener), the golden tests and the benchmarks all
+//! call the networks through them.
 
 use std::sync::Arc;
 
 use burn::module::Module;
 use burn::tensor::{Device, Tensor};
 
-use crate::bundle::Bundle;
 use crate::error::{Error, Result};
 use crate::kernels::Kernels;
 use crate::lstm::{GateOrder, PositionLstm};
@@ -17,23 +18,15 @@ use crate::lstm_packed::PackedLstm;
 use crate::unet::{SimpleUnet, UnetTrace};
 use crate::unet_packed::PackedUnet;
 
-/// A bundle's networks packed for [`Kernels::Mib`], built from its reference modules. They live
-/// in host memory whatever the backend, so the bundle on another backend shares them
-/// ([`Bundle::to_device`]).
-#[derive(Debug, Clone)]
-pub(crate) struct Packed {
-    unet: Arc<PackedUnet>,
-    lstm: Option<Arc<PackedLstm>>,
-}
-
-impl Packed {
-    /// Packs `unet` and, if there is one, `lstm`.
-    pub(crate) fn new(unet: &SimpleUnet, lstm: Option<&PositionLstm>) -> Result<Self> {
-        Ok(Self {
-            unet: Arc::new(PackedUnet::pack(unet)?),
-            lstm: lstm.map(PackedLstm::pack).transpose()?.map(Arc::new),
-        })
-    }
+/// A bundle's networks: the reference modules on one device and their packed copies, which
+/// live in host memory whatever the backend, so that the networks on another device share them
+/// ([`Networks::to_device`]).
+#[derive(Debug)]
+pub(crate) struct Networks {
+    unet: SimpleUnet,
+    lstm: Option<PositionLstm>,
+    packed_unet: Arc<PackedUnet>,
+    packed_lstm: Option<Arc<PackedLstm>>,
 }
 
 fn no_lstm() -> Error {
@@ -43,56 +36,52 @@ fn no_lstm() -> Error {
     }
 }
 
-impl Bundle {
-    /// The rotation UNet's prediction (ε or `x̂_0`, see [`UnetConfig::prediction`]) on the chosen
-    /// implementation: [`Kernels::Burn`] runs [`SimpleUnet::forward`], [`Kernels::Mib`] the
-    /// packed network, with the time conditioning of each diffusion step computed once per
-    /// bundle and cached.
-    ///
-    /// # Shapes
-    /// - `x`: `[B, C_in, N]`, the assembled input (see
-    ///   [`assemble_input`](crate::unet::assemble_input)), `C_in = config.in_channels()`,
-    ///   `N = config.window`
-    /// - `t`: `B` diffusion steps (the integer step as f32)
-    /// - output: `[B, J*6, N]`
-    ///
-    /// # Panics
-    /// If `x` does not have `C_in` channels or `t.len() != B`.
-    ///
-    /// [`UnetConfig::prediction`]: crate::UnetConfig::prediction
-    pub fn unet_forward(&self, x: Tensor<3>, t: &[f32], kernels: Kernels) -> Tensor<3> {
+impl Networks {
+    /// `unet` and, if there is one, `lstm`, packed for [`Kernels::Mib`].
+    pub(crate) fn new(unet: SimpleUnet, lstm: Option<PositionLstm>) -> Result<Self> {
+        Ok(Self {
+            packed_unet: Arc::new(PackedUnet::pack(&unet)?),
+            packed_lstm: lstm
+                .as_ref()
+                .map(PackedLstm::pack)
+                .transpose()?
+                .map(Arc::new),
+            unet,
+            lstm,
+        })
+    }
+
+    /// The reference UNet.
+    pub(crate) fn unet(&self) -> &SimpleUnet {
+        &self.unet
+    }
+
+    /// The reference LSTM, if there is one.
+    pub(crate) fn lstm(&self) -> Option<&PositionLstm> {
+        self.lstm.as_ref()
+    }
+
+    /// See [`Bundle::unet_forward`](crate::Bundle::unet_forward).
+    pub(crate) fn unet_forward(&self, x: Tensor<3>, t: &[f32], kernels: Kernels) -> Tensor<3> {
         match kernels {
-            Kernels::Mib => self.packed.unet.forward(x, t),
+            Kernels::Mib => self.packed_unet.forward(x, t),
             Kernels::Burn => self.unet.forward(x, t),
         }
     }
 
-    /// [`Bundle::unet_forward`] recording every intermediate activation (golden tests). With
-    /// [`Kernels::Mib`] the 1×1 head is run unfolded, to record its output, and the time
-    /// conditioning is computed afresh rather than read from the cache.
-    ///
-    /// # Shapes
-    /// As [`Bundle::unet_forward`].
-    pub fn unet_trace(&self, x: Tensor<3>, t: &[f32], kernels: Kernels) -> UnetTrace {
+    /// See [`Bundle::unet_trace`](crate::Bundle::unet_trace).
+    pub(crate) fn unet_trace(&self, x: Tensor<3>, t: &[f32], kernels: Kernels) -> UnetTrace {
         match kernels {
-            Kernels::Mib => self.packed.unet.trace(x, t),
+            Kernels::Mib => self.packed_unet.trace(x, t),
             Kernels::Burn => self.unet.forward_trace(x, t),
         }
     }
 
-    /// The position LSTM's prediction on the chosen implementation: [`Kernels::Burn`] runs
-    /// [`PositionLstm::forward`], [`Kernels::Mib`] the recurrence on the host (one GEMM for the
-    /// input projections of a layer, one vector–matrix product and one fused gate pass per step).
-    /// Fails with [`Error::Config`] when the bundle has no LSTM.
-    ///
-    /// # Shapes
-    /// - input: `[B, J*3, N]`, as [`PositionLstm::forward`]
-    /// - output: `[B, J*3, N]`
-    pub fn lstm_forward(&self, input: Tensor<3>, kernels: Kernels) -> Result<Tensor<3>> {
+    /// See [`Bundle::lstm_forward`](crate::Bundle::lstm_forward).
+    pub(crate) fn lstm_forward(&self, input: Tensor<3>, kernels: Kernels) -> Result<Tensor<3>> {
         match kernels {
             Kernels::Mib => Ok(self
-                .packed
-                .lstm
+                .packed_lstm
                 .as_ref()
                 .ok_or_else(no_lstm)?
                 .forward(input)),
@@ -100,27 +89,20 @@ impl Bundle {
         }
     }
 
-    /// This bundle on `device`: the reference modules copied there, the packed networks (host
-    /// memory) shared with `self`, not packed again. [`Kernels::Mib`] computes the time
-    /// conditioning with the time MLPs of the device the bundle was loaded on.
-    pub fn to_device(&self, device: &Device) -> Bundle {
-        Bundle {
-            meta: self.meta.clone(),
+    /// These networks on `device`: the reference modules copied there, the packed ones shared.
+    pub(crate) fn to_device(&self, device: &Device) -> Self {
+        Self {
             unet: self.unet.clone().to_device(device),
             lstm: self.lstm.clone().map(|l| l.to_device(device)),
-            schedule: self.schedule.clone(),
-            packed: self.packed.clone(),
+            packed_unet: Arc::clone(&self.packed_unet),
+            packed_lstm: self.packed_lstm.clone(),
         }
     }
 
-    /// The same bundle with its LSTM reading the packed gates in `order`, on both
-    /// implementations ([`PositionLstm::with_gate_order`], then packed again). Only for proving
-    /// that the golden tests detect a wrong gate layout; a loaded bundle is always in
-    /// [`TORCH_GATE_ORDER`](crate::lstm::TORCH_GATE_ORDER). Fails with [`Error::Config`] when the
-    /// bundle has no LSTM.
-    pub fn with_lstm_gate_order(mut self, order: GateOrder) -> Result<Self> {
+    /// See [`Bundle::with_lstm_gate_order`](crate::Bundle::with_lstm_gate_order).
+    pub(crate) fn with_lstm_gate_order(mut self, order: GateOrder) -> Result<Self> {
         let lstm = self.lstm.take().ok_or_else(no_lstm)?.with_gate_order(order);
-        self.packed.lstm = Some(Arc::new(PackedLstm::pack(&lstm)?));
+        self.packed_lstm = Some(Arc::new(PackedLstm::pack(&lstm)?));
         self.lstm = Some(lstm);
         Ok(self)
     }
@@ -129,6 +111,7 @@ impl Bundle {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::Bundle;
     use crate::backend::Backend;
     use crate::bundle::tests::{small_bundle_bytes, small_meta};
     use crate::lstm::Gate;
@@ -153,7 +136,7 @@ mod tests {
         let device = Backend::Flex.device();
         let bundle =
             Bundle::from_bytes(&small_bundle_bytes(&small_meta(true)), &device).expect("loads");
-        let cfg = bundle.unet.config().clone();
+        let cfg = bundle.unet().config().clone();
         let x = random([2, cfg.in_channels(), cfg.window], 1, &device);
         let t = [5.0, 17.0];
         let burn = bundle.unet_forward(x.clone(), &t, Kernels::Burn);

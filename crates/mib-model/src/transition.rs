@@ -15,7 +15,8 @@ use mib_core::{HumanoidMap, KnownFrames, Motion, Role, Skeleton, forward_kinemat
 
 use crate::character::Character;
 use crate::error::{Error, Result};
-use crate::inbetweener::{FillOptions, Inbetweener};
+use crate::inbetweener::Inbetweener;
+use crate::options::FillOptions;
 
 /// Frames of A's end whose mean hips velocity carries B's start forward (at most).
 const VELOCITY_FRAMES: usize = 5;

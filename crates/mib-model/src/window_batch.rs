@@ -17,7 +17,7 @@ use mib_core::{KnownFrames, Motion, Skeleton, baseline};
 
 use crate::bundle::Bundle;
 use crate::error::Result;
-use crate::inbetweener::{FillOptions, RootSource};
+use crate::options::{FillOptions, RootSource};
 use crate::plan::Job;
 use crate::sampler::{self, Noise, Sampler};
 use crate::unet::{Prediction, ResidualBase, UnetVariant, assemble_input};
@@ -61,7 +61,7 @@ impl BatchContext<'_> {
         // the position LSTM runs on a second core, when the rayon pool has one and this fill is
         // not already one of the pool's parallel tasks (`fill_many`); otherwise one after the
         // other. Either way the same bits.
-        let independent = self.bundle.unet.config().variant != UnetVariant::Cond;
+        let independent = self.bundle.unet().config().variant != UnetVariant::Cond;
         let spare_core =
             rayon::current_num_threads() > 1 && rayon::current_thread_index().is_none();
         let (xs, (out, qi6)) = if independent && spare_core {
@@ -86,7 +86,7 @@ impl BatchContext<'_> {
 
     /// Cuts, canonicalises and interpolates the windows of `jobs`.
     fn windows(&self, base: &Motion, known: &KnownFrames, jobs: &[Job]) -> Result<Windows> {
-        let n = self.bundle.unet.config().window;
+        let n = self.bundle.unet().config().window;
         let b = jobs.len();
         let mut wins = Vec::with_capacity(b);
         let mut interps = Vec::with_capacity(b);
@@ -96,7 +96,7 @@ impl BatchContext<'_> {
             let mut win = base.slice(job.start..job.start + n)?;
             let t = canonicalize(self.skeleton, &mut win, self.canonical)?;
             let wk = known.slice(job.start..job.start + n);
-            interps.push(match self.bundle.unet.config().base {
+            interps.push(match self.bundle.unet().config().base {
                 ResidualBase::Slerp => baseline::interpolate(&win, &wk)?,
                 ResidualBase::Hermite => baseline::hermite(&win, &wk)?,
                 ResidualBase::Hermite2 => {
@@ -138,12 +138,12 @@ fn translations(
             .collect();
         let use_lstm = match opts.root {
             RootSource::Interpolation => false,
-            RootSource::Lstm | RootSource::Auto => bundle.lstm.is_some(),
+            RootSource::Lstm | RootSource::Auto => bundle.lstm().is_some(),
         };
-        let Some(lstm) = bundle.lstm.as_ref().filter(|_| use_lstm) else {
+        let Some(lstm) = bundle.lstm().filter(|_| use_lstm) else {
             return Ok(xs);
         };
-        let cfg = bundle.unet.config();
+        let cfg = bundle.unet().config();
         let (n, j, b) = (cfg.window, cfg.n_joints, w.wins.len());
         let residual = lstm.config().residual;
         let mut input = vec![0f32; b * 3 * j * n];
@@ -199,7 +199,7 @@ impl BatchContext<'_> {
         noise: &mut Noise,
         progress: &mut dyn FnMut(usize, usize),
     ) -> Result<(Vec<f32>, Vec<f32>)> {
-        let cfg = self.bundle.unet.config();
+        let cfg = self.bundle.unet().config();
         let (n, j, b) = (cfg.window, cfg.n_joints, w.wins.len());
         let device = self.opts.backend.device();
         let c6 = 6 * j;
@@ -285,7 +285,7 @@ impl BatchContext<'_> {
 
     /// Writes the generated frames into the windows and undoes the canonicalisation.
     fn decode(&self, w: Windows, xs: &[Vec<DVec3>], out: &[f32], qi6: &[f32]) -> Vec<Motion> {
-        let cfg = self.bundle.unet.config();
+        let cfg = self.bundle.unet().config();
         let (n, j) = (cfg.window, cfg.n_joints);
         let c6 = 6 * j;
         let scale = cfg.residual_scale;
@@ -401,9 +401,9 @@ mod tests {
         let device = Backend::default().device();
         let bundle = Bundle::from_bytes(&small_bundle_bytes(&small_meta(false)), &device)
             .expect("valid bundle");
-        let skeleton = bundle.meta.skeleton.clone().expect("skeleton");
-        let canonical = bundle.meta.canonical.expect("canonical");
-        let cfg = bundle.unet.config();
+        let skeleton = bundle.meta().skeleton.clone().expect("skeleton");
+        let canonical = bundle.meta().canonical.expect("canonical");
+        let cfg = bundle.unet().config();
         let (n, c) = (cfg.window, 6 * cfg.n_joints);
         let m = clip(n);
         let known = KnownFrames::from_gaps(n, &[4..12, 30..40]).expect("valid");
@@ -420,7 +420,7 @@ mod tests {
                 samples: inits.len(),
                 ..FillOptions::default()
             };
-            let sampler = opts.sampler.build(&bundle.schedule).expect("sampler");
+            let sampler = opts.sampler.build(bundle.schedule()).expect("sampler");
             let ctx = BatchContext {
                 bundle: &bundle,
                 skeleton: &skeleton,
