@@ -76,34 +76,30 @@
 //!
 //! # Threads
 //! An [`Inbetweener`] is shared by reference (`fill` takes `&self`) and fills run concurrently,
-//! on one backend or several: a lock is held only to find a backend's loaded networks, or to
-//! load them on its first use, never during a fill (`examples/concurrent_fills.rs`).
+//! on one backend or several: a lock is held only to find a backend's networks, or to copy the
+//! loaded ones there on its first use, never during a fill (`examples/concurrent_fills.rs`).
+
+// Six rooms, each a folder, above the backends, the seeded noise and the one error type. From
+// the bottom up: the reference networks (`nets`); mib's kernels (`fast`) and sampling beside
+// each other; the loaded model (`model`); the fill engine (`fill`); evaluation and export
+// (`eval`). The public modules keep their paths at the crate root (`mib_model::unet`,
+// `mib_model::bundle`, …).
+mod eval;
+mod fast;
+mod fill;
+mod model;
+mod nets;
+mod sampling;
 
 pub mod backend;
-pub mod bundle;
-pub mod character;
-pub mod default_model;
 pub mod error;
-pub mod evaluation;
-pub mod export;
-pub mod gain_check;
-pub mod inbetweener;
-mod kernels;
-pub mod lstm;
-mod lstm_packed;
-mod networks;
-pub mod options;
-mod panel;
-mod plan;
 pub mod rng;
-pub mod sampler;
-pub mod schedule;
-pub mod time_embedding;
-pub mod transition;
-pub mod unet;
-mod unet_packed;
-pub mod weights;
-mod window_batch;
+
+pub use eval::{evaluation, export};
+pub use fill::{character, default_model, gain_check, inbetweener, options, transition};
+pub use model::bundle;
+pub use nets::{lstm, time_embedding, unet, weights};
+pub use sampling::{sampler, schedule};
 
 pub use backend::Backend;
 pub use bundle::{Bundle, BundleMeta};
@@ -111,9 +107,9 @@ pub use character::{Character, GapLimit};
 pub use error::{Error, Result};
 pub use evaluation::{EvalResult, Evaluation, HumanoidEvaluation, HumanoidResult, Method};
 pub use export::{ExportSettings, ExportSummary, TrainingExport};
+pub use fast::kernels::Kernels;
 pub use gain_check::{GAIN_CANDIDATES, GainCheck};
 pub use inbetweener::{Inbetweener, Progress};
-pub use kernels::Kernels;
 pub use lstm::{LstmConfig, PositionLstm};
 pub use options::{FillOptions, GapPolicy, HERMITE_ROTATION_SCALE, MAX_SAMPLES, RootSource};
 pub use sampler::{DEFAULT_DDIM_STEPS, Ddim, Ddpm, Noise, Sampler, SamplerKind};

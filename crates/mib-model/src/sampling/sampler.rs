@@ -15,9 +15,9 @@ use std::str::FromStr;
 use burn::tensor::{Bool, Device, Tensor, TensorData};
 
 use crate::error::{Error, Result};
+use crate::nets::unet::Prediction;
 use crate::rng::Rng;
-use crate::schedule::Schedule;
-use crate::unet::Prediction;
+use crate::sampling::schedule::Schedule;
 
 /// One reverse-diffusion algorithm.
 pub trait Sampler {
@@ -382,8 +382,8 @@ pub fn sample(
 mod tests {
     use super::*;
     use crate::backend::Backend;
-    use crate::schedule::ScheduleConfig;
-    use crate::weights::to_host;
+    use crate::nets::weights::to_host;
+    use crate::sampling::schedule::ScheduleConfig;
 
     #[test]
     fn sampler_names_round_trip() {

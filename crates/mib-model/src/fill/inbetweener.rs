@@ -31,13 +31,15 @@ use mib_core::{
 };
 
 use crate::backend::Backend;
-use crate::bundle::{BUNDLE_KEY, Bundle, BundleMeta};
 use crate::error::{Error, Result};
-use crate::options::{FillOptions, GapPolicy, HERMITE_ROTATION_SCALE, RootSource, check_gap_ends};
-use crate::plan::{Job, Padded, in_pieces, pad_to_window, plan, root_plan};
-use crate::sampler::{Noise, SamplerKind};
-use crate::unet::ResidualBase;
-use crate::window_batch::BatchContext;
+use crate::fill::options::{
+    FillOptions, GapPolicy, HERMITE_ROTATION_SCALE, RootSource, check_gap_ends,
+};
+use crate::fill::plan::{Job, Padded, in_pieces, pad_to_window, plan, root_plan};
+use crate::fill::window_batch::BatchContext;
+use crate::model::bundle::{BUNDLE_KEY, Bundle, BundleMeta};
+use crate::nets::unet::ResidualBase;
+use crate::sampling::sampler::{Noise, SamplerKind};
 
 /// Progress of a fill, reported after every sampler step.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -373,7 +375,7 @@ impl Inbetweener {
     fn context<'a>(
         &'a self,
         bundle: &'a Bundle,
-        sampler: &'a dyn crate::sampler::Sampler,
+        sampler: &'a dyn crate::sampling::sampler::Sampler,
         opts: &'a FillOptions,
     ) -> BatchContext<'a> {
         BatchContext {
@@ -504,8 +506,8 @@ fn fill_chunk(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::bundle::tests::{small_bundle_bytes, small_meta};
-    use crate::options::MAX_SAMPLES;
+    use crate::fill::options::MAX_SAMPLES;
+    use crate::model::bundle::tests::{small_bundle_bytes, small_meta};
     use glam::{DQuat, DVec3};
 
     fn motion(frames: usize) -> Motion {

@@ -31,8 +31,8 @@ use mib_core::{
 };
 
 use crate::error::{Error, Result};
-use crate::inbetweener::{Inbetweener, Progress};
-use crate::options::{FillOptions, GapPolicy, check_gap_ends};
+use crate::fill::inbetweener::{Inbetweener, Progress};
+use crate::fill::options::{FillOptions, GapPolicy, check_gap_ends};
 
 /// Times closer than this fraction of a frame are the same instant.
 const SAME_INSTANT: f64 = 1e-6;

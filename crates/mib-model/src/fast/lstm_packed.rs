@@ -10,9 +10,9 @@ use burn::tensor::{Tensor, TensorData};
 use macerator::{Simd, WithSimd};
 
 use crate::error::Result;
-use crate::kernels::{self, matmul};
-use crate::lstm::PositionLstm;
-use crate::weights::to_host;
+use crate::fast::kernels::{self, matmul};
+use crate::nets::lstm::PositionLstm;
+use crate::nets::weights::to_host;
 
 /// A [`PositionLstm`]'s weights on the host, in the layouts of burn's modules (`[in, 4H]`,
 /// `[H, 4H]`, `[H, out]`, gates still packed in the model's
@@ -196,8 +196,8 @@ impl PackedLstm {
 mod tests {
     use super::*;
     use crate::backend::Backend;
-    use crate::lstm::{Gate, GateOrder, LstmConfig};
-    use crate::weights::{Weights, synthetic_tensors};
+    use crate::nets::lstm::{Gate, GateOrder, LstmConfig};
+    use crate::nets::weights::{Weights, synthetic_tensors};
     use std::collections::HashMap;
 
     fn model(backend: Backend) -> PositionLstm {

@@ -28,13 +28,13 @@ use burn::nn::{Linear, PaddingConfig1d};
 use burn::tensor::{Device, Tensor, TensorData};
 
 use crate::error::{Error, Result};
-use crate::kernels::{Conv1dPacked, ConvTranspose1dPacked, Finish, host_f32};
-use crate::panel::{Geometry, PanelConv1d, PanelConvTranspose1d};
-use crate::time_embedding::TimeEmbedding;
-use crate::unet::{
+use crate::fast::kernels::{Conv1dPacked, ConvTranspose1dPacked, Finish, host_f32};
+use crate::fast::panel::{Geometry, PanelConv1d, PanelConvTranspose1d};
+use crate::nets::time_embedding::TimeEmbedding;
+use crate::nets::unet::{
     BatchNorm1d, Block, SimpleUnet, TimeConditioning, UnetExecutor, UnetTrace, time_term, walk,
 };
-use crate::weights::{to_host, transpose};
+use crate::nets::weights::{to_host, transpose};
 
 /// A [`SimpleUnet`]'s weights packed for mib's CPU kernels ([`Kernels::Mib`](crate::Kernels::Mib)):
 /// the panel network for one window and the GEMM network for batches, each BatchNorm reduced
@@ -660,8 +660,8 @@ impl PackedUnet {
 mod tests {
     use super::*;
     use crate::backend::Backend;
-    use crate::unet::UnetVariant;
-    use crate::unet::tests::{small, weights_for};
+    use crate::nets::unet::UnetVariant;
+    use crate::nets::unet::tests::{small, weights_for};
 
     #[test]
     fn the_trace_records_the_unfolded_head_of_the_folded_forward() {
@@ -707,7 +707,7 @@ mod tests {
                 for g in [Geometry::detect(), Geometry { mr: 32 }] {
                     let packed = PackedUnet::pack_for(&net, g).expect("packs");
                     let one = to_host(packed.run(x1.clone(), &time1, None)).expect("f32");
-                    let d = crate::kernels::max_abs_diff(&burn1.data, &one.data);
+                    let d = crate::fast::kernels::max_abs_diff(&burn1.data, &one.data);
                     assert!(d < 1e-4, "{backend} {variant:?} {g:?}: one window {d}");
                 }
                 let burn = to_host(net.forward(x.clone(), &t)).expect("f32");
@@ -719,10 +719,10 @@ mod tests {
                     // Twice through the step cache: the second call reads the cached terms.
                     for _ in 0..2 {
                         let cached = to_host(packed.forward(x.clone(), &t)).expect("f32");
-                        let d = crate::kernels::max_abs_diff(&cached.data, &fused.data);
+                        let d = crate::fast::kernels::max_abs_diff(&cached.data, &fused.data);
                         assert!(d < 1e-5, "{backend}: cached vs uncached {d}");
                     }
-                    let d = crate::kernels::max_abs_diff(&burn.data, &fused.data);
+                    let d = crate::fast::kernels::max_abs_diff(&burn.data, &fused.data);
                     assert!(d < 1e-4, "{backend} {variant:?}: mib vs burn kernels {d}");
                     assert!(
                         burn.data.iter().any(|v| v.abs() > 1e-2),

@@ -13,10 +13,10 @@ use std::ops::Range;
 use glam::{DQuat, DVec3};
 use mib_core::{HumanoidMap, KnownFrames, Motion, Role, Skeleton, forward_kinematics};
 
-use crate::character::Character;
 use crate::error::{Error, Result};
-use crate::inbetweener::Inbetweener;
-use crate::options::FillOptions;
+use crate::fill::character::Character;
+use crate::fill::inbetweener::Inbetweener;
+use crate::fill::options::FillOptions;
 
 /// Frames of A's end whose mean hips velocity carries B's start forward (at most).
 const VELOCITY_FRAMES: usize = 5;
@@ -350,8 +350,8 @@ fn concat(parts: &[Motion], frame_time: f64) -> Result<Motion> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::bundle::tests::{small_bundle_bytes, small_meta};
-    use crate::sampler::SamplerKind;
+    use crate::model::bundle::tests::{small_bundle_bytes, small_meta};
+    use crate::sampling::sampler::SamplerKind;
 
     fn clip(frames: usize, heading: f64, start: DVec3, speed: f64) -> Motion {
         let mut rot = Vec::new();
@@ -439,7 +439,7 @@ mod tests {
         assert!(inb.transition(&a, &b, 0, &opts()).is_err());
         let trained = TransitionOptions {
             fill: FillOptions {
-                gaps: crate::GapPolicy::Trained,
+                gaps: crate::fill::options::GapPolicy::Trained,
                 ..opts().fill
             },
             ..opts()

@@ -606,8 +606,8 @@ pub(crate) fn max_abs_diff(a: &[f32], b: &[f32]) -> f32 {
 pub(crate) mod tests {
     use super::*;
     use crate::backend::Backend;
+    use crate::nets::weights::to_host;
     use crate::rng::Rng;
-    use crate::weights::to_host;
     use burn::module::Param;
     use burn::nn::PaddingConfig1d;
     use burn::nn::conv::{Conv1d, ConvTranspose1d};

@@ -14,10 +14,10 @@ use std::ops::Range;
 
 use mib_core::{KnownFrames, Motion, forward_kinematics};
 
-use crate::character::Character;
 use crate::error::{Error, Result};
-use crate::inbetweener::Inbetweener;
-use crate::options::FillOptions;
+use crate::fill::character::Character;
+use crate::fill::inbetweener::Inbetweener;
+use crate::fill::options::FillOptions;
 
 /// The gains a check compares: the base alone, half the network's departure from it, the model
 /// as trained.
@@ -254,8 +254,8 @@ fn check_input(motion: &Motion, known: &KnownFrames, gap_seconds: f64) -> Result
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::bundle::tests::{small_bundle_bytes, small_meta};
-    use crate::sampler::SamplerKind;
+    use crate::model::bundle::tests::{small_bundle_bytes, small_meta};
+    use crate::sampling::sampler::SamplerKind;
     use glam::{DQuat, DVec3};
     use mib_core::baseline;
 

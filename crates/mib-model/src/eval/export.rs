@@ -15,7 +15,7 @@ use safetensors::{Dtype, tensor::TensorView};
 use serde::Serialize;
 
 use crate::error::{Error, Result};
-use crate::plan::pad_to_window;
+use crate::fill::plan::pad_to_window;
 
 /// How clips are cut into windows.
 #[derive(Debug, Clone, PartialEq)]

@@ -16,8 +16,8 @@ use mib_core::{
 use serde::Serialize;
 
 use crate::error::{Error, Result};
-use crate::inbetweener::Inbetweener;
-use crate::options::FillOptions;
+use crate::fill::inbetweener::Inbetweener;
+use crate::fill::options::FillOptions;
 
 /// A method under evaluation.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
@@ -428,7 +428,12 @@ impl HumanoidEvaluation {
         let check_character = match model {
             Some(_) if self.gain_check && methods.contains(&Method::Model) => {
                 let all = KnownFrames::all(frames);
-                let ch = crate::Character::with_map(skeleton, map.clone(), motion, &all)?;
+                let ch = crate::fill::character::Character::with_map(
+                    skeleton,
+                    map.clone(),
+                    motion,
+                    &all,
+                )?;
                 Some((ch, all))
             }
             _ => None,
@@ -463,7 +468,7 @@ impl HumanoidEvaluation {
                             // Calibrated on the clip without this gap.
                             let clip_known =
                                 KnownFrames::from_gaps(frames, &[s + ctx..s + ctx + gap])?;
-                            let ch = crate::Character::with_map(
+                            let ch = crate::fill::character::Character::with_map(
                                 skeleton,
                                 map.clone(),
                                 motion,

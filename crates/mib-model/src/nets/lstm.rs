@@ -27,7 +27,7 @@ use burn::tensor::activation::sigmoid;
 use burn::tensor::{Device, Tensor};
 
 use crate::error::{Error, Result};
-use crate::weights::Weights;
+use crate::nets::weights::Weights;
 
 /// One of the four LSTM gates.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
@@ -298,7 +298,7 @@ impl PositionLstm {
 mod tests {
     use super::*;
     use crate::backend::Backend;
-    use crate::weights::{HostTensor, synthetic_tensors, to_host};
+    use crate::nets::weights::{HostTensor, synthetic_tensors, to_host};
     use burn::tensor::TensorData;
     use std::collections::HashMap;
 

@@ -8,10 +8,10 @@ use std::str::FromStr;
 use mib_core::FeetCleanup;
 
 use crate::backend::Backend;
-use crate::bundle::BundleMeta;
 use crate::error::{Error, Result};
-use crate::kernels::Kernels;
-use crate::sampler::SamplerKind;
+use crate::fast::kernels::Kernels;
+use crate::model::bundle::BundleMeta;
+use crate::sampling::sampler::SamplerKind;
 
 /// Where the trajectory joint's translation on generated frames comes from.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Default)]

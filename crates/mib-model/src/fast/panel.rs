@@ -38,7 +38,7 @@
 //! the golden tests hold it to the same tolerances (`tests/golden.rs`), and the order does not
 //! depend on the threads, so results are the same bits at any thread count.
 
-use crate::kernels::{self, Finish, mish};
+use crate::fast::kernels::{self, Finish, mish};
 use macerator::{Scalar, Simd, Vector, WithSimd, vload_unaligned, vstore_unaligned};
 
 /// The panel width of this CPU: two vectors of output channels (`mr` = twice its f32 lanes:
@@ -862,10 +862,10 @@ fn store<S: Simd>(v: &mut [f32], value: Vector<S, f32>) {
 mod tests {
     use super::*;
     use crate::backend::Backend;
-    use crate::kernels::max_abs_diff;
-    use crate::kernels::tests::{param, random};
+    use crate::fast::kernels::max_abs_diff;
+    use crate::fast::kernels::tests::{param, random};
+    use crate::nets::weights::to_host;
     use crate::rng::Rng;
-    use crate::weights::to_host;
     use burn::nn::PaddingConfig1d;
     use burn::nn::conv::{Conv1d, ConvTranspose1d};
     use burn::tensor::{Tensor, TensorData};

@@ -12,11 +12,11 @@ use burn::module::Module;
 use burn::tensor::{Device, Tensor};
 
 use crate::error::{Error, Result};
-use crate::kernels::Kernels;
-use crate::lstm::{GateOrder, PositionLstm};
-use crate::lstm_packed::PackedLstm;
-use crate::unet::{SimpleUnet, UnetTrace};
-use crate::unet_packed::PackedUnet;
+use crate::fast::kernels::Kernels;
+use crate::fast::lstm_packed::PackedLstm;
+use crate::fast::unet_packed::PackedUnet;
+use crate::nets::lstm::{GateOrder, PositionLstm};
+use crate::nets::unet::{SimpleUnet, UnetTrace};
 
 /// A bundle's networks: the reference modules on one device and their packed copies, which
 /// live in host memory whatever the backend, so that the networks on another device share them
@@ -113,9 +113,9 @@ mod tests {
     use super::*;
     use crate::Bundle;
     use crate::backend::Backend;
-    use crate::bundle::tests::{small_bundle_bytes, small_meta};
-    use crate::lstm::Gate;
-    use crate::weights::to_host;
+    use crate::model::bundle::tests::{small_bundle_bytes, small_meta};
+    use crate::nets::lstm::Gate;
+    use crate::nets::weights::to_host;
     use burn::tensor::TensorData;
 
     fn random(shape: [usize; 3], seed: u64, device: &Device) -> Tensor<3> {
@@ -128,7 +128,7 @@ mod tests {
 
     fn max_diff(a: Tensor<3>, b: Tensor<3>) -> f32 {
         let (a, b) = (to_host(a).expect("f32"), to_host(b).expect("f32"));
-        crate::kernels::max_abs_diff(&a.data, &b.data)
+        crate::fast::kernels::max_abs_diff(&a.data, &b.data)
     }
 
     #[test]

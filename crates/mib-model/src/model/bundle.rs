@@ -16,12 +16,12 @@ use mib_core::retarget::{Calibration, CalibrationJson};
 use mib_core::{PosStats, ResolvedCanonical, Skeleton};
 use safetensors::SafeTensors;
 
-use crate::kernels::Kernels;
-use crate::lstm::{GateOrder, LstmConfig, PositionLstm};
-use crate::networks::Networks;
-use crate::schedule::{Schedule, ScheduleConfig};
-use crate::unet::{SimpleUnet, UnetConfig, UnetTrace};
-use crate::weights::Weights;
+use crate::fast::kernels::Kernels;
+use crate::model::networks::Networks;
+use crate::nets::lstm::{GateOrder, LstmConfig, PositionLstm};
+use crate::nets::unet::{SimpleUnet, UnetConfig, UnetTrace};
+use crate::nets::weights::Weights;
+use crate::sampling::schedule::{Schedule, ScheduleConfig};
 
 /// The `__metadata__` key holding the bundle JSON.
 pub const BUNDLE_KEY: &str = "mib_bundle";
@@ -259,8 +259,8 @@ mod config {
     use serde::de::{DeserializeOwned, Error as _};
     use serde::{Deserialize, Deserializer};
 
-    use crate::lstm::LstmConfig;
-    use crate::unet::UnetConfig;
+    use crate::nets::lstm::LstmConfig;
+    use crate::nets::unet::UnetConfig;
 
     fn strict<'de, D: Deserializer<'de>, C: Config + DeserializeOwned>(
         what: &str,
@@ -561,7 +561,7 @@ macro_rules! include_bundle {
 pub(crate) mod tests {
     use super::*;
     use crate::backend::Backend;
-    use crate::weights::{HostTensor, synthetic_tensors};
+    use crate::nets::weights::{HostTensor, synthetic_tensors};
     use std::collections::HashMap;
 
     /// A small, valid bundle metadata document (3 joints).

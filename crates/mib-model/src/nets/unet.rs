@@ -21,8 +21,8 @@ use burn::tensor::{Device, Tensor};
 use serde::{Deserialize, Serialize};
 
 use crate::error::{Error, Result};
-use crate::time_embedding::TimeEmbedding;
-use crate::weights::Weights;
+use crate::nets::time_embedding::TimeEmbedding;
+use crate::nets::weights::Weights;
 
 /// Which inputs the UNet sees besides the diffused rotations.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize, Default)]
@@ -761,7 +761,7 @@ pub fn assemble_input(
 pub(crate) mod tests {
     use super::*;
     use crate::backend::Backend;
-    use crate::weights::synthetic_tensors;
+    use crate::nets::weights::synthetic_tensors;
     use std::collections::HashMap;
 
     pub(crate) fn small(variant: UnetVariant, residual: bool) -> UnetConfig {

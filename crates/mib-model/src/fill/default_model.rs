@@ -4,11 +4,11 @@
 //! validation metrics.
 
 use crate::error::Result;
-use crate::inbetweener::Inbetweener;
+use crate::fill::inbetweener::Inbetweener;
 
 /// The bytes of the embedded default bundle (256-byte aligned).
 pub fn bytes() -> &'static [u8] {
-    crate::include_bundle!("../assets/default.mib.safetensors")
+    crate::include_bundle!("../../assets/default.mib.safetensors")
 }
 
 impl Inbetweener {

@@ -15,13 +15,13 @@ use mib_core::rotation::{ortho6d_to_quat, quat_to_ortho6d};
 use mib_core::window::{ResolvedCanonical, Rigid, apply_to_trajectory, canonicalize};
 use mib_core::{KnownFrames, Motion, Skeleton, baseline};
 
-use crate::bundle::Bundle;
 use crate::error::Result;
-use crate::options::{FillOptions, RootSource};
-use crate::plan::Job;
-use crate::sampler::{self, Noise, Sampler};
-use crate::unet::{Prediction, ResidualBase, UnetVariant, assemble_input};
-use crate::weights::to_host;
+use crate::fill::options::{FillOptions, RootSource};
+use crate::fill::plan::Job;
+use crate::model::bundle::Bundle;
+use crate::nets::unet::{Prediction, ResidualBase, UnetVariant, assemble_input};
+use crate::nets::weights::to_host;
+use crate::sampling::sampler::{self, Noise, Sampler};
 
 /// What every batch of one fill shares.
 pub(crate) struct BatchContext<'a> {
@@ -369,9 +369,9 @@ fn guide_toward_zero(
 mod tests {
     use super::*;
     use crate::backend::Backend;
-    use crate::bundle::tests::{small_bundle_bytes, small_meta};
+    use crate::model::bundle::tests::{small_bundle_bytes, small_meta};
     use crate::rng::Rng;
-    use crate::sampler::SamplerKind;
+    use crate::sampling::sampler::SamplerKind;
     use glam::DQuat;
 
     /// A three-joint clip of the small test bundle's skeleton.
