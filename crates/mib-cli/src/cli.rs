@@ -121,10 +121,10 @@ pub struct ExportArgs {
     #[arg(short, long, value_name = "OUT.safetensors")]
     pub output: PathBuf,
     /// Frames per window.
-    #[arg(long, default_value_t = 50)]
+    #[arg(long, default_value_t = mib_model::export::DEFAULT_WINDOW)]
     pub window: usize,
     /// Frames between window starts.
-    #[arg(long, default_value_t = 20)]
+    #[arg(long, default_value_t = mib_model::export::DEFAULT_OFFSET)]
     pub offset: usize,
     /// Give each clip too short for one window one window, padded by holding its first and last
     /// frames as `mib fill` pads a short clip [default: such clips are skipped].

@@ -10,45 +10,28 @@ use mib_core::window::{canonical_windows, window_starts};
 use mib_core::{
     BvhClip, Physics, PosStats, PosStatsBuilder, Protocol, ResolvedCanonical, Skeleton,
 };
-use mib_model::{BundleMeta, Character, Evaluation, HumanoidEvaluation, Inbetweener, Method};
+use mib_model::export::{DEFAULT_OFFSET, DEFAULT_WINDOW};
+use mib_model::{Character, Evaluation, HumanoidEvaluation, Inbetweener, Method};
 use std::path::Path;
 
-/// Reads L2P statistics from an export file (`pos_mean`/`pos_std` tensors), a model bundle (its
-/// `stats`) or a JSON file `{"pos_mean": [...], "pos_std": [...]}`.
+/// Reads L2P statistics from a JSON file `{"pos_mean": [...], "pos_std": [...]}`, or from an
+/// export file or a model bundle ([`mib_model::export::read_stats`]).
 pub fn read_stats(path: &Path) -> Result<PosStats> {
     let bytes = std::fs::read(path).with_context(|| format!("{}", path.display()))?;
     if path.extension().is_some_and(|e| e == "json") {
         return serde_json::from_slice(&bytes)
             .with_context(|| format!("{}: not a JSON statistics file", path.display()));
     }
-    let st = safetensors::SafeTensors::deserialize(&bytes)
-        .with_context(|| format!("{}: not a JSON or .safetensors file", path.display()))?;
-    if let (Ok(m), Ok(s)) = (st.tensor("pos_mean"), st.tensor("pos_std")) {
-        let f64s = |t: safetensors::tensor::TensorView<'_>| -> Result<Vec<f64>> {
-            if t.dtype() != safetensors::Dtype::F64 {
-                bail!("{}: pos_mean/pos_std must be F64", path.display());
-            }
-            Ok(t.data()
-                .chunks_exact(8)
-                .map(|c| f64::from_le_bytes(c.try_into().unwrap_or([0; 8])))
-                .collect())
-        };
-        return Ok(PosStats {
-            mean: f64s(m)?,
-            std: f64s(s)?,
-        });
-    }
-    let meta = BundleMeta::from_bundle_bytes(&bytes).with_context(|| {
+    mib_model::export::read_stats(&bytes).with_context(|| {
         format!(
-            "{}: neither pos_mean/pos_std tensors nor a model bundle",
+            "{}: no L2P statistics (a JSON file, an export or a model bundle)",
             path.display()
         )
-    })?;
-    meta.stats
-        .with_context(|| format!("{}: the bundle carries no L2P statistics", path.display()))
+    })
 }
 
-/// L2P statistics of training clips: every 50-frame window every 20 frames, canonicalised.
+/// L2P statistics of training clips: every window of an export's (50 frames every 20,
+/// [`DEFAULT_WINDOW`], [`DEFAULT_OFFSET`]), canonicalised.
 pub fn stats_from_dir(
     dir: &Path,
     skeleton: &Skeleton,
@@ -61,8 +44,8 @@ pub fn stats_from_dir(
     for p in &paths {
         let clip = BvhClip::load(p)?;
         check_topology(skeleton, &clip.skeleton, p)?;
-        let starts = window_starts(clip.motion.frames(), 50, 20);
-        for w in canonical_windows(&clip.skeleton, &clip.motion, &starts, 50, c)? {
+        let starts = window_starts(clip.motion.frames(), DEFAULT_WINDOW, DEFAULT_OFFSET);
+        for w in canonical_windows(&clip.skeleton, &clip.motion, &starts, DEFAULT_WINDOW, c)? {
             b.add_window(&clip.skeleton, &w)?;
             windows += 1;
         }
@@ -110,7 +93,13 @@ pub fn run(args: EvalArgs) -> Result<()> {
         (Some(p), _, _) => (read_stats(p)?, p.display().to_string()),
         (None, Some(dir), _) => {
             let (s, n) = stats_from_dir(dir, &skeleton, &resolved)?;
-            (s, format!("{} ({n} windows of 50/20)", dir.display()))
+            (
+                s,
+                format!(
+                    "{} ({n} windows of {DEFAULT_WINDOW}/{DEFAULT_OFFSET})",
+                    dir.display()
+                ),
+            )
         }
         (None, None, Some((m, name))) => {
             // The model bundle's statistics (its training split), as the model was trained.

@@ -9,13 +9,21 @@ use std::collections::HashMap;
 use mib_core::rotation::quat_to_ortho6d;
 use mib_core::window::{canonical_windows, detect_trajectory_joint, window_starts};
 use mib_core::{
-    BvhClip, Canonical, KnownFrames, Motion, PosStatsBuilder, ResolvedCanonical, Skeleton,
+    BvhClip, Canonical, KnownFrames, Motion, PosStats, PosStatsBuilder, ResolvedCanonical, Skeleton,
 };
 use safetensors::{Dtype, tensor::TensorView};
 use serde::Serialize;
 
 use crate::error::{Error, Result};
 use crate::fill::plan::pad_to_window;
+use crate::model::bundle::BundleMeta;
+
+/// Frames per window of an export unless told otherwise: the seed protocol's, and the window of
+/// the models trained on it.
+pub const DEFAULT_WINDOW: usize = 50;
+
+/// Frames between window starts of an export unless told otherwise (the seed protocol's).
+pub const DEFAULT_OFFSET: usize = 20;
 
 /// How clips are cut into windows.
 #[derive(Debug, Clone, PartialEq)]
@@ -273,5 +281,121 @@ impl TrainingExport {
             canonical: resolved,
             trajectory_disagreements: self.trajectory_disagreements,
         })
+    }
+}
+/// The L2P statistics in a safetensors file: an export's `pos_mean` and `pos_std` tensors
+/// (f64, as [`TrainingExport::finish`] writes them), or else a model bundle's `stats`. Fails,
+/// saying what is wrong, on a file that is neither, tensors of another type or of unequal
+/// lengths, or a bundle without statistics.
+pub fn read_stats(bytes: &[u8]) -> Result<PosStats> {
+    let st = safetensors::SafeTensors::deserialize(bytes)
+        .map_err(|e| Error::Safetensors(e.to_string()))?;
+    let stats_error = |message: String| Error::Config {
+        what: "statistics",
+        message,
+    };
+    match (st.tensor("pos_mean"), st.tensor("pos_std")) {
+        (Ok(mean), Ok(std)) => {
+            let f64s = |name: &str, t: TensorView<'_>| -> Result<Vec<f64>> {
+                if t.dtype() != Dtype::F64 {
+                    return Err(stats_error(format!(
+                        "{name} is {:?}; an export writes F64",
+                        t.dtype()
+                    )));
+                }
+                let (values, rest) = t.data().as_chunks::<8>();
+                if !rest.is_empty() {
+                    return Err(stats_error(format!("{name}'s data is not whole f64s")));
+                }
+                Ok(values.iter().map(|c| f64::from_le_bytes(*c)).collect())
+            };
+            let stats = PosStats {
+                mean: f64s("pos_mean", mean)?,
+                std: f64s("pos_std", std)?,
+            };
+            if stats.mean.len() != stats.std.len() || stats.mean.len() % 3 != 0 {
+                return Err(stats_error(format!(
+                    "pos_mean has {} values and pos_std {}; both must be 3 per joint",
+                    stats.mean.len(),
+                    stats.std.len()
+                )));
+            }
+            Ok(stats)
+        }
+        (Ok(_), Err(_)) | (Err(_), Ok(_)) => Err(stats_error(
+            "the file has one of pos_mean and pos_std, not both".into(),
+        )),
+        (Err(_), Err(_)) => BundleMeta::from_bundle_bytes(bytes)?
+            .stats
+            .ok_or_else(|| stats_error("the bundle carries no L2P statistics".into())),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn file(tensors: &[(&str, Dtype, Vec<u8>)]) -> Vec<u8> {
+        let views: Vec<(&str, TensorView<'_>)> = tensors
+            .iter()
+            .map(|(name, dtype, data)| {
+                let n = data.len() / dtype.size();
+                (
+                    *name,
+                    TensorView::new(*dtype, vec![n], data).expect("a view"),
+                )
+            })
+            .collect();
+        safetensors::serialize(views, None).expect("serialises")
+    }
+
+    fn f64s(v: &[f64]) -> Vec<u8> {
+        v.iter().flat_map(|x| x.to_le_bytes()).collect()
+    }
+
+    #[test]
+    fn export_statistics_are_read_back_and_bad_ones_are_errors() {
+        let mean = [1.0, -2.0, 3.5, 0.0, 0.25, 7.0];
+        let std = [0.5, 1.0, 2.0, 4.0, 8.0, 16.0];
+        let good = file(&[
+            ("pos_mean", Dtype::F64, f64s(&mean)),
+            ("pos_std", Dtype::F64, f64s(&std)),
+        ]);
+        let stats = read_stats(&good).expect("an export's statistics");
+        assert_eq!(
+            (stats.mean.as_slice(), stats.std.as_slice()),
+            (&mean[..], &std[..])
+        );
+
+        let f32s: Vec<u8> = mean
+            .iter()
+            .flat_map(|&x| (x as f32).to_le_bytes())
+            .collect();
+        let cases = [
+            (
+                file(&[
+                    ("pos_mean", Dtype::F32, f32s),
+                    ("pos_std", Dtype::F64, f64s(&std)),
+                ]),
+                "pos_mean is F32",
+            ),
+            (
+                file(&[("pos_mean", Dtype::F64, f64s(&mean))]),
+                "one of pos_mean and pos_std",
+            ),
+            (
+                file(&[
+                    ("pos_mean", Dtype::F64, f64s(&mean)),
+                    ("pos_std", Dtype::F64, f64s(&std[..3])),
+                ]),
+                "pos_mean has 6 values and pos_std 3",
+            ),
+            (b"not a safetensors file".to_vec(), ""),
+            (file(&[("Q", Dtype::F64, f64s(&mean))]), "bundle"),
+        ];
+        for (bytes, says) in cases {
+            let e = read_stats(&bytes).expect_err("not usable statistics");
+            assert!(e.to_string().contains(says), "{e}");
+        }
     }
 }
