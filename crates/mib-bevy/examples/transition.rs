@@ -274,14 +274,18 @@ fn start(
     });
 }
 
+/// The fill task's outcome, as it arrives: its motion, or why it failed.
+type Outcome<'w, 's> = (
+    Query<'w, 's, &'static Filled, Added<Filled>>,
+    Query<'w, 's, &'static FillFailed, Added<FillFailed>>,
+);
+
 /// When the transition is ready: play A, the transition and B in a loop.
-#[allow(clippy::too_many_arguments)]
 fn swap_in(
     mut commands: Commands,
     setup: Res<Setup>,
     playing: Option<ResMut<Playing>>,
-    filled: Query<&Filled, Added<Filled>>,
-    failed: Query<&FillFailed, Added<FillFailed>>,
+    (filled, failed): Outcome,
     mut clips: ResMut<Assets<AnimationClip>>,
     mut windows: Query<&mut Window>,
     mut exit: MessageWriter<AppExit>,

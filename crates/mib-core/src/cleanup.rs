@@ -459,7 +459,11 @@ pub fn clean_feet(
                 .map(|gap| {
                     let near = (gap.start.saturating_sub(reach)..gap.start)
                         .chain(gap.end..(gap.end + reach).min(frames));
-                    resting_joints(&poses, map, &feet, ground, known, floor, dt, near)
+                    let plane = FloorPlane {
+                        ground,
+                        height: floor,
+                    };
+                    resting_joints(&poses, map, &feet, plane, known, dt, near)
                 })
                 .collect()
         }
@@ -841,21 +845,28 @@ fn trajectory_carrier(skeleton: &Skeleton, map: &HumanoidMap) -> Option<usize> {
     None
 }
 
+/// The floor a stage works against: the clip's up direction and units, and the floor's height
+/// along it (file units).
+#[derive(Debug, Clone, Copy)]
+struct FloorPlane<'a> {
+    ground: &'a Ground,
+    height: f64,
+}
+
 /// The mapped joints other than the feet's that rest on the floor in the known ones of `near`
 /// (a body sitting, kneeling or lying, a hand on the ground): at most [`RESTING_HEIGHT_CM`] above
 /// it, or below it, and slower than [`RESTING_SPEED_CM_S`]. Each comes with the lowest height it
 /// rests at, which stage 2 keeps it from going below.
-#[allow(clippy::too_many_arguments)]
 fn resting_joints(
     poses: &GlobalPoses,
     map: &HumanoidMap,
     feet: &[usize],
-    ground: &Ground,
+    floor: FloorPlane<'_>,
     known: &KnownFrames,
-    floor: f64,
     dt: f64,
     near: impl Iterator<Item = usize> + Clone,
 ) -> Vec<(usize, f64)> {
+    let (ground, floor) = (floor.ground, floor.height);
     let frames = poses.frames();
     let cm = ground.units_per_cm;
     let mut out = Vec::new();
@@ -1275,7 +1286,7 @@ fn pin_feet(
             contacts.flags[f * nf + k] = detected[f * nf + k];
         }
     }
-    let raise = swing_clearance(poses, feet, ground, known, floor, dt, opts, &detected);
+    let raise = swing_clearance(pass, poses, floor, dt, &detected);
     // Leg IK per generated frame.
     let nj = motion.joints();
     let parents = skeleton.parents();
@@ -1582,17 +1593,14 @@ fn ease_bump(t: usize, n: usize) -> f64 {
 /// [`SWING_CLEARANCE_SECONDS`] with a smooth step, and it eases in from the frames held in
 /// contact and the keyframes over the same time, so that a foot leaves the floor, not jumps off
 /// it.
-#[allow(clippy::too_many_arguments)]
 fn swing_clearance(
+    pass: &Pass,
     poses: &GlobalPoses,
-    feet: &[usize],
-    ground: &Ground,
-    known: &KnownFrames,
     floor: f64,
     dt: f64,
-    opts: &FeetCleanup,
     detected: &[bool],
 ) -> Vec<f64> {
+    let (feet, ground, known, opts) = (&pass.feet[..], pass.ground, pass.known, pass.opts);
     let frames = poses.frames();
     let nf = feet.len();
     let mut raise = vec![0.0; frames * nf];

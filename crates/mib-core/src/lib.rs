@@ -52,7 +52,9 @@ pub use error::{Error, Result};
 pub use fk::{GlobalPoses, forward_kinematics};
 pub use humanoid::{HumanoidMap, Role};
 pub use known::{FrameRange, KnownFrames};
-pub use metrics::{Metrics, MetricsAccumulator, PosStats, PosStatsBuilder};
+pub use metrics::{
+    Metrics, MetricsAccumulator, PosStats, PosStatsBuilder, frame_l2p_distance, frame_l2q,
+};
 pub use motion::Motion;
 pub use physics::{Ground, Physics, PhysicsAccumulator};
 pub use protocol::{Protocol, ProtocolKind};

@@ -14,6 +14,7 @@ use crate::fk::{GlobalPoses, forward_kinematics};
 use crate::known::KnownFrames;
 use crate::motion::Motion;
 use crate::skeleton::Skeleton;
+use glam::{DQuat, DVec3};
 use serde::{Deserialize, Serialize};
 
 /// Per-dimension statistics of global joint positions (flattened `(joint, xyz)`), for L2P.
@@ -58,16 +59,30 @@ impl PosStatsBuilder {
         }
         let g = forward_kinematics(skeleton, window)?;
         for f in 0..g.frames() {
-            self.n += 1;
-            let n = self.n as f64;
-            for (j, p) in g.frame_positions(f).iter().enumerate() {
-                for a in 0..3 {
-                    let d = j * 3 + a;
-                    let x = p[a];
-                    let delta = x - self.mean[d];
-                    self.mean[d] += delta / n;
-                    self.m2[d] += delta * (x - self.mean[d]);
-                }
+            self.add_positions(g.frame_positions(f))?;
+        }
+        Ok(())
+    }
+
+    /// Adds one frame's positions (any joints, the builder's count); an error if the count is
+    /// not the builder's.
+    pub fn add_positions(&mut self, positions: &[DVec3]) -> Result<()> {
+        if self.mean.len() != positions.len() * 3 {
+            return Err(Error::Mismatch(format!(
+                "position statistics for {} joints, the frame has {}",
+                self.mean.len() / 3,
+                positions.len()
+            )));
+        }
+        self.n += 1;
+        let n = self.n as f64;
+        for (j, p) in positions.iter().enumerate() {
+            for a in 0..3 {
+                let d = j * 3 + a;
+                let x = p[a];
+                let delta = x - self.mean[d];
+                self.mean[d] += delta / n;
+                self.m2[d] += delta * (x - self.mean[d]);
             }
         }
         Ok(())
@@ -125,6 +140,36 @@ fn quat_dims(g: &GlobalPoses, f: usize) -> impl Iterator<Item = f64> + '_ {
     g.frame_rotations(f)
         .iter()
         .flat_map(|q| [q.w, q.x, q.y, q.z])
+}
+
+/// L2Q of one frame: the L2 norm of the difference of the joints' global quaternions (`w, x,
+/// y, z` of each joint in turn; no sign canonicalisation). Joints past the shorter slice are
+/// not counted.
+pub fn frame_l2q(truth: &[DQuat], pred: &[DQuat]) -> f64 {
+    let dq: f64 = truth
+        .iter()
+        .flat_map(|q| [q.w, q.x, q.y, q.z])
+        .zip(pred.iter().flat_map(|q| [q.w, q.x, q.y, q.z]))
+        .map(|(a, b)| (a - b).powi(2))
+        .sum();
+    dq.sqrt()
+}
+
+/// L2P and the summed joint distance of one frame: the L2 norm of the position difference
+/// with each dimension `j·3 + axis` divided by `std[j·3 + axis]` (a non-positive std counts as
+/// 1), and `Σ_j |truth_j − pred_j|`. Joints past the shorter slice, or past `std`, are not
+/// counted.
+pub fn frame_l2p_distance(truth: &[DVec3], pred: &[DVec3], std: &[f64]) -> (f64, f64) {
+    let mut dp = 0.0;
+    let mut de = 0.0;
+    for ((a, b), s) in truth.iter().zip(pred).zip(std.chunks_exact(3)) {
+        de += a.distance(*b);
+        for ax in 0..3 {
+            let s = if s[ax] > 0.0 { s[ax] } else { 1.0 };
+            dp += ((a[ax] - b[ax]) / s).powi(2);
+        }
+    }
+    (dp.sqrt(), de)
 }
 
 /// Normalised cumulative power spectrum of one signal and its total power, with the real-part
@@ -194,27 +239,10 @@ impl MetricsAccumulator {
         let gt = forward_kinematics(skeleton, truth)?;
         let pr = forward_kinematics(skeleton, pred)?;
         for &f in frames {
-            let dq: f64 = quat_dims(&gt, f)
-                .zip(quat_dims(&pr, f))
-                .map(|(a, b)| (a - b).powi(2))
-                .sum();
-            self.l2q_sum += dq.sqrt();
-            let mut dp = 0.0;
-            let mut de = 0.0;
-            for (j, (a, b)) in gt
-                .frame_positions(f)
-                .iter()
-                .zip(pr.frame_positions(f))
-                .enumerate()
-            {
-                de += a.distance(*b);
-                for ax in 0..3 {
-                    let s = stats.std[j * 3 + ax];
-                    let s = if s > 0.0 { s } else { 1.0 };
-                    dp += ((a[ax] - b[ax]) / s).powi(2);
-                }
-            }
-            self.l2p_sum += dp.sqrt();
+            self.l2q_sum += frame_l2q(gt.frame_rotations(f), pr.frame_rotations(f));
+            let (l2p, de) =
+                frame_l2p_distance(gt.frame_positions(f), pr.frame_positions(f), &stats.std);
+            self.l2p_sum += l2p;
             self.mpjpe_sum += de / skeleton.len() as f64;
             self.frames += 1;
         }
@@ -263,6 +291,28 @@ impl MetricsAccumulator {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_per_frame_metrics_follow_their_definitions() {
+        let q = [DQuat::from_rotation_y(0.3), DQuat::from_rotation_x(-1.1)];
+        assert_eq!(frame_l2q(&q, &q), 0.0);
+        // No sign canonicalisation: -q is 2 away from q per joint.
+        let neg = q.map(|r| -r);
+        assert!((frame_l2q(&q, &neg) - 2.0 * 2f64.sqrt()).abs() < 1e-12);
+        let a = [DVec3::new(1.0, 2.0, 3.0), DVec3::ZERO];
+        let b = [DVec3::new(1.0, 2.0, 7.0), DVec3::new(3.0, 0.0, 0.0)];
+        // std 0 counts as 1; z of joint 0 divided by 2.
+        let (l2p, distance) = frame_l2p_distance(&a, &b, &[1.0, 1.0, 2.0, 0.0, 1.0, 1.0]);
+        assert!((l2p - (4.0f64 + 9.0).sqrt()).abs() < 1e-12);
+        assert!((distance - 7.0).abs() < 1e-12);
+        let mut stats = PosStatsBuilder::new(2);
+        stats.add_positions(&a).expect("two joints");
+        stats.add_positions(&b).expect("two joints");
+        assert!(stats.add_positions(&a[..1]).is_err());
+        let st = stats.finish();
+        assert_eq!(st.mean, vec![1.0, 2.0, 5.0, 1.5, 0.0, 0.0]);
+        assert_eq!(st.std, vec![0.0, 0.0, 2.0, 1.5, 0.0, 0.0]);
+    }
     use crate::skeleton::Channel;
     use glam::{DQuat, DVec3};
 

@@ -105,7 +105,9 @@ pub use backend::Backend;
 pub use bundle::{Bundle, BundleMeta};
 pub use character::{Character, GapLimit};
 pub use error::{Error, Result};
-pub use evaluation::{EvalResult, Evaluation, HumanoidEvaluation, HumanoidResult, Method};
+pub use evaluation::{
+    EvalResult, Evaluation, HumanoidEvaluation, HumanoidResult, MappedClip, Method,
+};
 pub use export::{ExportSettings, ExportSummary, TrainingExport};
 pub use fast::kernels::Kernels;
 pub use gain_check::{GAIN_CANDIDATES, GainCheck};

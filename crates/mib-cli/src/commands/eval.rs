@@ -11,7 +11,7 @@ use mib_core::{
     BvhClip, Physics, PosStats, PosStatsBuilder, Protocol, ResolvedCanonical, Skeleton,
 };
 use mib_model::export::{DEFAULT_OFFSET, DEFAULT_WINDOW};
-use mib_model::{Character, Evaluation, HumanoidEvaluation, Inbetweener, Method};
+use mib_model::{Character, Evaluation, HumanoidEvaluation, Inbetweener, MappedClip, Method};
 use std::path::Path;
 
 /// Reads L2P statistics from a JSON file `{"pos_mean": [...], "pos_std": [...]}`, or from an
@@ -269,10 +269,13 @@ fn run_humanoid(args: &EvalArgs, clips: &[BvhClip], paths: &[std::path::PathBuf]
             ..HumanoidEvaluation::default()
         };
         let pb = progress(1, "eval");
+        let mapped = MappedClip {
+            skeleton: &clip.skeleton,
+            motion: &clip.motion,
+            map: &map,
+        };
         let results = match eval.run(
-            &clip.skeleton,
-            &clip.motion,
-            &map,
+            mapped,
             &gaps,
             methods,
             model.as_ref().map(|(m, _)| (m, &opts)),

@@ -10,12 +10,15 @@ use std::str::FromStr;
 
 use mib_core::metrics::evaluated_frames;
 use mib_core::{
-    Ground, HumanoidMap, Metrics, MetricsAccumulator, Motion, Physics, PhysicsAccumulator,
-    PosStats, Protocol, Skeleton, baseline,
+    Ground, HumanoidMap, KnownFrames, Metrics, MetricsAccumulator, Motion, Physics,
+    PhysicsAccumulator, PosStats, PosStatsBuilder, Protocol, Skeleton, baseline,
+    frame_l2p_distance, frame_l2q,
 };
 use serde::Serialize;
 
 use crate::error::{Error, Result};
+use crate::fill::character::Character;
+use crate::fill::gain_check::GainCheck;
 use crate::fill::inbetweener::Inbetweener;
 use crate::fill::options::FillOptions;
 
@@ -53,7 +56,7 @@ impl Method {
 
 impl Method {
     /// The baseline that fills for this method, `None` for `capture` and `model`.
-    fn baseline(self) -> Option<fn(&Motion, &mib_core::KnownFrames) -> mib_core::Result<Motion>> {
+    fn baseline(self) -> Option<fn(&Motion, &KnownFrames) -> mib_core::Result<Motion>> {
         match self {
             Method::Interpolation => Some(baseline::interpolate),
             Method::ZeroVelocity => Some(baseline::zero_velocity),
@@ -353,6 +356,8 @@ impl Default for HumanoidEvaluation {
 
 /// One evaluated window: truth and prediction, canonicalised global poses over mapped joints.
 struct WindowPoses {
+    /// Mapped joints per frame.
+    joints: usize,
     /// Canonicalised truth positions of every frame of the window (for the statistics).
     all_pos: Vec<glam::DVec3>,
     truth_rot: Vec<glam::DQuat>,
@@ -361,238 +366,276 @@ struct WindowPoses {
     pred_pos: Vec<glam::DVec3>,
 }
 
+/// A clip of a humanoid skeleton with the map of its roles: what [`HumanoidEvaluation::run`]
+/// measures.
+#[derive(Debug, Clone, Copy)]
+pub struct MappedClip<'a> {
+    /// The clip's skeleton.
+    pub skeleton: &'a Skeleton,
+    /// The clip's motion, at its own rate.
+    pub motion: &'a Motion,
+    /// Which joint plays which role.
+    pub map: &'a HumanoidMap,
+}
+
+/// The windows of one gap length on one clip.
+struct GapPlan {
+    seconds: f64,
+    gap: usize,
+    window: usize,
+    /// Known frames before the gap.
+    ctx: usize,
+    starts: Vec<usize>,
+}
+
+/// One window of a clip: its first frame, its motion, and its known frames.
+struct WindowCase<'a> {
+    start: usize,
+    motion: &'a Motion,
+    known: &'a KnownFrames,
+}
+
+/// One row of the results: a method's output (the model's raw and cleaned outputs are two).
+struct Row {
+    label: String,
+    windows: Vec<WindowPoses>,
+    physics: PhysicsAccumulator,
+}
+
 impl HumanoidEvaluation {
-    /// Evaluates `methods` (interp, zerovel, model) at each gap of `gaps_seconds` on one clip
-    /// (`skeleton`, `motion`) mapped by `map`. Fails if the clip is too short for one window.
-    #[allow(clippy::too_many_arguments)]
+    /// Evaluates `methods` (interp, zerovel, model) at each gap of `gaps_seconds` on `clip`.
+    /// Fails if the clip is too short for one window.
     pub fn run(
         &self,
-        skeleton: &Skeleton,
-        motion: &Motion,
-        map: &HumanoidMap,
+        clip: MappedClip<'_>,
         gaps_seconds: &[f64],
         methods: &[Method],
         model: Option<(&Inbetweener, &FillOptions)>,
         progress: &mut dyn FnMut(usize, usize),
     ) -> Result<Vec<HumanoidResult>> {
-        use mib_core::KnownFrames;
-        let dt = motion.frame_time();
-        let frames = motion.frames();
-        let win = (self.window / dt).round() as usize;
-        let stride = (self.stride / dt).round().max(1.0) as usize;
-        let height = mib_core::retarget::body_height(skeleton, map)
+        let height = mib_core::retarget::body_height(clip.skeleton, clip.map)
             .ok_or_else(|| Error::Fill("the skeleton has no body height".into()))?;
-        let joints: Vec<usize> = mib_core::Role::ALL
-            .iter()
-            .filter_map(|r| map.joint(*r))
-            .collect();
-        let mut results = Vec::new();
-        let mut plan = Vec::new();
-        for &gs in gaps_seconds {
-            let gap = (gs / dt).round().max(1.0) as usize;
-            if gap + 2 > win {
-                return Err(Error::Fill(format!(
-                    "a {gs} s gap leaves no context in a {} s window",
-                    self.window
-                )));
-            }
-            if win > frames {
-                return Err(Error::Fill(format!(
-                    "the clip has {frames} frames, shorter than one {:.2} s window ({win} frames)",
-                    self.window
-                )));
-            }
-            let ctx = (win - gap) / 2;
-            let starts: Vec<usize> = (0..=frames - win).step_by(stride).collect();
-            plan.push((gs, gap, win, ctx, starts));
-        }
-        let total: usize = plan.iter().map(|p| p.4.len() * methods.len()).sum();
+        let plans = self.plan(clip.motion, gaps_seconds)?;
+        let total: usize = plans.iter().map(|p| p.starts.len() * methods.len()).sum();
         let mut done = 0;
-        // One row per label: the model's raw and cleaned outputs are two rows.
-        let label =
-            |method: Method, raw: bool| method_label_checked(method, model, raw, self.gain_check);
-        let labels: Vec<(usize, String)> = methods
-            .iter()
-            .enumerate()
-            .flat_map(|(mi, &method)| {
-                let ev = match model {
-                    Some((_, opts)) if opts.cleanup.is_some() && method == Method::Model => {
-                        vec![label(method, true), label(method, false)]
-                    }
-                    _ => vec![label(method, method == Method::Model)],
-                };
-                ev.into_iter().map(move |l| (mi, l))
-            })
-            .collect();
         // The gain check's character, calibrated once on the whole clip.
+        let all = KnownFrames::all(clip.motion.frames());
         let check_character = match model {
-            Some(_) if self.gain_check && methods.contains(&Method::Model) => {
-                let all = KnownFrames::all(frames);
-                let ch = crate::fill::character::Character::with_map(
-                    skeleton,
-                    map.clone(),
-                    motion,
-                    &all,
-                )?;
-                Some((ch, all))
-            }
+            Some(_) if self.gain_check && methods.contains(&Method::Model) => Some(
+                Character::with_map(clip.skeleton, clip.map.clone(), clip.motion, &all)?,
+            ),
             _ => None,
         };
-        for (gs, gap, w, ctx, starts) in plan {
+        let mut results = Vec::new();
+        for plan in plans {
             // The gain check sees the whole clip; each window takes its gain from the test
             // windows away from its own gap.
             let check = match (model, &check_character) {
-                (Some((m, opts)), Some((ch, all))) => {
-                    Some(m.check_gain(ch, motion, all, gs, opts)?)
+                (Some((m, opts)), Some(ch)) => {
+                    Some(m.check_gain(ch, clip.motion, &all, plan.seconds, opts)?)
                 }
                 _ => None,
             };
-            let mut per_method: Vec<Vec<WindowPoses>> =
-                (0..labels.len()).map(|_| Vec::new()).collect();
-            let mut physics: Vec<PhysicsAccumulator> = (0..labels.len())
-                .map(|_| PhysicsAccumulator::new())
-                .collect();
-            for &s in &starts {
-                let window = motion.slice(s..s + w)?;
-                let known = KnownFrames::from_gaps(w, &[ctx..ctx + gap])?;
-                let truth_g = mib_core::forward_kinematics(skeleton, &window)?;
-                let mut row = 0;
+            let mut rows = self.rows(methods, model);
+            for &s in &plan.starts {
+                let window = clip.motion.slice(s..s + plan.window)?;
+                let known = KnownFrames::from_gaps(plan.window, &[plan.ctx..plan.ctx + plan.gap])?;
+                let truth = mib_core::forward_kinematics(clip.skeleton, &window)?;
+                let mut row = rows.iter_mut();
                 for &method in methods {
-                    let preds: Vec<Motion> = match (method, model) {
-                        (Method::Capture, _) => vec![window.clone()],
-                        (Method::Interpolation | Method::ZeroVelocity | Method::Hermite, _) => {
-                            let fill = method.baseline().expect("a baseline method");
-                            vec![fill(&window, &known)?]
-                        }
-                        (Method::Model, Some((m, opts))) => {
-                            // Calibrated on the clip without this gap.
-                            let clip_known =
-                                KnownFrames::from_gaps(frames, &[s + ctx..s + ctx + gap])?;
-                            let ch = crate::fill::character::Character::with_map(
-                                skeleton,
-                                map.clone(),
-                                motion,
-                                &clip_known,
-                            )?;
-                            let residual_gain = match &check {
-                                Some(c) => c.gain_away_from(
-                                    (s + ctx) as f64 * dt..(s + ctx + gap) as f64 * dt,
-                                ),
-                                None => opts.residual_gain,
-                            };
-                            let sampled = FillOptions {
-                                cleanup: None,
-                                residual_gain,
-                                ..opts.clone()
-                            };
-                            let raw =
-                                m.fill_character(&ch, &window, &known, &sampled, &mut |_| {})?;
-                            model_rows(m, opts, vec![raw], &mut |c, _| {
-                                let cleanup = opts.cleanup.unwrap_or_default();
-                                m.clean_up_character(&ch, c, &known, &cleanup).map(|_| ())
-                            })?
-                            .into_iter()
-                            .map(|(_, v)| v.into_iter().next().expect("one window"))
-                            .collect()
-                        }
-                        (Method::Model, None) => {
-                            return Err(Error::Config {
-                                what: "evaluation",
-                                message: "the model method needs a model".into(),
-                            });
-                        }
+                    let case = WindowCase {
+                        start: s,
+                        motion: &window,
+                        known: &known,
                     };
-                    for pred in preds {
-                        let pred_g = mib_core::forward_kinematics(skeleton, &pred)?;
-                        physics[row].add_poses(map, &self.ground, &truth_g, &pred_g, &known, dt)?;
-                        per_method[row].push(canonical_poses(
-                            map,
-                            &joints,
-                            &truth_g,
-                            &pred_g,
-                            ctx - 1,
-                            ctx..ctx + gap,
+                    let preds = predictions(method, model, clip, &plan, &case, &check)?;
+                    for (pred, row) in preds.iter().zip(row.by_ref()) {
+                        let pred = mib_core::forward_kinematics(clip.skeleton, pred)?;
+                        let dt = clip.motion.frame_time();
+                        row.physics
+                            .add_poses(clip.map, &self.ground, &truth, &pred, &known, dt)?;
+                        row.windows.push(canonical_poses(
+                            clip.map,
+                            &truth,
+                            &pred,
+                            plan.ctx - 1,
+                            plan.ctx..plan.ctx + plan.gap,
                         ));
-                        row += 1;
                     }
                     done += 1;
                     progress(done, total);
                 }
             }
-            // Statistics of the evaluated set: the truth of every window (same for all methods).
-            let dims = joints.len() * 3;
-            let mut mean = vec![0.0; dims];
-            let mut sq = vec![0.0; dims];
-            let mut count: f64 = 0.0;
-            if let Some(first) = per_method.first() {
-                for wp in first {
-                    for fr in wp.all_pos.chunks(joints.len()) {
-                        for (k, p) in fr.iter().enumerate() {
-                            for a in 0..3 {
-                                mean[k * 3 + a] += p[a];
-                                sq[k * 3 + a] += p[a] * p[a];
-                            }
-                        }
-                        count += 1.0;
-                    }
-                }
-            }
-            let std: Vec<f64> = (0..dims)
-                .map(|d| {
-                    let m = mean[d] / count.max(1.0);
-                    let v = (sq[d] / count.max(1.0) - m * m).max(0.0).sqrt();
-                    v.max(0.01 * height)
-                })
-                .collect();
-            for (mi, (_, label)) in labels.iter().enumerate() {
-                let (mut l2q, mut l2p, mut mpjpe, mut n) = (0.0, 0.0, 0.0, 0.0);
-                for wp in &per_method[mi] {
-                    let nj = joints.len();
-                    for f in 0..wp.truth_rot.len() / nj {
-                        let r = f * nj..(f + 1) * nj;
-                        let dq: f64 = wp.truth_rot[r.clone()]
-                            .iter()
-                            .zip(&wp.pred_rot[r.clone()])
-                            .map(|(a, b)| (*a - *b).length_squared())
-                            .sum();
-                        l2q += dq.sqrt();
-                        let mut dp = 0.0;
-                        let mut e = 0.0;
-                        for (k, (a, b)) in wp.truth_pos[r.clone()]
-                            .iter()
-                            .zip(&wp.pred_pos[r])
-                            .enumerate()
-                        {
-                            for ax in 0..3 {
-                                dp += ((a[ax] - b[ax]) / std[k * 3 + ax]).powi(2);
-                            }
-                            e += a.distance(*b);
-                        }
-                        l2p += dp.sqrt();
-                        mpjpe += e / nj as f64 / height;
-                        n += 1.0;
-                    }
-                }
-                let n = f64::max(n, 1.0);
-                results.push(HumanoidResult {
-                    method: label.clone(),
-                    gap_seconds: gs,
-                    windows: per_method[mi].len(),
-                    l2q: l2q / n,
-                    l2p: l2p / n,
-                    mpjpe: mpjpe / n,
-                    physics: physics[mi].finish(),
-                });
-            }
+            results.extend(score(&rows, plan.seconds, height)?);
         }
         Ok(results)
     }
+
+    /// The windows of every gap length in `gaps_seconds` on a clip of `motion`'s length and
+    /// rate.
+    fn plan(&self, motion: &Motion, gaps_seconds: &[f64]) -> Result<Vec<GapPlan>> {
+        let dt = motion.frame_time();
+        let frames = motion.frames();
+        let window = (self.window / dt).round() as usize;
+        let stride = (self.stride / dt).round().max(1.0) as usize;
+        gaps_seconds
+            .iter()
+            .map(|&seconds| {
+                let gap = (seconds / dt).round().max(1.0) as usize;
+                if gap + 2 > window {
+                    return Err(Error::Fill(format!(
+                        "a {seconds} s gap leaves no context in a {} s window",
+                        self.window
+                    )));
+                }
+                if window > frames {
+                    return Err(Error::Fill(format!(
+                        "the clip has {frames} frames, shorter than one {:.2} s window \
+                         ({window} frames)",
+                        self.window
+                    )));
+                }
+                Ok(GapPlan {
+                    seconds,
+                    gap,
+                    window,
+                    ctx: (window - gap) / 2,
+                    starts: (0..=frames - window).step_by(stride).collect(),
+                })
+            })
+            .collect()
+    }
+
+    /// The empty rows of `methods`, in order: the model's raw and cleaned outputs are two rows
+    /// when the options clean up.
+    fn rows(&self, methods: &[Method], model: Option<(&Inbetweener, &FillOptions)>) -> Vec<Row> {
+        let label = |method, raw| method_label_checked(method, model, raw, self.gain_check);
+        methods
+            .iter()
+            .flat_map(|&method| match model {
+                Some((_, opts)) if opts.cleanup.is_some() && method == Method::Model => {
+                    vec![label(method, true), label(method, false)]
+                }
+                _ => vec![label(method, method == Method::Model)],
+            })
+            .map(|label| Row {
+                label,
+                windows: Vec::new(),
+                physics: PhysicsAccumulator::new(),
+            })
+            .collect()
+    }
+}
+
+/// What `method` gives for the window `case` of `clip`: one motion, or the model's raw and
+/// cleaned outputs of the same sample.
+fn predictions(
+    method: Method,
+    model: Option<(&Inbetweener, &FillOptions)>,
+    clip: MappedClip<'_>,
+    plan: &GapPlan,
+    case: &WindowCase<'_>,
+    check: &Option<GainCheck>,
+) -> Result<Vec<Motion>> {
+    let (s, window, known) = (case.start, case.motion, case.known);
+    match (method, model) {
+        (Method::Capture, _) => Ok(vec![window.clone()]),
+        (Method::Interpolation | Method::ZeroVelocity | Method::Hermite, _) => {
+            let fill = method.baseline().ok_or_else(|| Error::Config {
+                what: "evaluation",
+                message: format!("{method} is not a baseline"),
+            })?;
+            Ok(vec![fill(window, known)?])
+        }
+        (Method::Model, Some((m, opts))) => {
+            // Calibrated on the clip without this gap.
+            let gap = s + plan.ctx..s + plan.ctx + plan.gap;
+            let clip_known = KnownFrames::from_gaps(clip.motion.frames(), &[gap.clone()])?;
+            let ch =
+                Character::with_map(clip.skeleton, clip.map.clone(), clip.motion, &clip_known)?;
+            let dt = clip.motion.frame_time();
+            let residual_gain = match check {
+                Some(c) => c.gain_away_from(gap.start as f64 * dt..gap.end as f64 * dt),
+                None => opts.residual_gain,
+            };
+            let sampled = FillOptions {
+                cleanup: None,
+                residual_gain,
+                ..opts.clone()
+            };
+            let raw = m.fill_character(&ch, window, known, &sampled, &mut |_| {})?;
+            let rows = model_rows(m, opts, vec![raw], &mut |c, _| {
+                let cleanup = opts.cleanup.unwrap_or_default();
+                m.clean_up_character(&ch, c, known, &cleanup).map(|_| ())
+            })?;
+            Ok(rows.into_iter().flat_map(|(_, v)| v).collect())
+        }
+        (Method::Model, None) => Err(Error::Config {
+            what: "evaluation",
+            message: "the model method needs a model".into(),
+        }),
+    }
+}
+
+/// The results of every row of one gap length: L2Q, L2P and MPJPE with mib-core's per-frame
+/// metrics, L2P normalised by the statistics of the evaluated windows' truth (the same for
+/// every row), each standard deviation at least 1 % of body `height`.
+fn score(rows: &[Row], seconds: f64, height: f64) -> Result<Vec<HumanoidResult>> {
+    let joints = rows
+        .first()
+        .and_then(|r| r.windows.first())
+        .map_or(0, |w| w.joints);
+    let mut stats = PosStatsBuilder::new(joints);
+    if let Some(first) = rows.first() {
+        for wp in &first.windows {
+            for frame in wp.all_pos.chunks_exact(joints.max(1)) {
+                stats.add_positions(frame)?;
+            }
+        }
+    }
+    let std: Vec<f64> = stats
+        .finish()
+        .std
+        .iter()
+        .map(|s| s.max(0.01 * height))
+        .collect();
+    Ok(rows
+        .iter()
+        .map(|row| {
+            let (mut l2q, mut l2p, mut mpjpe, mut n) = (0.0, 0.0, 0.0, 0.0);
+            for wp in &row.windows {
+                let frames = wp.truth_rot.chunks_exact(joints.max(1)).zip(
+                    wp.pred_rot.chunks_exact(joints.max(1)).zip(
+                        wp.truth_pos
+                            .chunks_exact(joints.max(1))
+                            .zip(wp.pred_pos.chunks_exact(joints.max(1))),
+                    ),
+                );
+                for (tr, (pr, (tp, pp))) in frames {
+                    l2q += frame_l2q(tr, pr);
+                    let (p, distance) = frame_l2p_distance(tp, pp, &std);
+                    l2p += p;
+                    mpjpe += distance / joints as f64 / height;
+                    n += 1.0;
+                }
+            }
+            let n = f64::max(n, 1.0);
+            HumanoidResult {
+                method: row.label.clone(),
+                gap_seconds: seconds,
+                windows: row.windows.len(),
+                l2q: l2q / n,
+                l2p: l2p / n,
+                mpjpe: mpjpe / n,
+                physics: row.physics.finish(),
+            }
+        })
+        .collect())
 }
 
 /// Truth and prediction of the evaluated frames, canonicalised at frame `at` of the truth.
 fn canonical_poses(
     map: &HumanoidMap,
-    joints: &[usize],
     truth: &mib_core::GlobalPoses,
     pred: &mib_core::GlobalPoses,
     at: usize,
@@ -600,6 +643,7 @@ fn canonical_poses(
 ) -> WindowPoses {
     use glam::{DQuat, DVec3};
     use mib_core::Role;
+    let joints: Vec<usize> = Role::ALL.iter().filter_map(|r| map.joint(*r)).collect();
     let p = truth.frame_positions(at);
     let hips = map.joint(Role::Hips).map(|h| p[h]).unwrap_or(DVec3::ZERO);
     let lateral = match (
@@ -615,6 +659,7 @@ fn canonical_poses(
     let turn = DQuat::from_rotation_y(yaw);
     let origin = DVec3::new(hips.x, 0.0, hips.z);
     let mut out = WindowPoses {
+        joints: joints.len(),
         all_pos: Vec::new(),
         truth_rot: Vec::new(),
         truth_pos: Vec::new(),
@@ -633,7 +678,7 @@ fn canonical_poses(
         ] {
             let r = g.frame_rotations(f);
             let q = g.frame_positions(f);
-            for &j in joints {
+            for &j in &joints {
                 rot.push(turn * r[j]);
                 pos.push(turn * (q[j] - origin));
             }

@@ -339,7 +339,7 @@ mod tests {
         let views: Vec<(&str, TensorView<'_>)> = tensors
             .iter()
             .map(|(name, dtype, data)| {
-                let n = data.len() / dtype.size();
+                let n = data.len() * 8 / dtype.bitsize();
                 (
                     *name,
                     TensorView::new(*dtype, vec![n], data).expect("a view"),
