@@ -67,7 +67,7 @@ pub fn interpolate(motion: &Motion, known: &KnownFrames) -> Result<Motion> {
                     out.translations_mut()[f * j + k] = t;
                 }
             }
-            (Some(a), None) | (None, Some(a)) => out.copy_frame_from(f, motion, a),
+            (Some(a), None) | (None, Some(a)) => out.copy_frame_from(f, motion, a)?,
             (None, None) => unreachable!("check() guarantees a known frame"),
         }
     }
@@ -193,7 +193,7 @@ pub fn zero_velocity(motion: &Motion, known: &KnownFrames) -> Result<Motion> {
     for f in 0..motion.frames() {
         if !known.is_known(f) {
             let src = before[f].or(after[f]).unwrap_or(f);
-            out.copy_frame_from(f, motion, src);
+            out.copy_frame_from(f, motion, src)?;
         }
     }
     Ok(out)

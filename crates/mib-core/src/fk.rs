@@ -34,7 +34,12 @@ impl GlobalPoses {
 }
 
 /// Local → global for one frame: `G_rot[j] = G_rot[p] · L_rot[j]`,
-/// `G_pos[j] = G_pos[p] + G_rot[p] · L_pos[j]`, root global = root local.
+/// `G_pos[j] = G_pos[p] + G_rot[p] · L_pos[j]`, root global = root local. The hot loop of every
+/// FK; [`try_forward_kinematics_frame`] checks its arguments first.
+///
+/// # Panics
+/// If a slice is shorter than `parents`, or a parent is not an earlier joint (a [`Skeleton`]'s
+/// parents always are).
 pub fn forward_kinematics_frame(
     parents: &[Option<usize>],
     local_rot: &[DQuat],
@@ -54,6 +59,40 @@ pub fn forward_kinematics_frame(
             }
         }
     }
+}
+
+/// [`forward_kinematics_frame`] after checking that every slice holds `parents.len()` joints
+/// and that every parent is an earlier joint; an error instead of a panic.
+pub fn try_forward_kinematics_frame(
+    parents: &[Option<usize>],
+    local_rot: &[DQuat],
+    local_pos: &[DVec3],
+    global_rot: &mut [DQuat],
+    global_pos: &mut [DVec3],
+) -> Result<()> {
+    let n = parents.len();
+    if [
+        local_rot.len(),
+        local_pos.len(),
+        global_rot.len(),
+        global_pos.len(),
+    ] != [n; 4]
+    {
+        return Err(Error::Mismatch(format!(
+            "forward kinematics of {n} joints on {} and {} local, {} and {} global values",
+            local_rot.len(),
+            local_pos.len(),
+            global_rot.len(),
+            global_pos.len()
+        )));
+    }
+    if let Some(j) = (0..n).find(|&j| parents[j].is_some_and(|p| p >= j)) {
+        return Err(Error::Mismatch(format!(
+            "forward kinematics: joint {j}'s parent is not an earlier joint"
+        )));
+    }
+    forward_kinematics_frame(parents, local_rot, local_pos, global_rot, global_pos);
+    Ok(())
 }
 
 /// `joints` and every joint above them, in skeleton order (parents first): the joints whose
@@ -177,6 +216,22 @@ mod tests {
     use super::*;
     use crate::skeleton::Channel;
     use std::f64::consts::FRAC_PI_2;
+
+    #[test]
+    fn the_checked_frame_fk_refuses_what_would_panic_and_agrees_otherwise() {
+        let parents = [None, Some(0), Some(1)];
+        let rot = [DQuat::from_rotation_z(0.4); 3];
+        let pos = [DVec3::Y; 3];
+        let (mut gr, mut gp) = ([DQuat::IDENTITY; 3], [DVec3::ZERO; 3]);
+        let (mut wr, mut wp) = ([DQuat::IDENTITY; 3], [DVec3::ZERO; 3]);
+        forward_kinematics_frame(&parents, &rot, &pos, &mut wr, &mut wp);
+        try_forward_kinematics_frame(&parents, &rot, &pos, &mut gr, &mut gp).expect("valid");
+        assert_eq!((gr, gp), (wr, wp));
+        assert!(try_forward_kinematics_frame(&parents, &rot[..2], &pos, &mut gr, &mut gp).is_err());
+        assert!(try_forward_kinematics_frame(&parents, &rot, &pos, &mut gr[..2], &mut gp).is_err());
+        let late = [None, Some(2), Some(0)];
+        assert!(try_forward_kinematics_frame(&late, &rot, &pos, &mut gr, &mut gp).is_err());
+    }
 
     #[test]
     fn three_joint_chain_matches_hand_computation() {

@@ -103,11 +103,23 @@ impl Motion {
         self.translations[frame * self.joints + joint]
     }
 
-    /// Copies frame `src` of `other` into frame `dst` of `self`.
-    pub fn copy_frame_from(&mut self, dst: usize, other: &Motion, src: usize) {
+    /// Copies frame `src` of `other` into frame `dst` of `self`. Fails if the motions have
+    /// different joint counts or either frame is out of range.
+    pub fn copy_frame_from(&mut self, dst: usize, other: &Motion, src: usize) -> Result<()> {
+        if other.joints != self.joints || dst >= self.frames() || src >= other.frames() {
+            return Err(Error::Mismatch(format!(
+                "copying frame {src} of a motion of {} frames and {} joints into frame {dst} of \
+                 one of {} frames and {} joints",
+                other.frames(),
+                other.joints,
+                self.frames(),
+                self.joints
+            )));
+        }
         let j = self.joints;
         self.rotations[dst * j..(dst + 1) * j].copy_from_slice(other.frame_rotations(src));
         self.translations[dst * j..(dst + 1) * j].copy_from_slice(other.frame_translations(src));
+        Ok(())
     }
 
     /// A copy of the frames in `range`.
@@ -131,5 +143,39 @@ impl Motion {
     pub fn is_finite(&self) -> bool {
         self.rotations.iter().all(|q| q.is_finite())
             && self.translations.iter().all(|t| t.is_finite())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_frame_is_copied_only_between_motions_of_the_same_joints() {
+        let motion = |joints: usize, frames: usize, x: f64| {
+            let n = joints * frames;
+            Motion::new(
+                joints,
+                1.0 / 30.0,
+                vec![DQuat::IDENTITY; n],
+                vec![DVec3::X * x; n],
+            )
+            .expect("a motion")
+        };
+        let mut a = motion(2, 3, 0.0);
+        let b = motion(2, 2, 5.0);
+        a.copy_frame_from(2, &b, 1)
+            .expect("same joints, frames in range");
+        assert_eq!(a.frame_translations(2), &[DVec3::X * 5.0; 2]);
+        assert_eq!(a.frame_translations(1), &[DVec3::ZERO; 2]);
+        assert!(a.copy_frame_from(3, &b, 0).is_err(), "no frame 3");
+        assert!(
+            a.copy_frame_from(0, &b, 2).is_err(),
+            "no frame 2 in the source"
+        );
+        assert!(
+            a.copy_frame_from(0, &motion(3, 2, 1.0), 0).is_err(),
+            "3 joints into 2"
+        );
     }
 }

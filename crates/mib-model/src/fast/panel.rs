@@ -213,6 +213,9 @@ impl PanelConv1d {
     /// If `x.len() != b·l_in·C_in` or `finish`'s slices are shorter than `C_out` (`b·C_out`).
     pub(crate) fn forward(&self, x: &[f32], b: usize, l_in: usize, finish: Finish<'_>) -> Vec<f32> {
         assert_eq!(x.len(), b * l_in * self.c_in, "conv1d input size");
+        if b == 1 {
+            return self.forward_one(x, l_in, finish);
+        }
         let l_out = self.out_len(l_in);
         let mut out = Vec::with_capacity(b * l_out * self.c_out);
         for (bi, xs) in x.chunks_exact(l_in * self.c_in.max(1)).enumerate().take(b) {
@@ -767,12 +770,24 @@ fn tile<S: Simd, const W: usize>(
             acc[j] = a.mul_add(xk[j].splat::<S>(), acc[j]);
         }
     }
-    // Bias, Mish and the affine map, one store per row (only the channels that exist).
+    finish::<S, W>(acc, out, fin);
+}
+
+/// A tile's epilogue: bias, Mish and the affine map, one store per row (only the channels that
+/// exist). The biased sums are a new array (`map`): borrowing the tile loop's own array here
+/// made LLVM keep its accumulators on the stack, twice the time of a 13-frame tile.
+#[inline(always)]
+fn finish<S: Simd, const W: usize>(
+    acc: [Vector<S, f32>; W],
+    out: &mut [f32],
+    fin: &TileFinish<'_>,
+) {
     // Room for the widest vector (AVX-512: 16 channels).
     let mut row = [0f32; 64];
     let bias = load::<S>(fin.bias);
-    for (j, a) in acc.iter().enumerate() {
-        store::<S>(&mut row, *a + bias);
+    let sums = acc.map(|a| a + bias);
+    for (j, v) in sums.iter().enumerate() {
+        store::<S>(&mut row, *v);
         let row = &mut row[..fin.valid];
         if !fin.scale.is_empty() {
             for ((v, &sc), &sh) in row.iter_mut().zip(fin.scale).zip(fin.shift) {

@@ -440,7 +440,7 @@ impl Inbetweener {
                 batches_done += 1;
                 for (job, win) in chunk.iter().zip(&generated) {
                     for f in job.accept.clone() {
-                        work.copy_frame_from(f, win, f - job.start);
+                        work.copy_frame_from(f, win, f - job.start)?;
                     }
                     for (g, p) in &planned {
                         for f in job.accept.start.max(g.start)..job.accept.end.min(g.end) {
@@ -456,7 +456,7 @@ impl Inbetweener {
         // Known frames stay the caller's bits; only generated frames are written.
         let mut out = motion.clone();
         for f in known.generated() {
-            out.copy_frame_from(f, &work, f + left);
+            out.copy_frame_from(f, &work, f + left)?;
             align_to_previous_frame(out.rotations_mut(), j, f);
         }
         Ok(out)
@@ -495,7 +495,7 @@ fn fill_chunk(
     for (&i, win) in chunk.iter().zip(&windows) {
         let mut filled = motions[i].clone();
         for f in knowns[i].generated() {
-            filled.copy_frame_from(f, win, f);
+            filled.copy_frame_from(f, win, f)?;
             align_to_previous_frame(filled.rotations_mut(), j, f);
         }
         result.push(filled);

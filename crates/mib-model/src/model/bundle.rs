@@ -506,7 +506,7 @@ impl Bundle {
     /// The position LSTM's prediction on the chosen implementation: [`Kernels::Burn`] runs
     /// [`PositionLstm::forward`], [`Kernels::Mib`] the recurrence on the host (one GEMM for the
     /// input projections of a layer, one vector–matrix product and one fused gate pass per step).
-    /// Fails with [`Error::Config`] when the bundle has no LSTM.
+    /// Fails with [`Error::Config`] when the bundle has no LSTM or `input` is not of its shape.
     ///
     /// # Shapes
     /// - input: `[B, J*3, N]`, as [`PositionLstm::forward`]

@@ -79,13 +79,25 @@ impl Networks {
 
     /// See [`Bundle::lstm_forward`](crate::Bundle::lstm_forward).
     pub(crate) fn lstm_forward(&self, input: Tensor<3>, kernels: Kernels) -> Result<Tensor<3>> {
+        let lstm = self.lstm.as_ref().ok_or_else(no_lstm)?;
+        let [b, c, n] = input.dims();
+        let channels = 3 * lstm.config().n_joints;
+        if c != channels || b == 0 || n == 0 {
+            return Err(Error::Config {
+                what: "lstm",
+                message: format!(
+                    "the input is [{b}, {c}, {n}]; the LSTM takes [B, {channels}, N] with B and N \
+                     at least 1"
+                ),
+            });
+        }
         match kernels {
             Kernels::Mib => Ok(self
                 .packed_lstm
                 .as_ref()
                 .ok_or_else(no_lstm)?
                 .forward(input)),
-            Kernels::Burn => Ok(self.lstm.as_ref().ok_or_else(no_lstm)?.forward(input)),
+            Kernels::Burn => Ok(lstm.forward(input)),
         }
     }
 
@@ -182,5 +194,23 @@ mod tests {
         let order = GateOrder::new([Gate::Forget, Gate::Input, Gate::Cell, Gate::Output])
             .expect("a permutation");
         assert!(bundle.with_lstm_gate_order(order).is_err());
+    }
+
+    #[test]
+    fn an_lstm_input_of_another_shape_is_an_error() {
+        let device = Backend::Flex.device();
+        let bundle =
+            Bundle::from_bytes(&small_bundle_bytes(&small_meta(true)), &device).expect("loads");
+        // The small bundle has 3 joints: [B, 9, N].
+        for shape in [[1, 8, 50], [0, 9, 50], [1, 9, 0]] {
+            for kernels in Kernels::ALL {
+                let e = bundle
+                    .lstm_forward(Tensor::<3>::zeros(shape, &device), kernels)
+                    .expect_err("a wrong shape");
+                assert!(e.to_string().contains("the LSTM takes [B, 9, N]"), "{e}");
+            }
+        }
+        let ok = bundle.lstm_forward(Tensor::<3>::zeros([2, 9, 50], &device), Kernels::Mib);
+        assert_eq!(ok.expect("its shape").dims(), [2, 9, 50]);
     }
 }

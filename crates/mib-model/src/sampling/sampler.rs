@@ -33,7 +33,37 @@ pub trait Sampler {
     /// One reverse step at loop iteration `i` (step `t = timesteps()[i]`): from the state `x`
     /// and the predicted noise `eps` to the next state. `z` is fresh noise when
     /// [`Sampler::needs_noise`] says so. Known frames are written back by the caller.
+    ///
+    /// # Panics
+    /// If `i` is not an iteration of the loop (`i ≥ timesteps().len()`), or `x`, `eps` and `z`
+    /// differ in shape; [`Sampler::step_checked`] returns an error for the first instead.
     fn step(&self, i: usize, x: Tensor<3>, eps: Tensor<3>, z: Option<Tensor<3>>) -> Tensor<3>;
+
+    /// [`Sampler::step`], or an error when `i` is not an iteration of the loop or `eps` (`z`)
+    /// differs from `x` in shape.
+    fn step_checked(
+        &self,
+        i: usize,
+        x: Tensor<3>,
+        eps: Tensor<3>,
+        z: Option<Tensor<3>>,
+    ) -> Result<Tensor<3>> {
+        let steps = self.timesteps().len();
+        if i >= steps {
+            return Err(Error::Config {
+                what: "sampler",
+                message: format!("iteration {i} of a {steps}-step loop"),
+            });
+        }
+        let shape = x.dims();
+        if eps.dims() != shape || z.as_ref().is_some_and(|z| z.dims() != shape) {
+            return Err(Error::Config {
+                what: "sampler",
+                message: format!("the state is {shape:?}, the noise of another shape"),
+            });
+        }
+        Ok(self.step(i, x, eps, z))
+    }
 }
 
 /// Ancestral DDPM over every step `T−1 … 0`:
@@ -424,6 +454,26 @@ mod tests {
         assert_eq!(ddim_timesteps(10, 10), (0..10).rev().collect::<Vec<_>>());
         assert!(Ddim::new(schedule(10), 0).is_err());
         assert!(Ddim::new(schedule(10), 11).is_err());
+    }
+
+    #[test]
+    fn a_checked_step_refuses_an_iteration_past_the_loop_and_mismatched_noise() {
+        let device = Backend::Flex.device();
+        let ddim = Ddim::new(schedule(10), 4).expect("valid");
+        let x = Tensor::<3>::ones([1, 2, 3], &device);
+        let eps = Tensor::<3>::zeros([1, 2, 3], &device);
+        let checked = ddim
+            .step_checked(3, x.clone(), eps.clone(), None)
+            .expect("the last iteration");
+        let plain = to_host(ddim.step(3, x.clone(), eps.clone(), None)).expect("f32");
+        assert_eq!(to_host(checked).expect("f32").data, plain.data);
+        assert!(ddim.step_checked(4, x.clone(), eps.clone(), None).is_err());
+        let other = Tensor::<3>::zeros([1, 2, 4], &device);
+        assert!(
+            ddim.step_checked(0, x.clone(), other.clone(), None)
+                .is_err()
+        );
+        assert!(ddim.step_checked(0, x, eps, Some(other)).is_err());
     }
 
     #[test]
