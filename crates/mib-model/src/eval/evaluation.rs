@@ -550,7 +550,8 @@ fn predictions(
         (Method::Model, Some((m, opts))) => {
             // Calibrated on the clip without this gap.
             let gap = s + plan.ctx..s + plan.ctx + plan.gap;
-            let clip_known = KnownFrames::from_gaps(clip.motion.frames(), &[gap.clone()])?;
+            let clip_known =
+                KnownFrames::from_gaps(clip.motion.frames(), std::slice::from_ref(&gap))?;
             let ch =
                 Character::with_map(clip.skeleton, clip.map.clone(), clip.motion, &clip_known)?;
             let dt = clip.motion.frame_time();

@@ -313,7 +313,7 @@ pub fn read_stats(bytes: &[u8]) -> Result<PosStats> {
                 mean: f64s("pos_mean", mean)?,
                 std: f64s("pos_std", std)?,
             };
-            if stats.mean.len() != stats.std.len() || stats.mean.len() % 3 != 0 {
+            if stats.mean.len() != stats.std.len() || !stats.mean.len().is_multiple_of(3) {
                 return Err(stats_error(format!(
                     "pos_mean has {} values and pos_std {}; both must be 3 per joint",
                     stats.mean.len(),

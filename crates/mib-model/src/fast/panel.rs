@@ -95,11 +95,11 @@ impl Panels {
 
     /// Every panel.
     fn all(&self) -> PanelRows<'_> {
-        self.from_panel(0..self.m.div_ceil(self.mr))
+        self.panel_run(0..self.m.div_ceil(self.mr))
     }
 
     /// Panels `p.start .. p.end`, rows `p.start·mr ..` (the last panel's padding included).
-    fn from_panel(&self, p: std::ops::Range<usize>) -> PanelRows<'_> {
+    fn panel_run(&self, p: std::ops::Range<usize>) -> PanelRows<'_> {
         let rows = (p.end * self.mr).min(self.m) - p.start * self.mr;
         PanelRows {
             mr: self.mr,
@@ -242,11 +242,11 @@ impl PanelConv1d {
         let (a, b) = rayon::join(
             || {
                 let part = finish.part(0, self.c_out, 0..mid);
-                self.forward_rows(self.panels.from_panel(0..mid_panel), 0, x, l_in, part)
+                self.forward_rows(self.panels.panel_run(0..mid_panel), 0, x, l_in, part)
             },
             || {
                 let part = finish.part(0, self.c_out, mid..self.c_out);
-                let rows = self.panels.from_panel(mid_panel..count);
+                let rows = self.panels.panel_run(mid_panel..count);
                 self.forward_rows(rows, mid, x, l_in, part)
             },
         );
