@@ -100,6 +100,9 @@ def parse_args(argv=None):
     ap.add_argument("--min-speed", type=float, default=0.5)
     ap.add_argument("--hold", type=float, default=0.0, metavar="P",
                     help="UNet: freeze a window before or after a random frame with probability P")
+    ap.add_argument("--base-dropout", type=float, default=0.0, metavar="P",
+                    help="with probability P per training window, hide the base rotations in its gap "
+                         "frames (the known frames stay): the network must read the motion from the context")
     ap.add_argument("--exclude", default="",
                     help="comma-separated substrings: training windows of clips whose name contains one are dropped "
                          "(leave-actions-out validation)")
@@ -150,6 +153,10 @@ def unet_config(args, ex):
         raise SystemExit("--objective regress needs --prediction x0 --residual")
     if args.base != "slerp" and not args.residual:
         raise SystemExit(f"--base {args.base} needs --residual")
+    if not 0.0 <= args.base_dropout <= 1.0:
+        raise SystemExit("--base-dropout must be between 0 and 1")
+    if args.base_dropout > 0 and not args.residual:
+        raise SystemExit("--base-dropout needs --residual (without it the network sees no base)")
     return UnetConfig(variant=args.variant, n_joints=ex.Q.shape[2], window=ex.Q.shape[1],
                       time_emb_dim=args.time_emb_dim,
                       down_channels=[int(c) for c in str(args.down_channels).split(",")],
@@ -161,6 +168,14 @@ def unet_config(args, ex):
 def lstm_config(args, ex) -> LstmConfig:
     return LstmConfig(n_joints=ex.Q.shape[2], window=ex.Q.shape[1], hidden=args.lstm_hidden,
                       num_layers=args.lstm_layers, residual=args.residual)
+
+
+def hide_base_in_gaps(post: torch.Tensor, known: torch.Tensor, hide: torch.Tensor) -> torch.Tensor:
+    """``cond_post`` (the base's channels, then the known-frame mask) with the base zeroed in the
+    gap frames of the windows where ``hide`` is set; the known frames and the mask are unchanged."""
+    gap = (~known.to(torch.bool)) & hide.to(torch.bool)[:, None]
+    base = post[:, :-1, :].masked_fill(gap[:, None, :], 0.0)
+    return torch.cat([base, post[:, -1:, :]], dim=1)
 
 
 def masked_mse(pred: torch.Tensor, target: torch.Tensor, known: torch.Tensor) -> torch.Tensor:
@@ -224,12 +239,16 @@ class Trainer:
         lo = a.lr * a.lr_min_frac
         return lo + 0.5 * (a.lr - lo) * (1 + math.cos(math.pi * prog))
 
-    def loss_on(self, model, Q, X, known, t=None, noise=None, quat=None) -> torch.Tensor:
+    def loss_on(self, model, Q, X, known, t=None, noise=None, quat=None, hide_base=None) -> torch.Tensor:
+        """The training loss of one batch. ``hide_base`` (``[B]`` bool, or None): the windows whose
+        base rotations are zeroed in their gap frames (``--base-dropout``)."""
         a = self.args
         with torch.autocast(device_type=self.dev.type, dtype=torch.bfloat16, enabled=a.bf16):
             if a.net == "unet":
                 x0, pre, post, _ = unet_terms(self.cfg.variant, self.cfg.residual, Q, X, known, quat,
                                               self.cfg.residual_scale, getattr(self.cfg, "base", "slerp"))
+                if hide_base is not None:
+                    post = hide_base_in_gaps(post, known, hide_base)
                 if self.cfg.objective == "regress":
                     t = torch.zeros((Q.shape[0],), dtype=torch.long, device=self.dev)
                     xt = torch.zeros_like(x0)
@@ -258,7 +277,10 @@ class Trainer:
         if self.augment is not None:
             Q = self.augment(self.rng, Q)
             quat = ortho6d_to_quat(Q).float() if self.quat is not None else None
-        loss = self.loss_on(self.model, Q, self.X[idx], known, quat=quat)
+        hide = None
+        if a.net == "unet" and a.base_dropout > 0:
+            hide = torch.from_numpy(self.rng.random(a.batch) < a.base_dropout).to(self.dev)
+        loss = self.loss_on(self.model, Q, self.X[idx], known, quat=quat, hide_base=hide)
         self.opt.zero_grad(set_to_none=True)
         loss.backward()
         torch.nn.utils.clip_grad_norm_(self.model.parameters(), 1.0)

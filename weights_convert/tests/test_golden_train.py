@@ -123,13 +123,34 @@ def _states_equal(a: dict, b: dict, path: str = "") -> None:
         assert a == b, path
 
 
+def test_base_dropout_hides_the_base_in_the_gaps_of_the_chosen_windows_only():
+    torch.manual_seed(0)
+    post = torch.randn(3, 7, 10)  # 6 base channels, then the known-frame mask
+    known = torch.ones(3, 10, dtype=torch.bool)
+    known[:, 3:6] = False
+    known[2, 8] = False
+    post[:, -1] = known.float()
+    hide = torch.tensor([True, False, True])
+    out = train.hide_base_in_gaps(post, known, hide)
+    assert torch.equal(out[1], post[1])  # not chosen
+    assert torch.equal(out[:, -1], post[:, -1])  # the mask is kept
+    for b in (0, 2):
+        gap = ~known[b]
+        assert torch.all(out[b, :-1][:, gap] == 0)
+        assert torch.equal(out[b, :-1][:, ~gap], post[b, :-1][:, ~gap])  # the context is kept
+    with pytest.raises(SystemExit):
+        train.unet_config(train.parse_args(["--train", "x", "--run-dir", "r", "--base-dropout", "0.5",
+                                            "--no-residual"]), None)
+
+
 @pytest.mark.parametrize("net", ["unet", "lstm"])
 def test_resume_gives_the_weights_of_an_uninterrupted_run(tmp_path, exports, net):
     """A run stopped at step 3 (with its checkpoint, as a session limit would) and resumed to step 7 ends
     with exactly the weights, EMA, optimiser and sampler state of a run that went to step 7 at once; two
     exports sampled by shares exercise the weighted sampler."""
     tr, va = exports
-    size = (["--down-channels", "8,16,32", "--mirror", "0.5", "--slow", "0.3", "--hold", "0.2"] if net == "unet"
+    size = (["--down-channels", "8,16,32", "--mirror", "0.5", "--slow", "0.3", "--hold", "0.2", "--base-dropout", "0.5"]
+            if net == "unet"
             else ["--lstm-hidden", "16", "--lstm-layers", "1"])
 
     def cmd(run):
