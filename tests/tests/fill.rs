@@ -4,7 +4,7 @@
 //! motion (a sanity bound against the interpolation baseline, not a quality claim).
 
 use mib_core::{BvhClip, KnownFrames, Motion, baseline};
-use mib_model::{Backend, FillOptions, GapPolicy, Inbetweener, RootSource, SamplerKind};
+use mib_model::{Backend, FillOptions, GapPolicy, Inbetweener, RootSource, SamplerKind, Target};
 
 fn sample_clip() -> BvhClip {
     let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
@@ -76,9 +76,9 @@ fn fill_a_real_clip_with_the_default_model() {
             backend,
             ..FillOptions::default()
         };
-        let out = model.fill(m, &known, &opts).expect("fills");
+        let out = model.fill(&Target::Model, m, &known, &opts).expect("fills");
         assert_filled(m, &known, &out);
-        let again = model.fill(m, &known, &opts).expect("fills");
+        let again = model.fill(&Target::Model, m, &known, &opts).expect("fills");
         assert_eq!(out, again, "{backend}: same seed, same bits");
         let drift = mean_angle(&out, &interp, &known);
         eprintln!("{backend}: mean local-rotation angle to interpolation {drift:.4} rad");
@@ -104,14 +104,28 @@ fn several_gaps_keyframes_and_interpolated_root() {
         ..FillOptions::default()
     };
     let gaps = KnownFrames::from_gaps(n, &[10..20, 50..55, 90..104]).expect("valid");
-    assert_filled(m, &gaps, &model.fill(m, &gaps, &opts).expect("fills"));
+    assert_filled(
+        m,
+        &gaps,
+        &model.fill(&Target::Model, m, &gaps, &opts).expect("fills"),
+    );
     let keys =
         KnownFrames::from_keyframes(n, &(0..n).step_by(12).collect::<Vec<_>>()).expect("valid");
-    assert_filled(m, &keys, &model.fill(m, &keys, &opts).expect("fills"));
+    assert_filled(
+        m,
+        &keys,
+        &model.fill(&Target::Model, m, &keys, &opts).expect("fills"),
+    );
     // A clip shorter than the model's window.
     let short = m.slice(0..30).expect("slice");
     let k = KnownFrames::from_gaps(30, &[12..18]).expect("valid");
-    assert_filled(&short, &k, &model.fill(&short, &k, &opts).expect("fills"));
+    assert_filled(
+        &short,
+        &k,
+        &model
+            .fill(&Target::Model, &short, &k, &opts)
+            .expect("fills"),
+    );
 }
 
 /// A bundle of `models/`.
@@ -130,9 +144,13 @@ fn fill_checked(
     known: &KnownFrames,
     opts: &FillOptions,
 ) -> Motion {
-    let out = model.fill(m, known, opts).expect("fills");
+    let out = model.fill(&Target::Model, m, known, opts).expect("fills");
     assert_filled(m, known, &out);
-    assert_eq!(out, model.fill(m, known, opts).expect("fills"), "same bits");
+    assert_eq!(
+        out,
+        model.fill(&Target::Model, m, known, opts).expect("fills"),
+        "same bits"
+    );
     out
 }
 
@@ -170,10 +188,16 @@ fn model_v2_fills_a_90_frame_gap() {
         ..opts.clone()
     };
     assert!(matches!(
-        model.fill(m, &longer, &trained),
+        model.fill(&Target::Model, m, &longer, &trained),
         Err(mib_model::Error::GapTooLong { max_frames: 90, .. })
     ));
-    assert_filled(m, &longer, &model.fill(m, &longer, &opts).expect("fills"));
+    assert_filled(
+        m,
+        &longer,
+        &model
+            .fill(&Target::Model, m, &longer, &opts)
+            .expect("fills"),
+    );
 }
 
 /// The model v3 candidates (`models/mib-v3*.mib.safetensors`; MODEL_CARD.md "Model v3"): the
@@ -202,7 +226,9 @@ fn model_v3_candidates_fill_with_the_default_models_guarantees() {
         let known = KnownFrames::from_gaps(m.frames(), &[40..60]).expect("valid gap");
         fill_checked(&model, m, &known, &opts);
         let long = KnownFrames::from_gaps(m.frames(), &[10..100]).expect("valid gap");
-        let out = model.fill(m, &long, &opts).expect("fills a 90-frame gap");
+        let out = model
+            .fill(&Target::Model, m, &long, &opts)
+            .expect("fills a 90-frame gap");
         assert_filled(m, &long, &out);
         // Hips (joint 1, the trajectory joint) at mid-gap: within a quarter of the gap's travel
         // of the capture's.

@@ -120,53 +120,101 @@ pub fn run(a: &BenchArgs) -> Result<()> {
             python.display()
         );
     }
-    let mut runtimes: Vec<&'static str> = Vec::new();
-    for r in a.runtimes.split(',').filter(|r| !r.is_empty()) {
-        match r {
-            "torch" => runtimes.push("torch"),
-            "ort" => runtimes.push("ort"),
-            _ => bail!("--runtimes: {r:?} is neither torch nor ort"),
-        }
-    }
-    let ort = runtimes.contains(&"ort");
-    if ort {
-        let ok = Command::new(python)
-            .args(["-c", "import onnx, onnxruntime"])
-            .output()
-            .context("running the venv's python")?;
-        if !ok.status.success() {
-            bail!(
-                "--runtimes has ort but the venv lacks onnx/onnxruntime: install them with \
-                 `{PYTHON} -m pip install -r weights_convert/requirements-bench.txt`, \
-                 or pass --runtimes torch"
-            );
-        }
-    }
-    let mib_sides: Vec<String> = a.sides.split(',').map(String::from).collect();
-    for side in &mib_sides {
-        backend_kernels(side).with_context(|| format!("--sides: {side:?}"))?;
-    }
-    let baseline_args = backend_kernels(&a.baseline_side).context("--baseline-side")?;
-    let mut sides: Vec<Side> = runtimes.iter().map(|&r| Side::Python(r)).collect();
-    sides.extend(mib_sides.iter().cloned().map(Side::Mib));
-    for b in &a.baseline {
-        let Some((name, bin)) = b.split_once('=') else {
-            bail!("--baseline: {b:?} is not NAME=PATH");
-        };
-        if name.is_empty() || sides.iter().any(|s| s.label() == name) {
-            bail!("--baseline: the name {name:?} is empty or taken by another side");
-        }
-        let bin = PathBuf::from(bin);
-        if !bin.is_file() {
-            bail!("--baseline {name}: {} is not a file", bin.display());
-        }
-        sides.push(Side::Baseline {
-            name: name.to_string(),
-            bin,
-        });
-    }
+    let plan = Sides::new(a, python)?;
+    let bin = bench_fill_binary(a)?;
+    let targets = bench_targets(a);
+    let threads = a.threads.to_string();
+    let with_env = |cmd: &mut Command| {
+        cmd.env("RAYON_NUM_THREADS", &threads)
+            .env("MATMUL_NUM_THREADS", &threads)
+            .env("OMP_NUM_THREADS", &threads);
+    };
 
-    let bin = match &a.bench_fill {
+    if a.no_check {
+        println!("note: --no-check: the output-agreement check is skipped");
+    } else if !plan.ort {
+        println!("note: the output-agreement check needs ort among --runtimes; skipped");
+    } else {
+        check(&targets, &plan.mib_sides, &bin, &threads, &with_env)?;
+    }
+    let times = time_rounds(a, &plan, &targets, &bin, &with_env)?;
+    print_table(a, &plan, &targets, &times)
+}
+
+/// The sides of one run: the Python runtimes, the current bench_fill's backend:kernels sides,
+/// and the baselines.
+struct Sides {
+    runtimes: Vec<&'static str>,
+    ort: bool,
+    mib_sides: Vec<String>,
+    baseline_args: Vec<String>,
+    sides: Vec<Side>,
+}
+
+/// (bundle, case, side label) -> every timed repetition.
+type Times = BTreeMap<(String, String, String), Vec<f64>>;
+
+impl Sides {
+    fn new(a: &BenchArgs, python: &Path) -> Result<Sides> {
+        let mut runtimes: Vec<&'static str> = Vec::new();
+        for r in a.runtimes.split(',').filter(|r| !r.is_empty()) {
+            match r {
+                "torch" => runtimes.push("torch"),
+                "ort" => runtimes.push("ort"),
+                _ => bail!("--runtimes: {r:?} is neither torch nor ort"),
+            }
+        }
+        let ort = runtimes.contains(&"ort");
+        if ort {
+            let ok = Command::new(python)
+                .args(["-c", "import onnx, onnxruntime"])
+                .output()
+                .context("running the venv's python")?;
+            if !ok.status.success() {
+                bail!(
+                    "--runtimes has ort but the venv lacks onnx/onnxruntime: install them with \
+                     `{PYTHON} -m pip install -r weights_convert/requirements-bench.txt`, \
+                     or pass --runtimes torch"
+                );
+            }
+        }
+        let mib_sides: Vec<String> = a.sides.split(',').map(String::from).collect();
+        for side in &mib_sides {
+            backend_kernels(side).with_context(|| format!("--sides: {side:?}"))?;
+        }
+        let baseline_args = backend_kernels(&a.baseline_side).context("--baseline-side")?;
+        let mut sides: Vec<Side> = runtimes.iter().map(|&r| Side::Python(r)).collect();
+        sides.extend(mib_sides.iter().cloned().map(Side::Mib));
+        for b in &a.baseline {
+            let Some((name, bin)) = b.split_once('=') else {
+                bail!("--baseline: {b:?} is not NAME=PATH");
+            };
+            if name.is_empty() || sides.iter().any(|s| s.label() == name) {
+                bail!("--baseline: the name {name:?} is empty or taken by another side");
+            }
+            let bin = PathBuf::from(bin);
+            if !bin.is_file() {
+                bail!("--baseline {name}: {} is not a file", bin.display());
+            }
+            sides.push(Side::Baseline {
+                name: name.to_string(),
+                bin,
+            });
+        }
+
+        Ok(Sides {
+            runtimes,
+            ort,
+            mib_sides,
+            baseline_args,
+            sides,
+        })
+    }
+}
+
+/// The bench_fill to time: `--bench-fill`, or the example built now.
+fn bench_fill_binary(a: &BenchArgs) -> Result<PathBuf> {
+    Ok(match &a.bench_fill {
         Some(p) => p.clone(),
         None => {
             let cargo = std::env::var("CARGO").unwrap_or_else(|_| "cargo".into());
@@ -186,7 +234,11 @@ pub fn run(a: &BenchArgs) -> Result<()> {
             }
             PathBuf::from("target/release/examples/bench_fill")
         }
-    };
+    })
+}
+
+/// The bundles to time: the default model, and the report-size one when it was made.
+fn bench_targets(a: &BenchArgs) -> Vec<Target> {
     let mut targets = vec![Target {
         name: "default",
         path: "crates/mib-model/assets/default.mib.safetensors".into(),
@@ -205,26 +257,23 @@ pub fn run(a: &BenchArgs) -> Result<()> {
             a.full_bundle.display()
         );
     }
+    targets
+}
+
+/// Every side on every target, `--rounds` times, the order reversed every other round.
+fn time_rounds(
+    a: &BenchArgs,
+    plan: &Sides,
+    targets: &[Target],
+    bin: &Path,
+    with_env: &dyn Fn(&mut Command),
+) -> Result<Times> {
+    let python = Path::new(PYTHON);
     let threads = a.threads.to_string();
-    let with_env = |cmd: &mut Command| {
-        cmd.env("RAYON_NUM_THREADS", &threads)
-            .env("MATMUL_NUM_THREADS", &threads)
-            .env("OMP_NUM_THREADS", &threads);
-    };
-
-    if a.no_check {
-        println!("note: --no-check: the output-agreement check is skipped");
-    } else if !ort {
-        println!("note: the output-agreement check needs ort among --runtimes; skipped");
-    } else {
-        check(&targets, &mib_sides, &bin, &threads, &with_env)?;
-    }
-
-    // (bundle, case, side label) -> every timed repetition.
-    let mut times: BTreeMap<(String, String, String), Vec<f64>> = BTreeMap::new();
+    let mut times = Times::new();
     for round in 0..a.rounds {
-        for t in &targets {
-            let mut order: Vec<&Side> = sides.iter().collect();
+        for t in targets {
+            let mut order: Vec<&Side> = plan.sides.iter().collect();
             if round % 2 == 1 {
                 order.reverse();
             }
@@ -242,8 +291,8 @@ pub fn run(a: &BenchArgs) -> Result<()> {
                         ]);
                         c
                     }
-                    Side::Mib(s) => bench_fill(&bin, &t.path, &backend_kernels(s)?),
-                    Side::Baseline { bin, .. } => bench_fill(bin, &t.path, &baseline_args),
+                    Side::Mib(s) => bench_fill(bin, &t.path, &backend_kernels(s)?),
+                    Side::Baseline { bin, .. } => bench_fill(bin, &t.path, &plan.baseline_args),
                 };
                 cmd.args(["--reps", &a.reps.to_string(), "--cases", &t.cases]);
                 with_env(&mut cmd);
@@ -265,6 +314,12 @@ pub fn run(a: &BenchArgs) -> Result<()> {
         }
     }
 
+    Ok(times)
+}
+
+/// The medians, ratios and throughputs as one Markdown table.
+fn print_table(a: &BenchArgs, plan: &Sides, targets: &[Target], times: &Times) -> Result<()> {
+    let (runtimes, ort, sides) = (&plan.runtimes, plan.ort, &plan.sides);
     let peak = fp32_peak(a.threads);
     println!(
         "\nthreads {}; {} rounds x {} reps; medians in ms; ratio = side / torch or side / ORT \
@@ -303,12 +358,12 @@ pub fn run(a: &BenchArgs) -> Result<()> {
             header += &format!(" {s}/ORT |");
         }
     }
-    for s in &sides {
+    for s in sides {
         header += &format!(" GFLOP/s {} |", s.label());
     }
     println!("\n{header}");
     println!("{}", "|---".repeat(header.matches('|').count() - 1) + "|");
-    for t in &targets {
+    for t in targets {
         let flops = unet_flops(&t.path)?;
         for case in t.cases.split(',') {
             let med = |side: &str| {
@@ -339,7 +394,7 @@ pub fn run(a: &BenchArgs) -> Result<()> {
                     row += &format!(" {} |", ratio(m, ort_ms));
                 }
             }
-            for s in &sides {
+            for s in sides {
                 let g = med(s.label()).map(|ms| gflop / (ms * 1e-3));
                 row += &format!(" {} |", g.map_or("-".into(), |g| format!("{g:.1}")));
             }

@@ -281,67 +281,118 @@ pub fn train(args: &TrainArgs, argv: &[String]) -> Result<()> {
         Path::new("data/bandai2"),
     )?;
     run(Command::new("cargo").args(["build", "--release", "-p", "mib-cli"]))?;
+    let exports = Exports::make(args)?;
+    // What is left of this invocation's minutes when a network starts.
+    let session_left = || (args.session_minutes - started.elapsed().as_secs_f64() / 60.0).max(0.5);
+    let (mut lstm, mut unet) = commands(args, python, &exports, &run_dir);
+    let outcome = if args.lstm_from.is_some() {
+        unet.args(["--session-min", &session_left().to_string()]);
+        run_nets(vec![unet], false)?
+    } else if args.parallel {
+        let minutes = session_left().to_string();
+        for c in [&mut lstm, &mut unet] {
+            c.args(["--session-min", &minutes]);
+        }
+        run_nets(vec![lstm, unet], true)?
+    } else {
+        lstm.args(["--session-min", &session_left().to_string()]);
+        match run_nets(vec![lstm], false)? {
+            Outcome::Paused => Outcome::Paused,
+            Outcome::Done => {
+                unet.args(["--session-min", &session_left().to_string()]);
+                run_nets(vec![unet], false)?
+            }
+        }
+    };
+    finish(args, python, &run_dir, outcome, started)
+}
+
+/// The training tensors of a recipe: the Bandai train and val splits, and for v3 the pool's
+/// train subjects; each exported once, kept in `target/train-data`.
+struct Exports {
+    train: PathBuf,
+    val: PathBuf,
+    pool: Option<PathBuf>,
+}
+
+impl Exports {
+    fn make(args: &TrainArgs) -> Result<Exports> {
+        let v2 = args.recipe == Recipe::V2;
+        let v3 = args.recipe == Recipe::V3;
+        let exports = Path::new("target/train-data");
+        std::fs::create_dir_all(exports)?;
+        let suffix = if v2 { "-128" } else { "" };
+        let export = |split: &str| exports.join(format!("{split}{suffix}.safetensors"));
+        for split in ["train", "val"] {
+            let out = export(split);
+            if !out.exists() {
+                let mut c = Command::new("target/release/mib");
+                c.arg("export")
+                    .arg(format!("data/bandai2/{split}"))
+                    .arg("-o")
+                    .arg(&out);
+                if v2 {
+                    c.args(["--window", "128", "--pad-short"]);
+                }
+                run(&mut c)?;
+            }
+        }
+        // v3: the pool's train subjects on the model's skeleton at its rate, a window every 5
+        // frames (the pool is small).
+        let pool = exports.join("pool-train-o5.safetensors");
+        if v3 && !pool.exists() {
+            if !Path::new("data/pool/train").is_dir() {
+                bail!(
+                    "data/pool/train not found: v3 trains on ../shared/data/cmu-pool (cargo xtask data lays it out)"
+                );
+            }
+            run(Command::new("target/release/mib")
+                .args([
+                    "export",
+                    "--retarget",
+                    "data/pool/train",
+                    "--offset",
+                    "5",
+                    "-o",
+                ])
+                .arg(&pool))?;
+        }
+        if v3 && !(args.pool_share > 0.0 && args.pool_share < 1.0) {
+            bail!("--pool-share must be between 0 and 1");
+        }
+        Ok(Exports {
+            train: export("train"),
+            val: export("val"),
+            pool: v3.then_some(pool),
+        })
+    }
+}
+
+/// The `train.py` commands of the LSTM and the UNet for `args`' recipe.
+fn commands(
+    args: &TrainArgs,
+    python: &Path,
+    exports: &Exports,
+    run_dir: &Path,
+) -> (Command, Command) {
     let v2 = args.recipe == Recipe::V2;
     let v3 = args.recipe == Recipe::V3;
-    let exports = Path::new("target/train-data");
-    std::fs::create_dir_all(exports)?;
-    let suffix = if v2 { "-128" } else { "" };
-    let export = |split: &str| exports.join(format!("{split}{suffix}.safetensors"));
-    for split in ["train", "val"] {
-        let out = export(split);
-        if !out.exists() {
-            let mut c = Command::new("target/release/mib");
-            c.arg("export")
-                .arg(format!("data/bandai2/{split}"))
-                .arg("-o")
-                .arg(&out);
-            if v2 {
-                c.args(["--window", "128", "--pad-short"]);
-            }
-            run(&mut c)?;
-        }
-    }
-    // v3: the pool's train subjects on the model's skeleton at its rate, a window every 5
-    // frames (the pool is small).
-    let pool = exports.join("pool-train-o5.safetensors");
-    if v3 && !pool.exists() {
-        if !Path::new("data/pool/train").is_dir() {
-            bail!(
-                "data/pool/train not found: v3 trains on ../shared/data/cmu-pool (cargo xtask data lays it out)"
-            );
-        }
-        run(Command::new("target/release/mib")
-            .args([
-                "export",
-                "--retarget",
-                "data/pool/train",
-                "--offset",
-                "5",
-                "-o",
-            ])
-            .arg(&pool))?;
-    }
-    if v3 && !(args.pool_share > 0.0 && args.pool_share < 1.0) {
-        bail!("--pool-share must be between 0 and 1");
-    }
     let max_gap = if v2 { "90" } else { "30" };
     // Absolute, without resolving links: the venv's python is a link to the base interpreter.
     let abs = |p: &Path| std::path::absolute(p).unwrap_or_else(|_| p.to_path_buf());
-    // What is left of this invocation's minutes when a network starts.
-    let session_left = || (args.session_minutes - started.elapsed().as_secs_f64() / 60.0).max(0.5);
     let common = |net: &str| -> Command {
         let mut c = Command::new(abs(python));
         c.current_dir("weights_convert")
             .arg("train.py")
             .args(["--net", net]);
-        c.arg("--train").arg(abs(&export("train")));
-        if v3 {
-            c.arg("--train").arg(abs(&pool));
+        c.arg("--train").arg(abs(&exports.train));
+        if let Some(pool) = &exports.pool {
+            c.arg("--train").arg(abs(pool));
             c.arg("--train-weights")
                 .arg(format!("{},{}", 1.0 - args.pool_share, args.pool_share));
         }
-        c.arg("--val").arg(abs(&export("val")));
-        c.arg("--run-dir").arg(abs(&run_dir));
+        c.arg("--val").arg(abs(&exports.val));
+        c.arg("--run-dir").arg(abs(run_dir));
         c.args([
             "--residual",
             "--max-gap",
@@ -411,25 +462,19 @@ pub fn train(args: &TrainArgs, argv: &[String]) -> Result<()> {
         lstm.args(["--time-budget-min", &lstm_minutes.to_string()]);
         unet.args(["--time-budget-min", &unet_minutes.to_string()]);
     }
-    let outcome = if args.lstm_from.is_some() {
-        unet.args(["--session-min", &session_left().to_string()]);
-        run_nets(vec![unet], false)?
-    } else if args.parallel {
-        let minutes = session_left().to_string();
-        for c in [&mut lstm, &mut unet] {
-            c.args(["--session-min", &minutes]);
-        }
-        run_nets(vec![lstm, unet], true)?
-    } else {
-        lstm.args(["--session-min", &session_left().to_string()]);
-        match run_nets(vec![lstm], false)? {
-            Outcome::Paused => Outcome::Paused,
-            Outcome::Done => {
-                unet.args(["--session-min", &session_left().to_string()]);
-                run_nets(vec![unet], false)?
-            }
-        }
-    };
+    (lstm, unet)
+}
+
+/// After the networks: the pause message, or the bundle merged, calibrated and (with
+/// `--install`) installed as the default.
+fn finish(
+    args: &TrainArgs,
+    python: &Path,
+    run_dir: &Path,
+    outcome: Outcome,
+    started: Instant,
+) -> Result<()> {
+    let abs = |p: &Path| std::path::absolute(p).unwrap_or_else(|_| p.to_path_buf());
     let name = run_dir
         .file_name()
         .map(|n| n.to_string_lossy().into_owned())

@@ -27,7 +27,7 @@ use mib_bevy::{
     spawn_fill, spawn_skeleton,
 };
 use mib_core::{BvhClip, HumanoidMap, KnownFrames, Motion, Skeleton};
-use mib_model::{Character, FillOptions, SamplerKind, TransitionOptions};
+use mib_model::{FillOptions, SamplerKind, Target, TransitionOptions};
 
 const SAMPLE: &str = include_str!("../../mib-cli/assets/sample.bvh");
 const USAGE: &str = "usage: transition [A.bvh [B.bvh]] [--frames N] [--steps N] [--seed N] \
@@ -40,7 +40,7 @@ struct Setup {
     a: Motion,
     b: Motion,
     frames: usize,
-    character: Option<Character>,
+    target: Target,
     options: TransitionOptions,
     screenshot: Option<PathBuf>,
     /// Metres per file unit, and the turn that puts the clip's up on +Y.
@@ -168,17 +168,15 @@ fn load() -> Result<Setup, String> {
         _ => return Err("at most two BVH files".into()),
     };
     let model = mib_model::Inbetweener::default_model().map_err(|e| e.to_string())?;
-    let character = if model.is_model_skeleton(&skeleton) {
-        None
-    } else {
-        let known = KnownFrames::all(a.frames());
-        Some(Character::detect(&skeleton, &a, &known).map_err(|e| e.to_string())?)
-    };
-    let (map, up) = match &character {
-        Some(c) => (c.map().clone(), model.character_ground(c).up),
+    let known = KnownFrames::all(a.frames());
+    let target = model
+        .target(&skeleton, &a, &known)
+        .map_err(|e| e.to_string())?;
+    let (map, up) = match target.character() {
+        Some(c) => (c.map().clone(), model.ground(&target).up),
         None => (
             HumanoidMap::detect(&skeleton, None).map_err(|e| e.to_string())?,
-            model.ground().up,
+            model.ground(&target).up,
         ),
     };
     let height = mib_core::retarget::body_height(&skeleton, &map).unwrap_or(170.0);
@@ -199,7 +197,7 @@ fn load() -> Result<Setup, String> {
         a,
         b,
         frames,
-        character,
+        target,
         options: TransitionOptions {
             fill,
             ..TransitionOptions::default()
@@ -258,13 +256,7 @@ fn start(
         frames: setup.frames,
         options: setup.options.clone(),
     };
-    spawn_fill(
-        &mut commands,
-        holder,
-        &model,
-        setup.character.clone(),
-        request,
-    );
+    spawn_fill(&mut commands, holder, &model, setup.target.clone(), request);
     commands.insert_resource(Playing {
         root,
         holder,

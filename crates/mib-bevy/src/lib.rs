@@ -4,6 +4,7 @@
 //! ```no_run
 //! use bevy::prelude::*;
 //! use mib_bevy::{FillRequest, MibModel, MibPlugin, spawn_fill};
+//! use mib_model::Target;
 //! # fn clips() -> (mib_core::Motion, mib_core::Motion) { unimplemented!() }
 //!
 //! fn start(mut commands: Commands, model: Res<MibModel>) {
@@ -15,8 +16,9 @@
 //!         options: Default::default(),
 //!     };
 //!     let entity = commands.spawn_empty().id();
-//!     // The entity gets `Filled` (or `FillFailed`) a few frames later.
-//!     spawn_fill(&mut commands, entity, &model, None, request);
+//!     // The entity gets `Filled` (or `FillFailed`) a few frames later. The clips are on the
+//!     // model's own skeleton; `model.0.target(..)` finds the target of any other humanoid.
+//!     spawn_fill(&mut commands, entity, &model, Target::Model, request);
 //! }
 //!
 //! # fn main() -> Result<(), mib_bevy::Error> {
@@ -69,7 +71,7 @@ use bevy::math::{Quat, Vec3};
 use bevy::prelude::*;
 use bevy::tasks::{AsyncComputeTaskPool, Task, futures::check_ready};
 use mib_core::{KnownFrames, Motion, Skeleton};
-use mib_model::{Character, FillOptions, Inbetweener, TransitionOptions};
+use mib_model::{FillOptions, Inbetweener, Target, TransitionOptions};
 
 /// Errors of mib-bevy.
 #[derive(Debug, thiserror::Error)]
@@ -157,63 +159,39 @@ pub struct FillFailed(pub Error);
 pub struct FillTask(Task<Result<Filled>>);
 
 /// Starts `request` on Bevy's [`AsyncComputeTaskPool`] for `entity`, which gets a [`FillTask`]
-/// now and [`Filled`] or [`FillFailed`] in the first `Update` after the fill ends. `character`
-/// is the clip's humanoid when its skeleton is not the model's (retargeted through
-/// [`Inbetweener::fill_character`]); `None` fills the model's own skeleton.
+/// now and [`Filled`] or [`FillFailed`] in the first `Update` after the fill ends. `target` is
+/// what [`Inbetweener::target`] chose for the clip: [`Target::Model`] for the model's own
+/// skeleton at its rate, a character for any other humanoid rig or rate.
 pub fn spawn_fill(
     commands: &mut Commands,
     entity: Entity,
     model: &MibModel,
-    character: Option<Character>,
+    target: Target,
     request: FillRequest,
 ) {
     let model = Arc::clone(&model.0);
-    let task = AsyncComputeTaskPool::get().spawn(async move { run(&model, character, request) });
+    let task = AsyncComputeTaskPool::get().spawn(async move { run(&model, &target, request) });
     commands.entity(entity).insert(FillTask(task));
 }
 
 /// The fill itself (what the task runs).
-pub fn run(
-    model: &Inbetweener,
-    character: Option<Character>,
-    request: FillRequest,
-) -> Result<Filled> {
-    Ok(match (request, character) {
-        (
-            FillRequest::Gap {
-                motion,
-                known,
-                options,
-            },
-            None,
-        ) => Filled {
-            motion: model.fill(&motion, &known, &options)?,
+pub fn run(model: &Inbetweener, target: &Target, request: FillRequest) -> Result<Filled> {
+    Ok(match request {
+        FillRequest::Gap {
+            motion,
+            known,
+            options,
+        } => Filled {
+            motion: model.fill(target, &motion, &known, &options)?,
             known,
         },
-        (
-            FillRequest::Gap {
-                motion,
-                known,
-                options,
-            },
-            Some(c),
-        ) => Filled {
-            motion: model.fill_character(&c, &motion, &known, &options, &mut |_| {})?,
-            known,
-        },
-        (
-            FillRequest::Transition {
-                a,
-                b,
-                frames,
-                options,
-            },
-            character,
-        ) => {
-            let t = match &character {
-                None => model.transition(&a, &b, frames, &options)?,
-                Some(c) => model.transition_character(c, &a, &b, frames, &options)?,
-            };
+        FillRequest::Transition {
+            a,
+            b,
+            frames,
+            options,
+        } => {
+            let t = model.transition(target, &a, &b, frames, &options)?;
             Filled {
                 motion: t.motion,
                 known: t.known,

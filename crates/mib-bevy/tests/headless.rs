@@ -24,7 +24,7 @@ use mib_bevy::{
     spawn_fill, spawn_skeleton,
 };
 use mib_core::{BvhClip, Motion, forward_kinematics};
-use mib_model::{FillOptions, SamplerKind, TransitionOptions};
+use mib_model::{FillOptions, SamplerKind, Target, TransitionOptions};
 
 const SAMPLE: &str = include_str!("../../mib-cli/assets/sample.bvh");
 
@@ -102,7 +102,13 @@ fn a_generated_transition_plays_as_mib_core_poses_it() {
             ..TransitionOptions::default()
         },
     };
-    spawn_fill(&mut world.commands(), holder, &model, None, request);
+    spawn_fill(
+        &mut world.commands(),
+        holder,
+        &model,
+        Target::Model,
+        request,
+    );
     world.flush();
     let start = Instant::now();
     let mut updates_while_filling = 0;

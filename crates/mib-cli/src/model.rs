@@ -4,7 +4,7 @@
 use crate::cli::{HumanoidArgs, ModelArgs};
 use anyhow::{Context, Result};
 use mib_core::{BvhClip, FeetCleanup, HumanoidMap, KnownFrames};
-use mib_model::{Character, FillOptions, GapPolicy, Inbetweener};
+use mib_model::{FillOptions, GapPolicy, Inbetweener, Target};
 use std::path::Path;
 
 /// The model named on the command line, or the embedded default, with its display name.
@@ -67,6 +67,10 @@ pub fn detected_map(clip: &BvhClip, reference: usize, args: &HumanoidArgs) -> Re
     Ok(map)
 }
 
+/// What `mib info --humanoid` and `--joint-map` can do about a clip whose humanoid is not found.
+const MAP_HINT: &str =
+    "`mib info --humanoid` shows what was found; --joint-map FILE names the joints";
+
 /// The humanoid map of a clip: detected (judged on the first kept frame), then overridden by
 /// the `--joint-map` file if one is given, and checked.
 pub fn humanoid_map(
@@ -76,31 +80,30 @@ pub fn humanoid_map(
 ) -> Result<HumanoidMap> {
     let first = (0..known.len()).find(|&f| known.is_known(f)).unwrap_or(0);
     let map = detected_map(clip, first, args)?;
-    map.validate().map_err(|e| {
-        anyhow::anyhow!(
-            "{e} (`mib info --humanoid` shows what was found; --joint-map FILE names the joints)"
-        )
-    })?;
+    map.validate()
+        .map_err(|e| anyhow::anyhow!("{e} ({MAP_HINT})"))?;
     Ok(map)
 }
 
-/// `None` when the clip is on the model's own skeleton at the model's rate (filled directly);
-/// otherwise the clip as a [`Character`] to retarget.
-pub fn character(
+/// The clip's fill target: the model's choice ([`Inbetweener::target`]: its own skeleton at its
+/// rate directly, any other clip through its detected humanoid), or with `--joint-map` a
+/// character with the edited map.
+pub fn target(
     model: &Inbetweener,
     clip: &BvhClip,
     known: &KnownFrames,
     args: &HumanoidArgs,
-) -> Result<Option<Character>> {
-    let same_rate = model.runs_at_rate(clip.motion.frame_time());
-    if model.is_model_skeleton(&clip.skeleton) && same_rate && args.joint_map.is_none() {
-        return Ok(None);
+) -> Result<Target> {
+    if args.joint_map.is_none() {
+        return model
+            .target(&clip.skeleton, &clip.motion, known)
+            .map_err(|e| match e {
+                mib_model::Error::Core(mib_core::Error::Humanoid(_)) => {
+                    anyhow::anyhow!("{e} ({MAP_HINT})")
+                }
+                e => e.into(),
+            });
     }
     let map = humanoid_map(clip, known, args)?;
-    Ok(Some(Character::with_map(
-        &clip.skeleton,
-        map,
-        &clip.motion,
-        known,
-    )?))
+    Ok(model.target_with_map(&clip.skeleton, map, &clip.motion, known)?)
 }

@@ -369,29 +369,8 @@ pub fn clean_feet(
     known: &KnownFrames,
     opts: &FeetCleanup,
 ) -> Result<Contacts> {
+    check_cleanup_input(skeleton, motion, known, opts)?;
     let frames = motion.frames();
-    if known.len() != frames || motion.joints() != skeleton.len() {
-        return Err(Error::Mismatch(format!(
-            "clean-up: {frames} frames of {} joints, a mask of {} frames, a skeleton of {} joints",
-            motion.joints(),
-            known.len(),
-            skeleton.len()
-        )));
-    }
-    if !(opts.contact_height_cm.is_finite()
-        && opts.contact_speed_cm_s.is_finite()
-        && opts.fade_seconds.is_finite()
-        && opts.fade_seconds >= 0.0
-        && opts.settle_cm.is_finite()
-        && opts.settle_cm >= 0.0
-        && opts.glide_max_seconds >= 0.0
-        && opts.rotation_scale.is_finite()
-        && opts.rotation_scale >= 0.0)
-    {
-        return Err(Error::InvalidArgument(format!(
-            "clean-up settings {opts:?}"
-        )));
-    }
     let legs = legs(map)?;
     let feet = foot_joints(map);
     let known_frames: Vec<usize> = (0..frames).filter(|&f| known.is_known(f)).collect();
@@ -402,11 +381,7 @@ pub fn clean_feet(
     let parents = skeleton.parents();
     let mapped = Role::ALL.iter().filter_map(|&r| map.joint(r));
     let read = with_ancestors(parents, feet.iter().copied().chain(mapped));
-    let mut poses = GlobalPoses {
-        joints: 0,
-        rotations: Vec::new(),
-        positions: Vec::new(),
-    };
+    let mut poses = GlobalPoses::default();
     forward_kinematics_into(
         skeleton,
         motion,
@@ -427,7 +402,6 @@ pub fn clean_feet(
     }
     let fade = (opts.fade_seconds / motion.frame_time()).round() as usize;
     // The sampled rotations of the generated frames, whose signs the cleaned ones keep.
-    let nj = motion.joints();
     let sampled: Vec<DQuat> = known
         .generated()
         .flat_map(|f| motion.frame_rotations(f).iter().copied())
@@ -447,25 +421,13 @@ pub fn clean_feet(
         };
         blend_keys(motion, known, seconds);
     }
-    // Per gap, the joints resting on the floor in the keyframes within RESTING_SECONDS of it:
-    // sitting, kneeling or lying is a state of the moment, not of the whole clip.
     let resting: Vec<Vec<(usize, f64)>> = match opts.lift {
         true => {
-            let dt = motion.frame_time();
-            let reach = (RESTING_SECONDS / dt).round() as usize;
-            known
-                .gaps()
-                .into_iter()
-                .map(|gap| {
-                    let near = (gap.start.saturating_sub(reach)..gap.start)
-                        .chain(gap.end..(gap.end + reach).min(frames));
-                    let plane = FloorPlane {
-                        ground,
-                        height: floor,
-                    };
-                    resting_joints(&poses, map, &feet, plane, known, dt, near)
-                })
-                .collect()
+            let plane = FloorPlane {
+                ground,
+                height: floor,
+            };
+            resting_near_gaps(&poses, map, &feet, plane, known, motion.frame_time())
         }
         false => Vec::new(),
     };
@@ -494,8 +456,71 @@ pub fn clean_feet(
     if opts.pin {
         pin_feet(&pass, motion, &mut poses, &mut contacts)?;
     }
-    // Each rotation keeps the sign of the sampled one (q and −q are the same rotation; metrics
-    // and blending compare components).
+    keep_signs(motion, known, &sampled);
+    Ok(contacts)
+}
+
+/// What [`clean_feet`] requires of its input: the motion, mask and skeleton agree, and the
+/// settings are finite and not negative.
+fn check_cleanup_input(
+    skeleton: &Skeleton,
+    motion: &Motion,
+    known: &KnownFrames,
+    opts: &FeetCleanup,
+) -> Result<()> {
+    let frames = motion.frames();
+    if known.len() != frames || motion.joints() != skeleton.len() {
+        return Err(Error::Mismatch(format!(
+            "clean-up: {frames} frames of {} joints, a mask of {} frames, a skeleton of {} joints",
+            motion.joints(),
+            known.len(),
+            skeleton.len()
+        )));
+    }
+    if !(opts.contact_height_cm.is_finite()
+        && opts.contact_speed_cm_s.is_finite()
+        && opts.fade_seconds.is_finite()
+        && opts.fade_seconds >= 0.0
+        && opts.settle_cm.is_finite()
+        && opts.settle_cm >= 0.0
+        && opts.glide_max_seconds >= 0.0
+        && opts.rotation_scale.is_finite()
+        && opts.rotation_scale >= 0.0)
+    {
+        return Err(Error::InvalidArgument(format!(
+            "clean-up settings {opts:?}"
+        )));
+    }
+    Ok(())
+}
+
+/// Per gap, the joints resting on the floor in the keyframes within [`RESTING_SECONDS`] of it:
+/// sitting, kneeling or lying is a state of the moment, not of the whole clip.
+fn resting_near_gaps(
+    poses: &GlobalPoses,
+    map: &HumanoidMap,
+    feet: &[usize],
+    plane: FloorPlane<'_>,
+    known: &KnownFrames,
+    dt: f64,
+) -> Vec<Vec<(usize, f64)>> {
+    let frames = known.len();
+    let reach = (RESTING_SECONDS / dt).round() as usize;
+    known
+        .gaps()
+        .into_iter()
+        .map(|gap| {
+            let near = (gap.start.saturating_sub(reach)..gap.start)
+                .chain(gap.end..(gap.end + reach).min(frames));
+            resting_joints(poses, map, feet, plane, known, dt, near)
+        })
+        .collect()
+}
+
+/// Each generated rotation of `motion` keeps the sign of its `sampled` one (q and −q are the
+/// same rotation; metrics and blending compare components).
+fn keep_signs(motion: &mut Motion, known: &KnownFrames, sampled: &[DQuat]) {
+    let nj = motion.joints();
     for (f, sampled) in known.generated().zip(sampled.chunks_exact(nj)) {
         for (q, s) in motion.rotations_mut()[f * nj..(f + 1) * nj]
             .iter_mut()
@@ -506,7 +531,6 @@ pub fn clean_feet(
             }
         }
     }
-    Ok(contacts)
 }
 
 /// Frame-major contact flags of `feet` over every frame of `poses`: less than
@@ -942,26 +966,49 @@ fn lift_root(
     resting: &[Vec<(usize, f64)>],
     fade: usize,
 ) {
-    let (skeleton, map, legs, ground) = (pass.skeleton, pass.map, &pass.legs, pass.ground);
-    let (known, floor, opts) = (pass.known, pass.floor, pass.opts);
-    let Some(carrier) = trajectory_carrier(skeleton, map) else {
+    let Some(carrier) = trajectory_carrier(pass.skeleton, pass.map) else {
         return;
     };
     if pass.update(poses, motion).is_err() {
         return;
     }
-    let poses = &*poses;
-    let frames = motion.frames();
-    let r = fade.max(1);
     let dt = motion.frame_time();
-    let dilate = (LIFT_DILATE_SECONDS / dt).round() as usize;
-    let cm = ground.units_per_cm;
-    // Signed height change a frame needs: up until the lowest foot joint is on the floor, or
-    // down onto it when it is slow and at most `settle_cm` above the floor.
-    // The joint nearest its floor, and how far above it: a foot joint over the floor, or a
-    // joint resting on it in the keyframes over the height it rested at.
-    let nearest = |f: usize, resting: &[(usize, f64)]| -> (f64, usize) {
-        let p = poses.frame_positions(f);
+    let lift = Lift {
+        pass,
+        poses,
+        frames: motion.frames(),
+        dt,
+        cm: pass.ground.units_per_cm,
+        r: fade.max(1),
+        dilate: (LIFT_DILATE_SECONDS / dt).round() as usize,
+        carrier,
+    };
+    for (gap, resting) in pass.known.gaps().into_iter().zip(resting) {
+        lift.gap(gap, resting, motion);
+    }
+}
+
+/// What stage 2's lift of one clean-up reads.
+struct Lift<'a> {
+    pass: &'a Pass<'a>,
+    poses: &'a GlobalPoses,
+    frames: usize,
+    dt: f64,
+    cm: f64,
+    /// The averaging radius, frames (the fade, at least 1).
+    r: usize,
+    /// Frames a raise is dilated over.
+    dilate: usize,
+    /// The joint that carries the trajectory.
+    carrier: usize,
+}
+
+impl Lift<'_> {
+    /// The joint nearest its floor at frame `f`, and how far above it: a foot joint over the
+    /// floor, or a joint resting on it in the keyframes over the height it rested at.
+    fn nearest(&self, f: usize, resting: &[(usize, f64)]) -> (f64, usize) {
+        let (legs, ground, floor) = (&self.pass.legs, self.pass.ground, self.pass.floor);
+        let p = self.poses.frame_positions(f);
         let (mut above, mut joint) = (f64::INFINITY, legs[0].foot);
         let feet = legs
             .iter()
@@ -974,44 +1021,60 @@ fn lift_root(
             }
         }
         (above, joint)
-    };
-    let need = |f: usize, resting: &[(usize, f64)]| -> f64 {
-        let (above, joint) = nearest(f, resting);
+    }
+
+    /// Signed height change frame `f` needs: up until the lowest foot joint is on the floor, or
+    /// down onto it when it is slow and at most `settle_cm` above the floor.
+    fn need(&self, f: usize, resting: &[(usize, f64)]) -> f64 {
+        let (ground, opts, cm) = (self.pass.ground, self.pass.opts, self.cm);
+        let (above, joint) = self.nearest(f, resting);
         if above < 0.0 {
             return -above;
         }
-        if above == 0.0 || above > opts.settle_cm * cm || f == 0 || f + 1 >= frames {
+        if above == 0.0 || above > opts.settle_cm * cm || f == 0 || f + 1 >= self.frames {
             return 0.0;
         }
-        let (p0, p1) = (poses.frame_positions(f - 1), poses.frame_positions(f + 1));
-        let speed = ground.horizontal(p1[joint] - p0[joint]).length() / cm / (2.0 * dt);
+        let (p0, p1) = (
+            self.poses.frame_positions(f - 1),
+            self.poses.frame_positions(f + 1),
+        );
+        let speed = ground.horizontal(p1[joint] - p0[joint]).length() / cm / (2.0 * self.dt);
         if speed < opts.contact_speed_cm_s {
             -above
         } else {
             0.0
         }
-    };
-    for (gap, resting) in known.gaps().into_iter().zip(resting) {
+    }
+
+    /// The hips' height at frame `f` (0 without hips).
+    fn hips_height(&self, f: usize) -> f64 {
+        self.pass.map.joint(Role::Hips).map_or(0.0, |h| {
+            self.pass.ground.height(self.poses.frame_positions(f)[h])
+        })
+    }
+
+    /// The hips' height on its straight line between the keyframes of `gap`, at frame `f`.
+    fn keys_line(&self, gap: &std::ops::Range<usize>, f: usize) -> Option<f64> {
+        self.pass.map.joint(Role::Hips)?;
         let (a, b) = (gap.start, gap.end);
-        // The hips' height, and its straight line between the gap's keyframes.
-        let hips = map.joint(Role::Hips);
-        let hips_height =
-            |f: usize| hips.map_or(0.0, |h| ground.height(poses.frame_positions(f)[h]));
-        let keys_line = |f: usize| -> Option<f64> {
-            hips?;
-            match (a > 0, b < frames) {
-                (true, true) => {
-                    let s = (f + 1 - a) as f64 / (b + 1 - a) as f64;
-                    Some(hips_height(a - 1) * (1.0 - s) + hips_height(b) * s)
-                }
-                (true, false) => Some(hips_height(a - 1)),
-                (false, true) => Some(hips_height(b)),
-                (false, false) => None,
+        match (a > 0, b < self.frames) {
+            (true, true) => {
+                let s = (f + 1 - a) as f64 / (b + 1 - a) as f64;
+                Some(self.hips_height(a - 1) * (1.0 - s) + self.hips_height(b) * s)
             }
-        };
-        let need: Vec<f64> = (a..b).map(|f| need(f, resting)).collect();
+            (true, false) => Some(self.hips_height(a - 1)),
+            (false, true) => Some(self.hips_height(b)),
+            (false, false) => None,
+        }
+    }
+
+    /// Lifts (or settles) the body over the frames of `gap`.
+    fn gap(&self, gap: std::ops::Range<usize>, resting: &[(usize, f64)], motion: &mut Motion) {
+        let (opts, ground, r) = (self.pass.opts, self.pass.ground, self.r);
+        let (a, b, frames) = (gap.start, gap.end, self.frames);
+        let need: Vec<f64> = (a..b).map(|f| self.need(f, resting)).collect();
         if need.iter().all(|&n| n == 0.0) {
-            continue;
+            return;
         }
         // Raises dilated over `dilate` frames, then averaged over `r`: at least the raise,
         // smooth in time. On a retargeted rig a lowering stays as it is where no raise is near
@@ -1021,14 +1084,21 @@ fn lift_root(
         let dilated: Vec<f64> = (0..n)
             .map(|i| {
                 let start = if settle { 0.0 } else { need[i].min(0.0) };
-                need[i.saturating_sub(dilate)..(i + dilate + 1).min(n)]
+                need[i.saturating_sub(self.dilate)..(i + self.dilate + 1).min(n)]
                     .iter()
                     .fold(start, |m: f64, &v| m.max(v))
             })
             .collect();
         let settled = if settle {
-            let room: Vec<f64> = (a..b).map(|f| nearest(f, resting).0.max(0.0)).collect();
-            settle_floats(&need, &room, r, (SETTLE_MIN_SECONDS / dt).round() as usize)
+            let room: Vec<f64> = (a..b)
+                .map(|f| self.nearest(f, resting).0.max(0.0))
+                .collect();
+            settle_floats(
+                &need,
+                &room,
+                r,
+                (SETTLE_MIN_SECONDS / self.dt).round() as usize,
+            )
         } else {
             vec![0.0; n]
         };
@@ -1045,14 +1115,21 @@ fn lift_root(
             }
             if lift > 0.0
                 && opts.rig == Rig::Retargeted
-                && let Some(line) = keys_line(f)
+                && let Some(line) = self.keys_line(&gap, f)
             {
-                lift = lift.min((line - hips_height(f)).max(0.0));
+                lift = lift.min((line - self.hips_height(f)).max(0.0));
             }
             if lift == 0.0 {
                 continue;
             }
-            shift_carrier(skeleton, poses, motion, carrier, f, ground.up * lift);
+            shift_carrier(
+                self.pass.skeleton,
+                self.poses,
+                motion,
+                self.carrier,
+                f,
+                ground.up * lift,
+            );
         }
     }
 }
@@ -1192,235 +1269,347 @@ fn pin_feet(
     poses: &mut GlobalPoses,
     contacts: &mut Contacts,
 ) -> Result<()> {
-    let (skeleton, legs, feet, ground) = (pass.skeleton, &pass.legs, &pass.feet[..], pass.ground);
-    let (known, opts) = (pass.known, pass.opts);
-    let frames = motion.frames();
-    let nf = feet.len();
-    let floor = contacts.floor;
-    let cm = ground.units_per_cm;
-    let dt = motion.frame_time();
     pass.update(poses, motion)?;
     let poses = &*poses;
-    let pos = |f: usize, j: usize| poses.frame_positions(f)[j];
-    let mut detected = contact_flags(poses, feet, ground, floor, dt, opts);
-    // Per generated frame and foot joint: the horizontal offset from where the sampled foot
-    // joint is to where it goes. Held frames get the offset to their pin; a free run between
-    // two anchors (held frames, or the known frames on either side of the gap, whose offset is
-    // zero) carries the offset from one anchor to the next with a smooth step, so that a foot
-    // let go of catches up with the sampled motion over its whole swing, not in a few frames.
-    let mut offset = vec![DVec3::ZERO; frames * nf];
-    // On a retargeted rig a touch shorter than MIN_HOLD_SECONDS inside a gap is a foot skimming
-    // the floor, not a step: it is let go of, and the swing clearance lifts it; and a toe hold
-    // the ankle has left behind ends (the module's stage 5).
-    let retargeted = opts.rig == Rig::Retargeted;
-    let min_hold = match retargeted {
-        true => (MIN_HOLD_SECONDS / dt).round() as usize,
-        false => 0,
+    let dt = motion.frame_time();
+    let floor = contacts.floor;
+    let retargeted = pass.opts.rig == Rig::Retargeted;
+    let planner = PinPlanner {
+        pass,
+        poses,
+        floor,
+        retargeted,
+        // On a retargeted rig a touch shorter than MIN_HOLD_SECONDS inside a gap is a foot
+        // skimming the floor, not a step: it is let go of, and the swing clearance lifts it;
+        // and a toe hold the ankle has left behind ends (the module's stage 5).
+        min_hold: match retargeted {
+            true => (MIN_HOLD_SECONDS / dt).round() as usize,
+            false => 0,
+        },
+        holds: Holds {
+            known: pass.known,
+            nf: pass.feet.len(),
+            frames: motion.frames(),
+            ease: ((HOLD_EASE_SECONDS / dt).round() as usize).max(1),
+        },
     };
-    for gap in known.gaps() {
-        for k in 0..nf {
-            drop_short_holds(&mut detected, gap.clone(), k, nf, min_hold);
-        }
-    }
-    let here = |f: usize, k: usize| ground.horizontal(pos(f, feet[k]));
-    let holds = Holds {
-        known,
-        nf,
-        frames,
-        ease: ((HOLD_EASE_SECONDS / dt).round() as usize).max(1),
+    let pins = planner.plan(
+        contact_flags(poses, &pass.feet, pass.ground, floor, dt, pass.opts),
+        contacts,
+    );
+    let raise = swing_clearance(pass, poses, floor, dt, &pins.detected);
+    let ik = LegIk {
+        pass,
+        poses,
+        pins: &pins,
+        raise: &raise,
+        floor,
+        retargeted,
+        eps: 1e-6 * pass.ground.units_per_cm,
     };
-    for gap in known.gaps() {
-        for k in 0..nf {
-            holds.offsets(
-                gap.clone(),
-                k,
-                &here,
-                &detected,
-                &mut offset,
-                &mut contacts.flags,
-            );
-        }
-        // A toe held where the ankle's goal has gone on past a foot's reach is a toe dragged
-        // over the floor, not one standing on it: its hold ends there, and the toe clears the
-        // floor as in a swing.
-        for leg in legs.iter().filter(|_| retargeted) {
-            let (Some(t), Some(ka)) = (leg.toe, feet.iter().position(|&x| x == leg.foot)) else {
-                continue;
-            };
-            let Some(kt) = feet.iter().position(|&x| x == t) else {
-                continue;
-            };
-            let mut released = false;
-            for f in gap.clone() {
-                if !detected[f * nf + kt] {
-                    continue;
-                }
-                let len = pos(f, t).distance(pos(f, leg.foot));
-                let ankle = pos(f, leg.foot) + offset[f * nf + ka];
-                let toe = pos(f, t) + offset[f * nf + kt];
-                let toe = toe + ground.up * (floor - ground.height(toe)).max(0.0);
-                if toe.distance(ankle) > len * (1.0 + TOE_REACH_TOLERANCE) {
-                    detected[f * nf + kt] = false;
-                    released = true;
-                }
-            }
-            if released {
-                // What is left of a hold cut short is a touch like any other.
-                drop_short_holds(&mut detected, gap.clone(), kt, nf, min_hold);
-                for f in gap.clone() {
-                    contacts.flags[f * nf + kt] = false;
-                }
-                holds.offsets(
-                    gap.clone(),
-                    kt,
-                    &here,
-                    &detected,
-                    &mut offset,
-                    &mut contacts.flags,
-                );
-            }
-        }
-    }
-    for f in (0..frames).filter(|&f| known.is_known(f)) {
-        for k in 0..nf {
-            contacts.flags[f * nf + k] = detected[f * nf + k];
-        }
-    }
-    let raise = swing_clearance(pass, poses, floor, dt, &detected);
-    // Leg IK per generated frame.
-    let nj = motion.joints();
-    let parents = skeleton.parents();
-    let mut g_rot = vec![DQuat::IDENTITY; nj];
-    let mut g_pos = vec![DVec3::ZERO; nj];
-    // The frame's local translations, which the IK leaves as they are.
-    let mut trans = Vec::with_capacity(nj);
-    let eps = 1e-6 * cm;
-    for f in known.generated() {
-        for (leg, read) in legs.iter().zip(&pass.leg_read) {
-            let lift = |j: usize| {
-                feet.iter()
-                    .position(|&x| x == j)
-                    .map_or(0.0, |k| raise[f * nf + k])
-            };
-            // The ankle's goal includes its swing clearance; the toe's is reached by pitching
-            // the foot, below.
-            let goal = |j: usize, g_pos: &[DVec3]| -> DVec3 {
-                let p = g_pos[j];
-                let mut t = p;
-                if let Some(k) = feet.iter().position(|&x| x == j) {
-                    t += offset[f * nf + k];
-                }
-                if Some(j) != leg.toe {
-                    t += ground.up * lift(j);
-                }
-                let h = ground.height(t);
-                if h < floor {
-                    t += ground.up * (floor - h);
-                }
-                t
-            };
-            let r = f * nj..(f + 1) * nj;
-            // The leg's global poses before its IK: the other leg's IK changed none of them.
-            for &j in read {
-                g_rot[j] = poses.frame_rotations(f)[j];
-                g_pos[j] = poses.frame_positions(f)[j];
-            }
-            let ankle = g_pos[leg.foot];
-            let held = |j: usize| {
-                feet.iter()
-                    .position(|&x| x == j)
-                    .is_some_and(|k| detected[f * nf + k])
-            };
-            let mut ankle_goal = goal(leg.foot, &g_pos);
-            let toe = leg.toe.map(|t| (g_pos[t], goal(t, &g_pos)));
-            // A toe held while its ankle is free: the ankle goes a foot's length from the toe's
-            // pin (it is at most TOE_REACH_TOLERANCE of that off, or the hold was released), so
-            // that the toe stands where it is held and the foot turns about it.
-            if let (Some(t), Some((p, q))) = (leg.toe, toe)
-                && retargeted
-                && held(t)
-                && !held(leg.foot)
-            {
-                let len = p.distance(ankle);
-                let along = (ankle_goal - q).normalize_or_zero();
-                if along != DVec3::ZERO {
-                    ankle_goal = q + along * len;
-                    let h = ground.height(ankle_goal);
-                    if h < floor {
-                        ankle_goal += ground.up * (floor - h);
-                    }
-                }
-            }
-            let moved_ankle = ankle_goal.distance(ankle) > eps;
-            let moved_toe = toe.is_some_and(|(p, q)| p.distance(q) > eps);
-            // The toe's clearance: at least this high.
-            let toe_lift = leg
-                .toe
-                .map(|t| (t, ground.height(g_pos[t]) + lift(t)))
-                .filter(|&(t, _)| lift(t) > 0.0);
-            if !moved_ankle && !moved_toe && toe_lift.is_none() {
-                continue;
-            }
-            let foot_rot = g_rot[leg.foot];
-            let (ankle_target, foot_target) = match toe {
-                Some((p, q)) if moved_toe && !moved_ankle => (ankle + (q - p), foot_rot),
-                Some((p, q)) if moved_toe => {
-                    // The toe towards its goal at the foot's length, no lower than the floor.
-                    let len = p.distance(ankle);
-                    let mut toe_at = ankle_goal + (q - ankle_goal).normalize_or_zero() * len;
-                    let rise = floor - ground.height(ankle_goal);
-                    if ground.height(toe_at) < floor && rise.abs() < len {
-                        let flat = ground.horizontal(q - ankle_goal).normalize_or_zero();
-                        toe_at =
-                            ankle_goal + ground.up * rise + flat * (len * len - rise * rise).sqrt();
-                    }
-                    let arc = DQuat::from_rotation_arc(
-                        (p - ankle).normalize_or_zero(),
-                        (toe_at - ankle_goal).normalize_or_zero(),
-                    );
-                    let trust = toe_goal_trust(q.distance(ankle_goal) / len.max(eps), arc);
-                    let turn = match trust {
-                        1.0 => arc,
-                        0.0 => DQuat::IDENTITY,
-                        _ => DQuat::IDENTITY.slerp(arc, trust),
-                    };
-                    (ankle_goal, turn * foot_rot)
-                }
-                _ => (ankle_goal, foot_rot),
-            };
-            trans.clear();
-            trans.extend_from_slice(&motion.translations()[r.clone()]);
-            let rot = &mut motion.rotations_mut()[r];
-            two_bone_ik(parents, rot, &mut g_rot, &g_pos, leg, ankle_target, ground);
-            forward_kinematics_frame_of(parents, read, rot, &trans, &mut g_rot, &mut g_pos);
-            let parent = parents[leg.foot]
-                .map(|p| g_rot[p])
-                .unwrap_or(DQuat::IDENTITY);
-            rot[leg.foot] = (parent.inverse() * foot_target).normalize();
-            // The toe at least as high as its clearance, and never below the floor (a toe goal
-            // faded out by `toe_goal_trust` leaves the toe where the foot's turn puts it).
-            let toe_floor = leg.toe.map(|t| {
-                let lifted = toe_lift.map_or(floor, |(_, h)| h.max(floor));
-                (t, lifted)
-            });
-            if let Some((t, height)) = toe_floor {
-                // The foot pitched about the ankle, its heading kept, until the toe is as high.
-                forward_kinematics_frame_of(parents, read, rot, &trans, &mut g_rot, &mut g_pos);
-                let (ankle, toe) = (g_pos[leg.foot], g_pos[t]);
-                let (len, rise) = (toe.distance(ankle), height - ground.height(ankle));
-                let flat = ground.horizontal(toe - ankle).normalize_or_zero();
-                if ground.height(toe) < height && rise.abs() < len && flat != DVec3::ZERO {
-                    let to = ground.up * rise + flat * (len * len - rise * rise).sqrt();
-                    let arc = DQuat::from_rotation_arc(
-                        (toe - ankle).normalize_or_zero(),
-                        to.normalize_or_zero(),
-                    );
-                    rot[leg.foot] = (parent.inverse() * arc * g_rot[leg.foot]).normalize();
-                }
-            }
-        }
-    }
+    ik.run(motion);
     Ok(())
+}
+
+/// Where stage 5 puts the feet: per frame and foot joint (frame-major over [`Pass::feet`]),
+/// whether the joint is held, and the horizontal offset from where the sampled foot joint is
+/// to where it goes. Held frames get the offset to their pin; a free run between two anchors
+/// (held frames, or the known frames on either side of the gap, whose offset is zero) carries
+/// the offset from one anchor to the next with a smooth step, so that a foot let go of catches
+/// up with the sampled motion over its whole swing, not in a few frames.
+struct Pins {
+    detected: Vec<bool>,
+    offset: Vec<DVec3>,
+}
+
+/// What planning the [`Pins`] of one clean-up reads.
+struct PinPlanner<'a> {
+    pass: &'a Pass<'a>,
+    poses: &'a GlobalPoses,
+    floor: f64,
+    retargeted: bool,
+    /// Held runs shorter than this inside a gap are let go of (0: none).
+    min_hold: usize,
+    holds: Holds<'a>,
+}
+
+impl PinPlanner<'_> {
+    fn pos(&self, f: usize, j: usize) -> DVec3 {
+        self.poses.frame_positions(f)[j]
+    }
+
+    /// Where foot joint `k` is at frame `f`, on the floor's plane.
+    fn here(&self, f: usize, k: usize) -> DVec3 {
+        self.pass.ground.horizontal(self.pos(f, self.pass.feet[k]))
+    }
+
+    /// The pins from the `detected` contacts; the generated frames' holds go into
+    /// `contacts.flags`, and the known frames' flags are the detected ones.
+    fn plan(&self, mut detected: Vec<bool>, contacts: &mut Contacts) -> Pins {
+        let (known, nf) = (self.pass.known, self.pass.feet.len());
+        for gap in known.gaps() {
+            for k in 0..nf {
+                drop_short_holds(&mut detected, gap.clone(), k, nf, self.min_hold);
+            }
+        }
+        let mut pins = Pins {
+            detected,
+            offset: vec![DVec3::ZERO; self.holds.frames * nf],
+        };
+        for gap in known.gaps() {
+            for k in 0..nf {
+                self.offsets(gap.clone(), k, &mut pins, &mut contacts.flags);
+            }
+            if self.retargeted {
+                for leg in &self.pass.legs {
+                    self.release_stale_toe(leg, gap.clone(), &mut pins, &mut contacts.flags);
+                }
+            }
+        }
+        for f in (0..self.holds.frames).filter(|&f| known.is_known(f)) {
+            for k in 0..nf {
+                contacts.flags[f * nf + k] = pins.detected[f * nf + k];
+            }
+        }
+        pins
+    }
+
+    /// [`Holds::offsets`] of foot joint `k` on `gap`.
+    fn offsets(&self, gap: std::ops::Range<usize>, k: usize, pins: &mut Pins, flags: &mut [bool]) {
+        let here = |f: usize, k: usize| self.here(f, k);
+        self.holds
+            .offsets(gap, k, &here, &pins.detected, &mut pins.offset, flags);
+    }
+
+    /// A toe held where the ankle's goal has gone on past a foot's reach is a toe dragged over
+    /// the floor, not one standing on it: its hold ends there, and the toe clears the floor as
+    /// in a swing.
+    fn release_stale_toe(
+        &self,
+        leg: &Leg,
+        gap: std::ops::Range<usize>,
+        pins: &mut Pins,
+        flags: &mut [bool],
+    ) {
+        let (feet, ground, nf) = (&self.pass.feet, self.pass.ground, self.pass.feet.len());
+        let (Some(t), Some(ka)) = (leg.toe, feet.iter().position(|&x| x == leg.foot)) else {
+            return;
+        };
+        let Some(kt) = feet.iter().position(|&x| x == t) else {
+            return;
+        };
+        let mut released = false;
+        for f in gap.clone() {
+            if !pins.detected[f * nf + kt] {
+                continue;
+            }
+            let len = self.pos(f, t).distance(self.pos(f, leg.foot));
+            let ankle = self.pos(f, leg.foot) + pins.offset[f * nf + ka];
+            let toe = self.pos(f, t) + pins.offset[f * nf + kt];
+            let toe = toe + ground.up * (self.floor - ground.height(toe)).max(0.0);
+            if toe.distance(ankle) > len * (1.0 + TOE_REACH_TOLERANCE) {
+                pins.detected[f * nf + kt] = false;
+                released = true;
+            }
+        }
+        if released {
+            // What is left of a hold cut short is a touch like any other.
+            drop_short_holds(&mut pins.detected, gap.clone(), kt, nf, self.min_hold);
+            for f in gap.clone() {
+                flags[f * nf + kt] = false;
+            }
+            self.offsets(gap, kt, pins, flags);
+        }
+    }
+}
+
+/// Stage 5's leg IK: each generated frame's legs put on their pins, with their swing clearance.
+struct LegIk<'a> {
+    pass: &'a Pass<'a>,
+    poses: &'a GlobalPoses,
+    pins: &'a Pins,
+    /// Per frame and foot joint, how far the swing clearance lifts it.
+    raise: &'a [f64],
+    floor: f64,
+    retargeted: bool,
+    /// Moves shorter than this are none.
+    eps: f64,
+}
+
+/// One leg at one frame: its global poses as the IK changes them, and the frame's local
+/// translations, which the IK leaves as they are.
+struct LegFrame<'a> {
+    f: usize,
+    leg: &'a Leg,
+    read: &'a [usize],
+    g_rot: &'a mut [DQuat],
+    g_pos: &'a mut [DVec3],
+    trans: &'a [DVec3],
+}
+
+impl LegIk<'_> {
+    fn run(&self, motion: &mut Motion) {
+        let nj = motion.joints();
+        let mut g_rot = vec![DQuat::IDENTITY; nj];
+        let mut g_pos = vec![DVec3::ZERO; nj];
+        let mut trans = Vec::with_capacity(nj);
+        for f in self.pass.known.generated() {
+            for (leg, read) in self.pass.legs.iter().zip(&self.pass.leg_read) {
+                // The leg's global poses before its IK: the other leg's IK changed none of them.
+                for &j in read {
+                    g_rot[j] = self.poses.frame_rotations(f)[j];
+                    g_pos[j] = self.poses.frame_positions(f)[j];
+                }
+                trans.clear();
+                trans.extend_from_slice(&motion.translations()[f * nj..(f + 1) * nj]);
+                let frame = LegFrame {
+                    f,
+                    leg,
+                    read,
+                    g_rot: &mut g_rot,
+                    g_pos: &mut g_pos,
+                    trans: &trans,
+                };
+                self.pin_leg(frame, &mut motion.rotations_mut()[f * nj..(f + 1) * nj]);
+            }
+        }
+    }
+
+    /// Foot joint `j`'s index in [`Pass::feet`].
+    fn foot_index(&self, j: usize) -> Option<usize> {
+        self.pass.feet.iter().position(|&x| x == j)
+    }
+
+    /// How far the swing clearance lifts joint `j` at frame `f` (0 for a joint that is not a
+    /// foot joint).
+    fn lift(&self, f: usize, j: usize) -> f64 {
+        let nf = self.pass.feet.len();
+        self.foot_index(j).map_or(0.0, |k| self.raise[f * nf + k])
+    }
+
+    fn held(&self, f: usize, j: usize) -> bool {
+        let nf = self.pass.feet.len();
+        self.foot_index(j)
+            .is_some_and(|k| self.pins.detected[f * nf + k])
+    }
+
+    /// Where joint `j` at `p` goes at frame `f`: its pin's offset, the swing clearance (the
+    /// ankle's; the toe's is reached by pitching the foot), never below the floor.
+    fn goal(&self, f: usize, leg: &Leg, j: usize, p: DVec3) -> DVec3 {
+        let (ground, nf) = (self.pass.ground, self.pass.feet.len());
+        let mut t = p;
+        if let Some(k) = self.foot_index(j) {
+            t += self.pins.offset[f * nf + k];
+        }
+        if Some(j) != leg.toe {
+            t += ground.up * self.lift(f, j);
+        }
+        let h = ground.height(t);
+        if h < self.floor {
+            t += ground.up * (self.floor - h);
+        }
+        t
+    }
+
+    /// The IK of one leg at one frame, on the frame's local rotations `rot`.
+    fn pin_leg(&self, frame: LegFrame<'_>, rot: &mut [DQuat]) {
+        let LegFrame {
+            f,
+            leg,
+            read,
+            g_rot,
+            g_pos,
+            trans,
+        } = frame;
+        let (ground, floor, eps) = (self.pass.ground, self.floor, self.eps);
+        let parents = self.pass.skeleton.parents();
+        let ankle = g_pos[leg.foot];
+        let mut ankle_goal = self.goal(f, leg, leg.foot, g_pos[leg.foot]);
+        let toe = leg.toe.map(|t| (g_pos[t], self.goal(f, leg, t, g_pos[t])));
+        // A toe held while its ankle is free: the ankle goes a foot's length from the toe's
+        // pin (it is at most TOE_REACH_TOLERANCE of that off, or the hold was released), so
+        // that the toe stands where it is held and the foot turns about it.
+        if let (Some(t), Some((p, q))) = (leg.toe, toe)
+            && self.retargeted
+            && self.held(f, t)
+            && !self.held(f, leg.foot)
+        {
+            let len = p.distance(ankle);
+            let along = (ankle_goal - q).normalize_or_zero();
+            if along != DVec3::ZERO {
+                ankle_goal = q + along * len;
+                let h = ground.height(ankle_goal);
+                if h < floor {
+                    ankle_goal += ground.up * (floor - h);
+                }
+            }
+        }
+        let moved_ankle = ankle_goal.distance(ankle) > eps;
+        let moved_toe = toe.is_some_and(|(p, q)| p.distance(q) > eps);
+        // The toe's clearance: at least this high.
+        let toe_lift = leg
+            .toe
+            .map(|t| (t, ground.height(g_pos[t]) + self.lift(f, t)))
+            .filter(|&(t, _)| self.lift(f, t) > 0.0);
+        if !moved_ankle && !moved_toe && toe_lift.is_none() {
+            return;
+        }
+        let foot_rot = g_rot[leg.foot];
+        let (ankle_target, foot_target) = match toe {
+            Some((p, q)) if moved_toe && !moved_ankle => (ankle + (q - p), foot_rot),
+            Some((p, q)) if moved_toe => (
+                ankle_goal,
+                self.toe_turn(ankle, ankle_goal, p, q) * foot_rot,
+            ),
+            _ => (ankle_goal, foot_rot),
+        };
+        two_bone_ik(parents, rot, g_rot, g_pos, leg, ankle_target, ground);
+        forward_kinematics_frame_of(parents, read, rot, trans, g_rot, g_pos);
+        let parent = parents[leg.foot]
+            .map(|p| g_rot[p])
+            .unwrap_or(DQuat::IDENTITY);
+        rot[leg.foot] = (parent.inverse() * foot_target).normalize();
+        // The toe at least as high as its clearance, and never below the floor (a toe goal
+        // faded out by `toe_goal_trust` leaves the toe where the foot's turn puts it).
+        let Some(t) = leg.toe else {
+            return;
+        };
+        let height = toe_lift.map_or(floor, |(_, h)| h.max(floor));
+        // The foot pitched about the ankle, its heading kept, until the toe is as high.
+        forward_kinematics_frame_of(parents, read, rot, trans, g_rot, g_pos);
+        let (ankle, toe) = (g_pos[leg.foot], g_pos[t]);
+        let (len, rise) = (toe.distance(ankle), height - ground.height(ankle));
+        let flat = ground.horizontal(toe - ankle).normalize_or_zero();
+        if ground.height(toe) < height && rise.abs() < len && flat != DVec3::ZERO {
+            let to = ground.up * rise + flat * (len * len - rise * rise).sqrt();
+            let arc =
+                DQuat::from_rotation_arc((toe - ankle).normalize_or_zero(), to.normalize_or_zero());
+            rot[leg.foot] = (parent.inverse() * arc * g_rot[leg.foot]).normalize();
+        }
+    }
+
+    /// The foot's turn that points its toe (at `p`, the ankle at `ankle`) toward the toe's goal
+    /// `q` from the ankle's goal, at the foot's length and no lower than the floor; faded out
+    /// where the goal is out of the foot's reach ([`toe_goal_trust`]).
+    fn toe_turn(&self, ankle: DVec3, ankle_goal: DVec3, p: DVec3, q: DVec3) -> DQuat {
+        let (ground, floor) = (self.pass.ground, self.floor);
+        let len = p.distance(ankle);
+        let mut toe_at = ankle_goal + (q - ankle_goal).normalize_or_zero() * len;
+        let rise = floor - ground.height(ankle_goal);
+        if ground.height(toe_at) < floor && rise.abs() < len {
+            let flat = ground.horizontal(q - ankle_goal).normalize_or_zero();
+            toe_at = ankle_goal + ground.up * rise + flat * (len * len - rise * rise).sqrt();
+        }
+        let arc = DQuat::from_rotation_arc(
+            (p - ankle).normalize_or_zero(),
+            (toe_at - ankle_goal).normalize_or_zero(),
+        );
+        match toe_goal_trust(q.distance(ankle_goal) / len.max(self.eps), arc) {
+            1.0 => arc,
+            0.0 => DQuat::IDENTITY,
+            trust => DQuat::IDENTITY.slerp(arc, trust),
+        }
+    }
 }
 
 /// Within `gap`, foot joint `k`'s held runs (frame-major flags over `nf` foot joints) of fewer

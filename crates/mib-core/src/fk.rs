@@ -6,17 +6,32 @@ use crate::skeleton::Skeleton;
 use glam::{DQuat, DVec3};
 
 /// Global rotations and positions of every joint at every frame, frame-major like [`Motion`].
-#[derive(Debug, Clone, PartialEq)]
+/// Built by [`forward_kinematics`] (or [`forward_kinematics_into`]), so both arrays always hold
+/// `frames × joints` entries. The default holds no frame, a buffer for
+/// [`forward_kinematics_into`] to fill.
+#[derive(Debug, Clone, PartialEq, Default)]
 pub struct GlobalPoses {
-    /// Number of joints.
-    pub joints: usize,
-    /// Global rotations.
-    pub rotations: Vec<DQuat>,
-    /// Global positions.
-    pub positions: Vec<DVec3>,
+    joints: usize,
+    rotations: Vec<DQuat>,
+    positions: Vec<DVec3>,
 }
 
 impl GlobalPoses {
+    /// Number of joints.
+    pub fn joints(&self) -> usize {
+        self.joints
+    }
+
+    /// Global rotations, frame-major.
+    pub fn rotations(&self) -> &[DQuat] {
+        &self.rotations
+    }
+
+    /// Global positions, frame-major.
+    pub fn positions(&self) -> &[DVec3] {
+        &self.positions
+    }
+
     /// Number of frames.
     pub fn frames(&self) -> usize {
         self.rotations.len() / self.joints.max(1)
@@ -30,6 +45,13 @@ impl GlobalPoses {
     /// Global rotations of one frame.
     pub fn frame_rotations(&self, f: usize) -> &[DQuat] {
         &self.rotations[f * self.joints..(f + 1) * self.joints]
+    }
+
+    /// Turns every pose by `q` about the origin: the poses of the same motion in a world
+    /// turned by `q` (for example a Z-up clip stood upright for drawing).
+    pub fn turn(&mut self, q: DQuat) {
+        self.positions.iter_mut().for_each(|p| *p = q * *p);
+        self.rotations.iter_mut().for_each(|r| *r = q * *r);
     }
 }
 

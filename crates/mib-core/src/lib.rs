@@ -38,6 +38,7 @@ pub mod humanoid;
 pub mod known;
 pub mod metrics;
 pub mod motion;
+pub mod names;
 pub mod physics;
 pub mod protocol;
 pub mod retarget;

@@ -181,7 +181,7 @@ impl PhysicsAccumulator {
         frame_time: f64,
     ) -> Result<()> {
         let n = truth.frames();
-        if pred.frames() != n || known.len() != n || pred.joints != truth.joints {
+        if pred.frames() != n || known.len() != n || pred.joints() != truth.joints() {
             return Err(Error::Mismatch(format!(
                 "physics: capture of {n} frames, prediction of {}, mask of {}",
                 pred.frames(),

@@ -20,42 +20,20 @@ pub enum ProtocolKind {
     Long,
 }
 
-impl ProtocolKind {
-    /// Name used on the command line and in JSON.
-    pub fn name(self) -> &'static str {
-        match self {
-            ProtocolKind::Seed => "seed",
-            ProtocolKind::Lafan1 => "lafan1",
-            ProtocolKind::Long => "long",
-        }
-    }
+crate::named_enum! {
+    ProtocolKind, "protocol", Error, Error::InvalidArgument;
+    Seed => "seed",
+    Lafan1 => "lafan1",
+    Long => "long",
+}
 
+impl ProtocolKind {
     /// The default gap lengths.
     pub fn default_gaps(self) -> &'static [usize] {
         match self {
             ProtocolKind::Seed => &[5, 10, 15],
             ProtocolKind::Lafan1 => &[5, 15, 30, 45],
             ProtocolKind::Long => &[30, 45, 60, 90],
-        }
-    }
-}
-
-impl std::fmt::Display for ProtocolKind {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.write_str(self.name())
-    }
-}
-
-impl std::str::FromStr for ProtocolKind {
-    type Err = Error;
-    fn from_str(s: &str) -> Result<Self> {
-        match s {
-            "seed" => Ok(ProtocolKind::Seed),
-            "lafan1" => Ok(ProtocolKind::Lafan1),
-            "long" => Ok(ProtocolKind::Long),
-            _ => Err(Error::InvalidArgument(format!(
-                "unknown protocol '{s}' (seed, lafan1, long)"
-            ))),
         }
     }
 }

@@ -293,8 +293,8 @@ impl<'a> CalibrationBuilder<'a> {
     /// Adds `frames` of one motion (its global poses and local rotations).
     pub fn add(&mut self, poses: &GlobalPoses, locals: &[DQuat], frames: &[usize]) -> Result<()> {
         let n = self.skeleton.len();
-        if poses.joints != n
-            || locals.len() != poses.rotations.len()
+        if poses.joints() != n
+            || locals.len() != poses.rotations().len()
             || frames.iter().any(|&f| f >= poses.frames())
         {
             return Err(Error::Mismatch(

@@ -318,25 +318,25 @@ mod tests {
         let after = forward_kinematics(&s, &w).expect("matching joints");
         // Centred: mean XZ of hips is 0.
         let mean: DVec3 = (0..w.frames())
-            .map(|f| after.positions[f * 3 + 1])
+            .map(|f| after.positions()[f * 3 + 1])
             .sum::<DVec3>()
             / w.frames() as f64;
         assert!(mean.x.abs() < 1e-9 && mean.z.abs() < 1e-9, "{mean}");
         // Facing: hips' +Z projected on XZ points to +X at frame 9.
-        let fwd = after.rotations[9 * 3 + 1] * DVec3::Z;
+        let fwd = after.rotations()[9 * 3 + 1] * DVec3::Z;
         assert!(fwd.z.abs() < 1e-9 && fwd.x > 0.0, "{fwd}");
         // Rigid: every descendant moved by T, the static ancestor did not.
         for f in 0..w.frames() {
             for j in 1..3 {
-                let want = t.transform_point(before.positions[f * 3 + j]);
-                assert!(after.positions[f * 3 + j].abs_diff_eq(want, 1e-9));
+                let want = t.transform_point(before.positions()[f * 3 + j]);
+                assert!(after.positions()[f * 3 + j].abs_diff_eq(want, 1e-9));
             }
-            assert_eq!(after.positions[f * 3], DVec3::ZERO);
+            assert_eq!(after.positions()[f * 3], DVec3::ZERO);
         }
         // The inverse restores the window.
         apply_to_trajectory(&s, &mut w, 1, t.inverse());
         let back = forward_kinematics(&s, &w).expect("matching joints");
-        for (a, b) in back.positions.iter().zip(&before.positions) {
+        for (a, b) in back.positions().iter().zip(before.positions()) {
             assert!(a.abs_diff_eq(*b, 1e-9));
         }
     }

@@ -206,8 +206,8 @@ fn zero_length_bones_load_and_round_trip() {
     );
     let g = mib_core::forward_kinematics(&clip.skeleton, &clip.motion).expect("fk");
     // A zero-length bone puts the child at its parent.
-    assert_eq!(g.positions[1], g.positions[0]);
-    assert!(g.positions.iter().all(|p| p.is_finite()));
+    assert_eq!(g.positions()[1], g.positions()[0]);
+    assert!(g.positions().iter().all(|p| p.is_finite()));
     assert_round_trip(&clip, "zero-length bones");
 }
 

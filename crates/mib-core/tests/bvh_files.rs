@@ -43,7 +43,7 @@ fn mocapbank_capture_round_trips() {
         forward_kinematics(&clip.skeleton, &clip.motion).expect("fk"),
         forward_kinematics(&again.skeleton, &again.motion).expect("fk"),
     );
-    for (p, q) in a.positions.iter().zip(&b.positions) {
+    for (p, q) in a.positions().iter().zip(b.positions()) {
         assert!(p.abs_diff_eq(*q, 1e-4), "{p} vs {q}");
     }
 }
@@ -121,7 +121,7 @@ fn lafan1_layout_round_trips_and_canonicalises_on_joint_0() {
     assert_eq!(c.forward_axis, DVec3::Y);
     let w = canonical_windows(&clip.skeleton, &clip.motion, &[10], 50, &c).expect("windows");
     let g = forward_kinematics(&clip.skeleton, &w[0]).expect("fk");
-    let fwd = g.rotations[9 * 22] * DVec3::Y;
+    let fwd = g.rotations()[9 * 22] * DVec3::Y;
     assert!(fwd.z.abs() < 1e-9 && fwd.x > 0.0);
 }
 

@@ -18,6 +18,7 @@ use mib_model::rng::Rng;
 use mib_model::weights::to_host;
 use mib_model::{
     Backend, Bundle, BundleMeta, FillOptions, Inbetweener, Kernels, ResidualBase, SamplerKind,
+    Target,
 };
 
 const WINDOW: usize = 50;
@@ -135,7 +136,11 @@ fn fills(c: &mut Criterion) {
                 ..FillOptions::default()
             };
             g.bench_function(format!("{name}/{backend}/{kernels}"), |b| {
-                b.iter(|| model.fill(&motion, &known, &opts).expect("fills"))
+                b.iter(|| {
+                    model
+                        .fill(&Target::Model, &motion, &known, &opts)
+                        .expect("fills")
+                })
             });
         }
     }
@@ -148,7 +153,11 @@ fn fills(c: &mut Criterion) {
             ..FillOptions::default()
         };
         g.bench_function(format!("ddim5/samples{samples}"), |b| {
-            b.iter(|| model.fill(&motion, &known, &opts).expect("fills"))
+            b.iter(|| {
+                model
+                    .fill(&Target::Model, &motion, &known, &opts)
+                    .expect("fills")
+            })
         });
     }
     // The Hermite residual base (models/mib-v3c's): the same network relabelled `base:
@@ -163,7 +172,11 @@ fn fills(c: &mut Criterion) {
         ..FillOptions::default()
     };
     g.bench_function("ddim5/base-hermite", |b| {
-        b.iter(|| hermite.fill(&motion, &known, &opts).expect("fills"))
+        b.iter(|| {
+            hermite
+                .fill(&Target::Model, &motion, &known, &opts)
+                .expect("fills")
+        })
     });
     g.finish();
 }

@@ -36,7 +36,7 @@ use mib_model::rng::Rng;
 use mib_model::sampler::{self, Ddim, Noise};
 use mib_model::unet::assemble_input;
 use mib_model::weights::{HostTensor, Weights, to_host};
-use mib_model::{Backend, Bundle, FillOptions, Inbetweener, Kernels, SamplerKind};
+use mib_model::{Backend, Bundle, FillOptions, Inbetweener, Kernels, SamplerKind, Target};
 
 /// Window length, gap and gap start of every benchmark input (a centred 15-frame gap).
 const WINDOW: usize = 50;
@@ -80,8 +80,16 @@ fn parse_args() -> Result<Args, String> {
         let mut value = || it.next().ok_or(format!("{flag} needs a value"));
         match flag.as_str() {
             "--bundle" => a.bundle = Some(value()?),
-            "--backend" => a.backend = value()?.parse()?,
-            "--kernels" => a.kernels = value()?.parse()?,
+            "--backend" => {
+                a.backend = value()?
+                    .parse()
+                    .map_err(|e: mib_model::Error| e.to_string())?
+            }
+            "--kernels" => {
+                a.kernels = value()?
+                    .parse()
+                    .map_err(|e: mib_model::Error| e.to_string())?
+            }
             "--reps" => a.reps = value()?.parse().map_err(|e| format!("--reps: {e}"))?,
             "--warmup" => a.warmup = value()?.parse().map_err(|e| format!("--warmup: {e}"))?,
             "--cases" => a.cases = value()?.split(',').map(String::from).collect(),
@@ -171,7 +179,7 @@ fn run(args: &Args) -> Result<(), Box<dyn std::error::Error>> {
                 };
                 let model = &model;
                 Box::new(move || {
-                    model.fill(&motion, &known, &opts)?;
+                    model.fill(&Target::Model, &motion, &known, &opts)?;
                     Ok(())
                 })
             }

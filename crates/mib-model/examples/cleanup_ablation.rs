@@ -30,7 +30,7 @@ use mib_core::{
     BvhClip, Canonical, FeetCleanup, HumanoidMap, KnownFrames, MetricsAccumulator, Motion,
     PhysicsAccumulator, Protocol, ProtocolKind, forward_kinematics,
 };
-use mib_model::{DEFAULT_DDIM_STEPS, FillOptions, Inbetweener, SamplerKind};
+use mib_model::{DEFAULT_DDIM_STEPS, FillOptions, Inbetweener, SamplerKind, Target};
 
 #[path = "common/variant.rs"]
 mod variant;
@@ -171,7 +171,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let skeleton = skeleton.ok_or("no clip")?;
     let windows: Vec<Motion> = windows.into_iter().step_by(args.every).collect();
     let map = HumanoidMap::detect(&skeleton, None)?;
-    let ground = model.ground();
+    let ground = model.ground(&Target::Model);
     let stats = Inbetweener::default_model()?
         .meta()
         .stats
@@ -239,7 +239,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             let mut contacts = Vec::with_capacity(cleaned.len());
             let start = Instant::now();
             for c in cleaned.iter_mut() {
-                contacts.push(model.clean_up(c, &case.known, &cleanup)?);
+                contacts.push(model.clean_up(&Target::Model, c, &case.known, &cleanup)?);
             }
             let ms = start.elapsed().as_secs_f64() * 1e3 / cleaned.len() as f64;
             row(&label, &cleaned)?;

@@ -29,7 +29,7 @@ use mib_core::{
     BvhClip, FeetCleanup, HumanoidMap, KnownFrames, Motion, PhysicsAccumulator, Role,
     forward_kinematics,
 };
-use mib_model::{Character, FillOptions, Inbetweener};
+use mib_model::{Character, FillOptions, Inbetweener, Target};
 
 type Res<T> = Result<T, Box<dyn std::error::Error>>;
 
@@ -160,8 +160,8 @@ fn main() -> Res<()> {
         let (skeleton, motion) = (&clip.skeleton, &clip.motion);
         let all = KnownFrames::all(motion.frames());
         let map = HumanoidMap::detect(skeleton, Some((motion, 0)))?;
-        let whole = Character::with_map(skeleton, map.clone(), motion, &all)?;
-        let ground = model.character_ground(&whole);
+        let whole = Target::from(Character::with_map(skeleton, map.clone(), motion, &all)?);
+        let ground = model.ground(&whole);
         let height = mib_core::retarget::body_height(skeleton, &map).ok_or("no body height")?;
         let joints: Vec<usize> = Role::ALL.iter().filter_map(|r| map.joint(*r)).collect();
         let dt = motion.frame_time();
@@ -185,7 +185,7 @@ fn main() -> Res<()> {
                 let known = KnownFrames::from_gaps(win, &[ctx..ctx + gap])?;
                 let clip_known =
                     KnownFrames::from_gaps(motion.frames(), &[s + ctx..s + ctx + gap])?;
-                let ch = Character::with_map(skeleton, map.clone(), motion, &clip_known)?;
+                let ch = model.target_with_map(skeleton, map.clone(), motion, &clip_known)?;
                 let sampled = FillOptions {
                     residual_gain: match &check {
                         Some(c) => {
@@ -203,7 +203,7 @@ fn main() -> Res<()> {
                     );
                 }
                 let t = Instant::now();
-                let raw = model.fill_character(&ch, &window, &known, &sampled, &mut |_| {})?;
+                let raw = model.fill(&ch, &window, &known, &sampled)?;
                 let fill_ms = t.elapsed().as_secs_f64() * 1e3;
                 let w = Window {
                     truth: &window,
@@ -232,7 +232,9 @@ fn main() -> Res<()> {
                 for (name, cleanup) in &args.variants {
                     let mut c = raw.clone();
                     let t = Instant::now();
-                    let contacts = model.clean_up_character(&ch, &mut c, &known, cleanup)?;
+                    let contacts = model
+                        .clean_up(&ch, &mut c, &known, cleanup)?
+                        .ok_or("a character always has feet to clean up")?;
                     let ms = t.elapsed().as_secs_f64() * 1e3;
                     if args.per_window {
                         let skate = |m: &Motion| -> Res<f64> {

@@ -15,7 +15,7 @@ use std::path::Path;
 use std::time::Instant;
 
 use mib_core::{BvhClip, KnownFrames};
-use mib_model::{FillOptions, Inbetweener, SamplerKind, TransitionOptions};
+use mib_model::{FillOptions, Inbetweener, SamplerKind, Target, TransitionOptions};
 
 struct Args {
     threads: Vec<usize>,
@@ -95,7 +95,7 @@ fn run(args: &Args) -> Result<(), Box<dyn std::error::Error>> {
         ..FillOptions::default()
     };
     // Warm up: scratch buffers, packed time terms.
-    inb.fill(&window, &known, &opts)?;
+    inb.fill(&Target::Model, &window, &known, &opts)?;
 
     println!(
         "fills of a {n}-frame window, {}-frame gap, DDIM-{} (per thread: {})",
@@ -114,7 +114,7 @@ fn run(args: &Args) -> Result<(), Box<dyn std::error::Error>> {
                                 seed: (t * args.fills + i) as u64,
                                 ..opts.clone()
                             };
-                            std::hint::black_box(inb.fill(window, known, &o)?);
+                            std::hint::black_box(inb.fill(&Target::Model, window, known, &o)?);
                         }
                         Ok(())
                     })
@@ -162,12 +162,12 @@ fn run(args: &Args) -> Result<(), Box<dyn std::error::Error>> {
             ..TransitionOptions::default()
         };
         for _ in 0..2 {
-            inb.transition(&a, &b, args.gap, &opts)?;
+            inb.transition(&Target::Model, &a, &b, args.gap, &opts)?;
         }
         let mut times = Vec::with_capacity(args.reps);
         for _ in 0..args.reps {
             let t0 = Instant::now();
-            std::hint::black_box(inb.transition(&a, &b, args.gap, &opts)?);
+            std::hint::black_box(inb.transition(&Target::Model, &a, &b, args.gap, &opts)?);
             times.push(1e3 * t0.elapsed().as_secs_f64());
         }
         let min = times.iter().copied().fold(f64::INFINITY, f64::min);

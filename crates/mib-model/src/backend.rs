@@ -2,10 +2,9 @@
 //! [`Device`], so every network in this crate is written once against `Tensor<D>` and runs on
 //! whichever device it was loaded onto.
 
-use std::fmt;
-use std::str::FromStr;
-
 use burn::tensor::Device;
+
+use crate::error::Error;
 
 /// The burn CPU backends mib is built with.
 ///
@@ -21,10 +20,13 @@ pub enum Backend {
     Ndarray,
 }
 
-impl Backend {
-    /// Every backend, in a stable order (for tests and benchmarks that run all of them).
-    pub const ALL: [Backend; 2] = [Backend::Flex, Backend::Ndarray];
+mib_core::named_enum! {
+    Backend, "backend", Error, |message| Error::Config { what: "backend", message };
+    Flex => "flex",
+    Ndarray => "ndarray",
+}
 
+impl Backend {
     /// The burn device of this backend.
     pub fn device(self) -> Device {
         match self {
@@ -32,34 +34,6 @@ impl Backend {
             // burn 0.22 deprecates ndarray in favour of flex; mib keeps it selectable on purpose.
             #[allow(deprecated)]
             Backend::Ndarray => Device::ndarray(),
-        }
-    }
-
-    /// The lowercase name used on command lines (`flex`, `ndarray`).
-    pub fn name(self) -> &'static str {
-        match self {
-            Backend::Flex => "flex",
-            Backend::Ndarray => "ndarray",
-        }
-    }
-}
-
-impl fmt::Display for Backend {
-    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        f.write_str(self.name())
-    }
-}
-
-impl FromStr for Backend {
-    type Err = String;
-
-    fn from_str(s: &str) -> Result<Self, Self::Err> {
-        match s.to_ascii_lowercase().as_str() {
-            "flex" => Ok(Backend::Flex),
-            "ndarray" => Ok(Backend::Ndarray),
-            other => Err(format!(
-                "unknown backend {other:?} (expected \"flex\" or \"ndarray\")"
-            )),
         }
     }
 }
@@ -71,8 +45,20 @@ mod tests {
     #[test]
     fn names_round_trip() {
         for b in Backend::ALL {
-            assert_eq!(b.name().parse::<Backend>(), Ok(b));
+            assert_eq!(b.name().parse::<Backend>().expect("parses"), b);
+            assert_eq!(
+                b.name()
+                    .to_uppercase()
+                    .parse::<Backend>()
+                    .expect("any case"),
+                b
+            );
         }
-        assert!("cuda".parse::<Backend>().is_err());
+        let e = "cuda".parse::<Backend>().expect_err("unknown");
+        assert!(
+            e.to_string()
+                .contains("unknown backend \"cuda\" (expected flex or ndarray)"),
+            "{e}"
+        );
     }
 }

@@ -34,8 +34,10 @@
 //! about 3× faster than burn's ops and faster than PyTorch on the same CPU (`BENCHMARKS.md`).
 //!
 //! # Example
-//! Fill a 15-frame gap of a motion with a model bundle (file I/O is the caller's: the API takes
-//! bytes).
+//! Fill a 15-frame gap of a clip with a model bundle (file I/O is the caller's: the API takes
+//! bytes). The clip may be on any humanoid rig at any rate: [`Inbetweener::target`] decides
+//! whether the model fills it directly or through a retarget, and every call after it takes
+//! that [`Target`].
 //! ```no_run
 //! use mib_core::{BvhClip, KnownFrames};
 //! use mib_model::{FillOptions, Inbetweener, SamplerKind};
@@ -43,10 +45,11 @@
 //! # fn main() -> Result<(), Box<dyn std::error::Error>> {
 //! let model = Inbetweener::from_bytes(std::fs::read("model.mib.safetensors")?)?;
 //! let clip = BvhClip::parse(&std::fs::read("walk.bvh")?, "walk.bvh".as_ref())?;
-//! model.check_skeleton(&clip.skeleton)?;
 //! let known = KnownFrames::from_gaps(clip.motion.frames(), &[40..55])?;
+//! let target = model.target(&clip.skeleton, &clip.motion, &known)?;
 //! let opts = FillOptions { sampler: SamplerKind::Ddim { steps: 50 }, seed: 7, ..FillOptions::default() };
-//! let filled = model.fill(&clip.motion, &known, &opts)?;
+//! model.check(&target, &clip.motion, &known, &opts)?;
+//! let filled = model.fill(&target, &clip.motion, &known, &opts)?;
 //! assert_eq!(filled.frame_rotations(0), clip.motion.frame_rotations(0)); // known: bit-identical
 //! # Ok(())
 //! # }
@@ -96,7 +99,7 @@ pub mod error;
 pub mod rng;
 
 pub use eval::{evaluation, export};
-pub use fill::{character, default_model, gain_check, inbetweener, options, transition};
+pub use fill::{character, default_model, gain_check, inbetweener, options, target, transition};
 pub use model::bundle;
 pub use nets::{lstm, time_embedding, unet, weights};
 pub use sampling::{sampler, schedule};
@@ -116,6 +119,7 @@ pub use lstm::{LstmConfig, PositionLstm};
 pub use options::{FillOptions, GapPolicy, HERMITE_ROTATION_SCALE, MAX_SAMPLES, RootSource};
 pub use sampler::{DEFAULT_DDIM_STEPS, Ddim, Ddpm, Noise, Sampler, SamplerKind};
 pub use schedule::{Schedule, ScheduleConfig};
+pub use target::Target;
 pub use transition::{Placement, RootPlacement, Transition, TransitionOptions};
 pub use unet::{Prediction, ResidualBase, SimpleUnet, UnetConfig, UnetTrace, UnetVariant};
 

@@ -4,7 +4,7 @@
 use std::path::Path;
 
 use mib_core::{BvhClip, KnownFrames, Motion};
-use mib_model::{FillOptions, Inbetweener, SamplerKind, TransitionOptions};
+use mib_model::{FillOptions, Inbetweener, SamplerKind, Target, TransitionOptions};
 
 const SAMPLE: &str = include_str!("../../mib-cli/assets/sample.bvh");
 
@@ -31,7 +31,7 @@ fn fills_on_two_threads_at_once_match_fills_one_after_the_other() {
     };
     let fill = |i: usize| -> Motion {
         model
-            .fill(&windows[i], &knowns[i], &opts(i as u64 + 3))
+            .fill(&Target::Model, &windows[i], &knowns[i], &opts(i as u64 + 3))
             .expect("fills")
     };
     let sequential = [fill(0), fill(1)];
@@ -54,7 +54,9 @@ fn fills_on_two_threads_at_once_match_fills_one_after_the_other() {
             fill: opts(7),
             ..TransitionOptions::default()
         };
-        model.transition(&a, &b, frames, &o).expect("transition")
+        model
+            .transition(&Target::Model, &a, &b, frames, &o)
+            .expect("transition")
     };
     let sequential = [t(10), t(20)];
     let concurrent = std::thread::scope(|s| {

@@ -6,7 +6,7 @@
 use std::path::Path;
 
 use mib_core::{BvhClip, FeetCleanup, Ground, HumanoidMap, KnownFrames, PhysicsAccumulator};
-use mib_model::{FillOptions, Inbetweener};
+use mib_model::{FillOptions, Inbetweener, Target};
 
 const SAMPLE: &str = include_str!("../../mib-cli/assets/sample.bvh");
 
@@ -26,12 +26,16 @@ fn the_clean_up_holds_the_feet_and_keeps_the_keyframes() {
         cleanup: Some(FeetCleanup::default()),
         ..raw_opts.clone()
     };
-    let raw = model.fill(&clip.motion, &known, &raw_opts).expect("raw");
-    let clean = model.fill(&clip.motion, &known, &opts).expect("clean");
+    let raw = model
+        .fill(&Target::Model, &clip.motion, &known, &raw_opts)
+        .expect("raw");
+    let clean = model
+        .fill(&Target::Model, &clip.motion, &known, &opts)
+        .expect("clean");
     // The clean-up after the fact on the raw output is what the fill does.
     let mut again = raw.clone();
     model
-        .clean_up(&mut again, &known, &FeetCleanup::default())
+        .clean_up(&Target::Model, &mut again, &known, &FeetCleanup::default())
         .expect("clean-up")
         .expect("the model's skeleton is a humanoid");
     assert_eq!(

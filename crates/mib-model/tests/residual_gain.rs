@@ -7,7 +7,7 @@
 use std::path::Path;
 
 use mib_core::{BvhClip, FeetCleanup, KnownFrames, baseline};
-use mib_model::{BundleMeta, Error, FillOptions, Inbetweener, ResidualBase, RootSource};
+use mib_model::{BundleMeta, Error, FillOptions, Inbetweener, ResidualBase, RootSource, Target};
 
 const SAMPLE: &str = include_str!("../../mib-cli/assets/sample.bvh");
 
@@ -27,7 +27,9 @@ fn gain_zero_is_interpolation_and_one_is_the_model() {
         residual_gain: 0.0,
         ..opts.clone()
     };
-    let out = model.fill(&clip.motion, &known, &zero).expect("gain 0");
+    let out = model
+        .fill(&Target::Model, &clip.motion, &known, &zero)
+        .expect("gain 0");
     let mut worst = 0f64;
     for f in 40..60 {
         for k in 0..clip.motion.joints() {
@@ -38,7 +40,9 @@ fn gain_zero_is_interpolation_and_one_is_the_model() {
     // 1 − |cos(θ/2)| ≤ 1e-9 is an angle under 1e-4 rad.
     assert!(worst < 1e-9, "gain 0 departs from interpolation: {worst:e}");
     // The model itself does depart from it, and gain 1 is the default.
-    let one = model.fill(&clip.motion, &known, &opts).expect("gain 1");
+    let one = model
+        .fill(&Target::Model, &clip.motion, &known, &opts)
+        .expect("gain 1");
     let moved = (40..60)
         .flat_map(|f| (0..clip.motion.joints()).map(move |k| (f, k)))
         .map(|(f, k)| 1.0 - one.rotation(f, k).dot(interp.rotation(f, k)).abs())
@@ -49,7 +53,9 @@ fn gain_zero_is_interpolation_and_one_is_the_model() {
         ..opts.clone()
     };
     assert_eq!(
-        model.fill(&clip.motion, &known, &default).expect("default"),
+        model
+            .fill(&Target::Model, &clip.motion, &known, &default)
+            .expect("default"),
         one
     );
 }
@@ -77,7 +83,9 @@ fn a_hermite_base_bundle_fills_around_the_hermite_base() {
         residual_gain: 0.0,
         ..FillOptions::default()
     };
-    let out = model.fill(&clip.motion, &known, &zero).expect("gain 0");
+    let out = model
+        .fill(&Target::Model, &clip.motion, &known, &zero)
+        .expect("gain 0");
     let hermite = baseline::hermite(&clip.motion, &known).expect("hermite");
     let interp = baseline::interpolate(&clip.motion, &known).expect("interpolation");
     assert!(
@@ -92,7 +100,8 @@ fn a_hermite_base_bundle_fills_around_the_hermite_base() {
     let default = Inbetweener::default_model().expect("default model");
     let cleaned = |m: &Inbetweener, cleanup: &FeetCleanup| {
         let mut c = out.clone();
-        m.clean_up(&mut c, &known, cleanup).expect("clean-up");
+        m.clean_up(&Target::Model, &mut c, &known, cleanup)
+            .expect("clean-up");
         c
     };
     let scaled = FeetCleanup {
@@ -121,7 +130,7 @@ fn gains_outside_zero_to_one_are_refused() {
             ..FillOptions::default()
         };
         let e = model
-            .check(&clip.motion, &known, &opts)
+            .check(&Target::Model, &clip.motion, &known, &opts)
             .expect_err("refused");
         assert!(matches!(e, Error::Config { .. }), "{gain}: {e}");
         assert!(e.to_string().contains("residual gain"), "{e}");

@@ -14,7 +14,7 @@ use glam::{DQuat, DVec3};
 use mib_core::{
     BvhClip, Channel, KnownFrames, Motion, Skeleton, forward_kinematics, write_bvh_string,
 };
-use mib_model::{Character, FillOptions, Inbetweener};
+use mib_model::{Character, FillOptions, Inbetweener, Target};
 
 const SAMPLE: &str = include_str!("../../mib-cli/assets/sample.bvh");
 const INCH: f64 = 2.54;
@@ -142,10 +142,9 @@ fn fill_with(
     known: &KnownFrames,
     opts: &FillOptions,
 ) -> Motion {
-    let ch = Character::detect(skeleton, motion, known).expect("a humanoid");
-    model
-        .fill_character(&ch, motion, known, opts, &mut |_| {})
-        .expect("fills")
+    // Through the retarget even on the model's own skeleton: that is what these tests compare.
+    let ch = Target::from(Character::detect(skeleton, motion, known).expect("a humanoid"));
+    model.fill(&ch, motion, known, opts).expect("fills")
 }
 
 /// Largest distance (cm) between the original's and the disguise's world joint positions over
@@ -393,4 +392,83 @@ fn a_clip_in_metres_fills_to_the_same_world_motion() {
     }
     eprintln!("clip in metres: worst world-position difference {worst:.3e} cm");
     assert!(worst < 1e-3, "worst difference {worst} cm");
+}
+
+/// `Inbetweener::target` chooses the way a clip is filled, so that no front end does: the
+/// model's own skeleton at its rate directly, the same skeleton at another rate and any other
+/// rig through a character, and a skeleton with no humanoid not at all. A fill on the chosen
+/// target is the fill of that path.
+#[test]
+fn the_target_is_chosen_from_the_clip() {
+    let model = Inbetweener::default_model().expect("default model");
+    let clip = sample();
+    let (_, known) = centred_gap(clip.motion.frames());
+    let own = model
+        .target(&clip.skeleton, &clip.motion, &known)
+        .expect("own rig");
+    assert!(own.is_model());
+    let opts = FillOptions::default();
+    model
+        .check(&own, &clip.motion, &known, &opts)
+        .expect("accepted");
+    assert_eq!(
+        model
+            .fill(&own, &clip.motion, &known, &opts)
+            .expect("fills"),
+        model
+            .fill(&Target::Model, &clip.motion, &known, &opts)
+            .expect("fills"),
+    );
+
+    let fast = double_rate(&clip.motion);
+    let (_, fast_known) = centred_gap(fast.frames());
+    let at_60 = model
+        .target(&clip.skeleton, &fast, &fast_known)
+        .expect("own rig at 60 fps");
+    assert!(at_60.character().is_some(), "another rate is retargeted");
+
+    let d = disguise(&clip.skeleton, &clip.motion);
+    let other = model
+        .target(&d.skeleton, &d.motion, &known)
+        .expect("a disguised rig");
+    let ch = other.character().expect("another rig is retargeted");
+    assert_eq!(ch.skeleton().names(), d.skeleton.names());
+    // The clean-up and the physics measure in the target's units: inches here.
+    let (own_units, other_units) = (
+        model.ground(&own).units_per_cm,
+        model.ground(&other).units_per_cm,
+    );
+    assert!(
+        (other_units * INCH / own_units - 1.0).abs() < 1e-3,
+        "{own_units} against {other_units} per cm"
+    );
+
+    // Two joints are no humanoid: refused with the reason, before any fill.
+    let chain = Skeleton::new(
+        vec!["a".into(), "b".into()],
+        vec![None, Some(0)],
+        vec![DVec3::ZERO, DVec3::Y],
+        vec![
+            vec![
+                Channel::Xposition,
+                Channel::Yposition,
+                Channel::Zposition,
+                Channel::Zrotation,
+                Channel::Xrotation,
+                Channel::Yrotation,
+            ],
+            vec![Channel::Zrotation, Channel::Xrotation, Channel::Yrotation],
+        ],
+        vec![None, Some(DVec3::Y)],
+    )
+    .expect("a chain");
+    let still = Motion::new(
+        2,
+        1.0 / 30.0,
+        vec![DQuat::IDENTITY; 40],
+        vec![DVec3::ZERO; 40],
+    )
+    .expect("20 frames");
+    let mask = KnownFrames::from_gaps(20, &[5..10]).expect("mask");
+    assert!(model.target(&chain, &still, &mask).is_err());
 }

@@ -48,6 +48,34 @@ struct ViewGpu {
     texture: Option<egui::TextureId>,
 }
 
+impl ViewGpu {
+    /// A render target of `px` pixels, registered with egui as the viewport's texture (made
+    /// again when the viewport's size changes).
+    fn fit_target(&mut self, rs: &egui_wgpu::RenderState, px: [u32; 2]) {
+        if self.target.as_ref().is_some_and(|t| t.size == px) {
+            return;
+        }
+        let target = self.renderer.create_target(&rs.device, px[0], px[1]);
+        let mut egui_renderer = rs.renderer.write();
+        match self.texture {
+            Some(id) => egui_renderer.update_egui_texture_from_wgpu_texture(
+                &rs.device,
+                &target.color_view,
+                wgpu::FilterMode::Linear,
+                id,
+            ),
+            None => {
+                self.texture = Some(egui_renderer.register_native_texture(
+                    &rs.device,
+                    &target.color_view,
+                    wgpu::FilterMode::Linear,
+                ))
+            }
+        }
+        self.target = Some(target);
+    }
+}
+
 /// Frames-per-second measurement over one-second windows.
 struct FpsMeter {
     since: Instant,
@@ -674,6 +702,37 @@ impl ViewerApp {
         });
     }
 
+    /// The active track's position error against the reference over the timeline, between
+    /// heights `span`, with its value at the current frame.
+    fn error_curve(
+        &self,
+        painter: &egui::Painter,
+        err: &[f64],
+        rect: Rect,
+        span: std::ops::RangeInclusive<f32>,
+        x_of: &dyn Fn(f64) -> f32,
+    ) {
+        let (top, bottom) = (*span.start(), *span.end());
+        let max = err.iter().cloned().fold(0.0, f64::max).max(1e-9);
+        let pts: Vec<Pos2> = err
+            .iter()
+            .enumerate()
+            .map(|(f, e)| Pos2::new(x_of(f as f64), bottom - (e / max) as f32 * (bottom - top)))
+            .collect();
+        painter.add(egui::Shape::line(
+            pts,
+            Stroke::new(1.5, Color32::from_rgb(235, 90, 80)),
+        ));
+        let here = err.get(self.current()).copied().unwrap_or(0.0);
+        painter.text(
+            Pos2::new(rect.right() - 4.0, rect.top() + 1.0),
+            egui::Align2::RIGHT_TOP,
+            format!("position error {here:.2} (max {max:.2})"),
+            egui::FontId::proportional(11.0),
+            Color32::from_rgb(235, 120, 110),
+        );
+    }
+
     fn timeline(&mut self, ui: &mut egui::Ui) {
         let n = self.frames();
         let height = if self.reference.is_some() { 64.0 } else { 40.0 };
@@ -723,26 +782,9 @@ impl ViewerApp {
         if let Some(Ok(err)) = self.errors.get(self.active)
             && !err.is_empty()
         {
-            let max = err.iter().cloned().fold(0.0, f64::max).max(1e-9);
             let top = rect.top() + 12.0;
             let bottom = band.top() - 6.0;
-            let pts: Vec<Pos2> = err
-                .iter()
-                .enumerate()
-                .map(|(f, e)| Pos2::new(x_of(f as f64), bottom - (e / max) as f32 * (bottom - top)))
-                .collect();
-            painter.add(egui::Shape::line(
-                pts,
-                Stroke::new(1.5, Color32::from_rgb(235, 90, 80)),
-            ));
-            let here = err.get(self.current()).copied().unwrap_or(0.0);
-            painter.text(
-                Pos2::new(rect.right() - 4.0, rect.top() + 1.0),
-                egui::Align2::RIGHT_TOP,
-                format!("position error {here:.2} (max {max:.2})"),
-                egui::FontId::proportional(11.0),
-                Color32::from_rgb(235, 120, 110),
-            );
+            self.error_curve(&painter, err, rect, top..=bottom, &x_of);
         }
         if let Some((a, b)) = self.selection {
             let r = Rect::from_x_y_ranges(
@@ -838,17 +880,9 @@ impl ViewerApp {
         }
     }
 
-    fn viewport(&mut self, ui: &mut egui::Ui, frame: &eframe::Frame) {
-        let rect = ui.available_rect_before_wrap();
-        let resp = ui.allocate_rect(rect, Sense::click_and_drag());
-        let ppp = ui.ctx().pixels_per_point();
-        let px = [
-            (rect.width() * ppp).round().max(1.0) as u32,
-            (rect.height() * ppp).round().max(1.0) as u32,
-        ];
-        let aspect = px[0] as f32 / px[1] as f32;
-
-        // Camera controls.
+    /// Orbit (drag), pan (right or middle drag, or shift-drag), zoom (scroll) and fit (double
+    /// click) in the viewport.
+    fn camera_input(&mut self, ui: &egui::Ui, resp: &egui::Response, rect: Rect) {
         if resp.dragged_by(egui::PointerButton::Primary) && !ui.input(|i| i.modifiers.shift) {
             let d = resp.drag_delta();
             self.camera.orbit(d.x * 0.01, d.y * 0.01);
@@ -870,6 +904,19 @@ impl ViewerApp {
         if resp.double_clicked() {
             self.fit_pending = true;
         }
+    }
+
+    fn viewport(&mut self, ui: &mut egui::Ui, frame: &eframe::Frame) {
+        let rect = ui.available_rect_before_wrap();
+        let resp = ui.allocate_rect(rect, Sense::click_and_drag());
+        let ppp = ui.ctx().pixels_per_point();
+        let px = [
+            (rect.width() * ppp).round().max(1.0) as u32,
+            (rect.height() * ppp).round().max(1.0) as u32,
+        ];
+        let aspect = px[0] as f32 / px[1] as f32;
+
+        self.camera_input(ui, &resp, rect);
 
         self.scene_opts.ghost_on = self.active;
         let tracks: Vec<&Track> = self.tracks.iter().collect();
@@ -905,26 +952,7 @@ impl ViewerApp {
             target: None,
             texture: None,
         });
-        if gpu.target.as_ref().is_none_or(|t| t.size != px) {
-            let target = gpu.renderer.create_target(&rs.device, px[0], px[1]);
-            let mut egui_renderer = rs.renderer.write();
-            match gpu.texture {
-                Some(id) => egui_renderer.update_egui_texture_from_wgpu_texture(
-                    &rs.device,
-                    &target.color_view,
-                    wgpu::FilterMode::Linear,
-                    id,
-                ),
-                None => {
-                    gpu.texture = Some(egui_renderer.register_native_texture(
-                        &rs.device,
-                        &target.color_view,
-                        wgpu::FilterMode::Linear,
-                    ))
-                }
-            }
-            gpu.target = Some(target);
-        }
+        gpu.fit_target(rs, px);
         let scene = build_scene(&tracks, reference, f, &self.scene_opts);
         if let (Some(target), Some(tex)) = (&gpu.target, gpu.texture) {
             render_into(&mut gpu.renderer, rs, target, &scene, &self.camera);

@@ -7,42 +7,32 @@
 
 use crate::error::{Error, Result};
 use mib_core::{FrameRange, KnownFrames, ModelProvenance, Motion, Skeleton, baseline};
-use mib_model::{Character, FillOptions, Inbetweener, Progress, SamplerKind};
+use mib_model::{FillOptions, Inbetweener, Progress, SamplerKind, Target};
 use std::sync::mpsc::{Receiver, TryRecvError};
 use std::sync::{Arc, Mutex};
 
 /// How missing frames are generated.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum FillMethod {
+    /// The learned model (diffusion UNet for rotations, LSTM or interpolation for the root).
+    Model,
     /// Translation LERP and local-rotation SLERP between the frames around each gap.
     Interpolation,
-    /// Each gap holds the last known frame before it.
-    ZeroVelocity,
     /// Interpolation whose rotations carry the keys' angular velocity on
     /// (`mib_core::baseline::hermite`).
     Hermite,
-    /// The learned model (diffusion UNet for rotations, LSTM or interpolation for the root).
-    Model,
+    /// Each gap holds the last known frame before it.
+    ZeroVelocity,
 }
 
-impl FillMethod {
-    /// Every method this build offers.
-    pub const ALL: [FillMethod; 4] = [
-        FillMethod::Model,
-        FillMethod::Interpolation,
-        FillMethod::Hermite,
-        FillMethod::ZeroVelocity,
-    ];
-
-    /// The name used in the UI, on the command line and in the mask sidecar's `method` field.
-    pub fn name(self) -> &'static str {
-        match self {
-            FillMethod::Interpolation => "interpolation",
-            FillMethod::ZeroVelocity => "zero-velocity",
-            FillMethod::Hermite => "hermite",
-            FillMethod::Model => "model",
-        }
-    }
+// The names used in the UI, on the command line and in the mask sidecar's `method` field; `mib
+// eval`'s short names are aliases.
+mib_core::named_enum! {
+    FillMethod, "method", Error, Error::InvalidArgument;
+    Model => "model",
+    Interpolation => "interpolation" | "interp",
+    Hermite => "hermite",
+    ZeroVelocity => "zero-velocity" | "zerovel",
 }
 
 /// How the viewer filled a clip: the `method` and model fields of the mask sidecar it saves
@@ -110,17 +100,16 @@ impl FillRequest {
     }
 
     /// Checks that the request can fill `motion` (a clip with `skeleton`) with the mask
-    /// `known` before any work starts: for the model, that it is loaded and accepts the gaps
-    /// (`mib_model::Inbetweener::check`), and for a clip on another skeleton than the model's
-    /// (or at another frame rate) that it is a humanoid the model can fill
-    /// (`mib_model::Inbetweener::check_character`). Returns the clip as a
-    /// [`Character`] when it needs retargeting.
+    /// `known` before any work starts: for the model, that it is loaded, that it can reach the
+    /// clip (`mib_model::Inbetweener::target`: its own skeleton at its rate, or a humanoid it
+    /// retargets) and that it accepts the gaps there (`mib_model::Inbetweener::check`). Returns
+    /// the model's fill target; `None` for a baseline.
     pub fn check(
         &self,
         skeleton: &Skeleton,
         motion: &Motion,
         known: &KnownFrames,
-    ) -> Result<Option<Character>> {
+    ) -> Result<Option<Target>> {
         if self.method != FillMethod::Model {
             return Ok(None);
         }
@@ -129,15 +118,9 @@ impl FillRequest {
                 "no model is loaded (the embedded default failed to load; try --model PATH)".into(),
             )
         })?;
-        let same_rate = m.model.runs_at_rate(motion.frame_time());
-        if m.model.is_model_skeleton(skeleton) && same_rate {
-            m.model.check(motion, known, &m.options())?;
-            return Ok(None);
-        }
-        let character = Character::detect(skeleton, motion, known)?;
-        m.model
-            .check_character(&character, motion, known, &m.options())?;
-        Ok(Some(character))
+        let target = m.model.target(skeleton, motion, known)?;
+        m.model.check(&target, motion, known, &m.options())?;
+        Ok(Some(target))
     }
 
     /// Fills the unknown frames of `motion` (a clip with `skeleton`), reporting progress.
@@ -149,12 +132,15 @@ impl FillRequest {
         progress: &mut dyn FnMut(JobProgress),
     ) -> Result<Motion> {
         progress(JobProgress::default());
-        let character = self.check(skeleton, motion, known)?;
+        let target = self.check(skeleton, motion, known)?;
         let out = match (self.method, &self.model) {
             (FillMethod::Interpolation, _) => baseline::interpolate(motion, known)?,
             (FillMethod::ZeroVelocity, _) => baseline::zero_velocity(motion, known)?,
             (FillMethod::Hermite, _) => baseline::hermite(motion, known)?,
             (FillMethod::Model, Some(m)) => {
+                let target = target.ok_or_else(|| {
+                    Error::InvalidArgument("the model's fill target was not found".into())
+                })?;
                 let opts = m.options();
                 let mut report = |p: Progress| {
                     progress(JobProgress {
@@ -166,14 +152,8 @@ impl FillRequest {
                         model: Some(p),
                     })
                 };
-                match &character {
-                    None => m
-                        .model
-                        .fill_with_progress(motion, known, &opts, &mut report)?,
-                    Some(c) => m
-                        .model
-                        .fill_character(c, motion, known, &opts, &mut report)?,
-                }
+                m.model
+                    .fill_with_progress(&target, motion, known, &opts, &mut report)?
             }
             // `check` returned an error above.
             (FillMethod::Model, None) => {
@@ -365,6 +345,15 @@ mod tests {
         unique.sort();
         unique.dedup();
         assert_eq!(unique.len(), names.len(), "{names:?}");
+        for m in FillMethod::ALL {
+            assert_eq!(m.name().parse::<FillMethod>().expect("parses"), m);
+        }
+        // `mib eval`'s short names work here too.
+        assert_eq!(
+            "interp".parse::<FillMethod>().expect("alias"),
+            FillMethod::Interpolation
+        );
+        assert!("spline".parse::<FillMethod>().is_err());
     }
 
     fn default_model(sampler: SamplerKind) -> ModelFill {

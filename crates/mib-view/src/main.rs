@@ -87,7 +87,7 @@ struct Args {
     #[arg(long, value_name = "A..B")]
     select: Option<FrameRange>,
     /// Window: fill the `--select` range with this method as soon as it opens.
-    #[arg(long, value_name = "METHOD", value_parser = parse_method)]
+    #[arg(long, value_name = "METHOD")]
     fill: Option<FillMethod>,
     /// Window: model bundle for the "model" fill method [default: the embedded default model].
     #[arg(long, value_name = "PATH")]
@@ -127,16 +127,6 @@ fn parse_msaa(s: &str) -> Result<u32, String> {
         "4" => Ok(4),
         _ => Err(format!("'{s}': MSAA samples must be 1 or 4")),
     }
-}
-
-fn parse_method(s: &str) -> Result<FillMethod, String> {
-    FillMethod::ALL
-        .into_iter()
-        .find(|m| m.name() == s)
-        .ok_or_else(|| {
-            let names: Vec<_> = FillMethod::ALL.iter().map(|m| m.name()).collect();
-            format!("unknown method '{s}' (available: {})", names.join(", "))
-        })
 }
 
 /// Loads `--model PATH` (an error if it fails) or the embedded default model (a warning if it

@@ -218,8 +218,7 @@ impl Track {
             mib_core::retarget::world_up(m, &poses, &all)
         });
         if upright != DQuat::IDENTITY {
-            poses.positions.iter_mut().for_each(|p| *p = upright * *p);
-            poses.rotations.iter_mut().for_each(|r| *r = upright * *r);
+            poses.turn(upright);
         }
         let frames: Vec<&[DVec3]> = (0..poses.frames())
             .map(|f| poses.frame_positions(f))

@@ -226,7 +226,7 @@ fn a_z_up_clip_stands_upright_with_the_same_contacts() {
     let known = KnownFrames::all(m.frames());
     let y = Track::new("y".into(), s.clone(), m.clone(), known.clone()).expect("a track");
     let z = Track::new("z".into(), turned, z_up, known).expect("a track");
-    for (a, b) in y.poses.positions.iter().zip(&z.poses.positions) {
+    for (a, b) in y.poses.positions().iter().zip(z.poses.positions()) {
         assert!(a.distance(*b) < 1e-6, "{a} drawn as {b}");
     }
     assert!((y.floor - z.floor).abs() < 1e-3 && (y.size - z.size).abs() < 1e-3);

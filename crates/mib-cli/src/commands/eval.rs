@@ -11,7 +11,9 @@ use mib_core::{
     BvhClip, Physics, PosStats, PosStatsBuilder, Protocol, ResolvedCanonical, Skeleton,
 };
 use mib_model::export::{DEFAULT_OFFSET, DEFAULT_WINDOW};
-use mib_model::{Character, Evaluation, HumanoidEvaluation, Inbetweener, MappedClip, Method};
+use mib_model::{
+    Character, Evaluation, HumanoidEvaluation, Inbetweener, MappedClip, Method, Target,
+};
 use std::path::Path;
 
 /// Reads L2P statistics from a JSON file `{"pos_mean": [...], "pos_std": [...]}`, or from an
@@ -89,10 +91,66 @@ pub fn run(args: EvalArgs) -> Result<()> {
     } else {
         None
     };
-    let (stats, stats_source) = match (&args.stats, &args.stats_from, &model) {
+    let (stats, stats_source) = l2p_stats(&args, &skeleton, &resolved, model.as_ref())?;
+    let windows = eval_windows(&args, &protocol, &clips, &paths, &skeleton, &resolved)?;
+    let opts = crate::model::options(&args.model);
+    let model = model.filter(|_| methods.contains(&Method::Model));
+    if let Some((m, name)) = &model {
+        m.check_skeleton(&skeleton)
+            .map_err(|e| anyhow::anyhow!("the clips: {e}"))?;
+        eprintln!(
+            "model {name}: {} {} steps, seed {}, backend {} ({} kernels)",
+            opts.sampler.name(),
+            m.sampler_steps(opts.sampler),
+            opts.seed,
+            opts.backend,
+            opts.kernels
+        );
+    }
+    let eval = Evaluation {
+        protocol: &protocol,
+        skeleton: &skeleton,
+        stats: &stats,
+        model: model.as_ref().map(|(m, _)| (m, &opts)),
+        ground: model
+            .as_ref()
+            .map(|(m, _)| m.ground(&Target::Model))
+            .unwrap_or_default(),
+    };
+    let pb = progress(eval.work(methods, windows.len()), "eval");
+    let results = eval.run(&windows, methods, &mut |done| pb.set_position(done as u64))?;
+    pb.finish_and_clear();
+    outln!(
+        "protocol {} · {} windows from {} clips · L2P statistics: {}",
+        protocol.kind,
+        windows.len(),
+        clips.len(),
+        stats_source
+    )?;
+    print_table(&results)?;
+    if let Some(out) = &args.json {
+        let doc = serde_json::json!({
+            "protocol": protocol.kind,
+            "windows": windows.len(),
+            "results": results,
+        });
+        mib_core::write_atomic(out, serde_json::to_string_pretty(&doc)?.as_bytes())?;
+    }
+    Ok(())
+}
+
+/// The L2P statistics `mib eval` normalises by, and where they came from: `--stats`,
+/// `--stats-from`, or the model bundle's own; for `skeleton`'s joints.
+fn l2p_stats(
+    args: &EvalArgs,
+    skeleton: &Skeleton,
+    resolved: &ResolvedCanonical,
+    model: Option<&(Inbetweener, String)>,
+) -> Result<(PosStats, String)> {
+    let (stats, stats_source) = match (&args.stats, &args.stats_from, model) {
         (Some(p), _, _) => (read_stats(p)?, p.display().to_string()),
         (None, Some(dir), _) => {
-            let (s, n) = stats_from_dir(dir, &skeleton, &resolved)?;
+            let (s, n) = stats_from_dir(dir, skeleton, resolved)?;
             (
                 s,
                 format!(
@@ -119,16 +177,28 @@ pub fn run(args: EvalArgs) -> Result<()> {
             skeleton.len()
         );
     }
+    Ok((stats, stats_source))
+}
+
+/// The canonicalised windows of `clips` under `protocol`, every `--every`th, at most `--limit`.
+fn eval_windows(
+    args: &EvalArgs,
+    protocol: &Protocol,
+    clips: &[BvhClip],
+    paths: &[std::path::PathBuf],
+    skeleton: &Skeleton,
+    resolved: &ResolvedCanonical,
+) -> Result<Vec<mib_core::Motion>> {
     let mut windows = Vec::new();
-    for (clip, path) in clips.iter().zip(&paths) {
-        check_topology(&skeleton, &clip.skeleton, path)?;
+    for (clip, path) in clips.iter().zip(paths) {
+        check_topology(skeleton, &clip.skeleton, path)?;
         let starts = protocol.window_starts(clip.motion.frames());
         windows.extend(canonical_windows(
-            &skeleton,
+            skeleton,
             &clip.motion,
             &starts,
             protocol.window,
-            &resolved,
+            resolved,
         )?);
     }
     if args.every > 1 {
@@ -143,37 +213,11 @@ pub fn run(args: EvalArgs) -> Result<()> {
             protocol.window
         );
     }
-    let opts = crate::model::options(&args.model);
-    let model = model.filter(|_| methods.contains(&Method::Model));
-    if let Some((m, name)) = &model {
-        m.check_skeleton(&skeleton)
-            .map_err(|e| anyhow::anyhow!("the clips: {e}"))?;
-        eprintln!(
-            "model {name}: {} {} steps, seed {}, backend {} ({} kernels)",
-            opts.sampler.name(),
-            m.sampler_steps(opts.sampler),
-            opts.seed,
-            opts.backend,
-            opts.kernels
-        );
-    }
-    let eval = Evaluation {
-        protocol: &protocol,
-        skeleton: &skeleton,
-        stats: &stats,
-        model: model.as_ref().map(|(m, _)| (m, &opts)),
-        ground: model.as_ref().map(|(m, _)| m.ground()).unwrap_or_default(),
-    };
-    let pb = progress(eval.work(methods, windows.len()), "eval");
-    let results = eval.run(&windows, methods, &mut |done| pb.set_position(done as u64))?;
-    pb.finish_and_clear();
-    outln!(
-        "protocol {} · {} windows from {} clips · L2P statistics: {}",
-        protocol.kind,
-        windows.len(),
-        clips.len(),
-        stats_source
-    )?;
+    Ok(windows)
+}
+
+/// The results as a table, one row per method and gap.
+fn print_table(results: &[mib_model::EvalResult]) -> Result<()> {
     outln!(
         "{:<18} {:>4} {:>9} {:>9} {:>9} {:>9} {PHYSICS_HEADER}",
         "method",
@@ -183,7 +227,7 @@ pub fn run(args: EvalArgs) -> Result<()> {
         "NPSS",
         "MPJPE"
     )?;
-    for r in &results {
+    for r in results {
         outln!(
             "{:<18} {:>4} {:>9.5} {:>9.5} {:>9.5} {:>9.3} {}",
             r.method,
@@ -194,14 +238,6 @@ pub fn run(args: EvalArgs) -> Result<()> {
             r.metrics.mpjpe,
             physics_cells(r.physics.as_ref())
         )?;
-    }
-    if let Some(out) = &args.json {
-        let doc = serde_json::json!({
-            "protocol": protocol.kind,
-            "windows": windows.len(),
-            "results": results,
-        });
-        mib_core::write_atomic(out, serde_json::to_string_pretty(&doc)?.as_bytes())?;
     }
     Ok(())
 }
@@ -248,9 +284,9 @@ fn run_humanoid(args: &EvalArgs, clips: &[BvhClip], paths: &[std::path::PathBuf]
         // Up and units of this clip, as the model sees them (the default model without one).
         let mapped = crate::model::humanoid_map(clip, &known, &args.map).and_then(|map| {
             let character = Character::with_map(&clip.skeleton, map.clone(), &clip.motion, &known)?;
-            Ok((map, character))
+            Ok((map, Target::from(character)))
         });
-        let (map, character) = match mapped {
+        let (map, target) = match mapped {
             Ok(m) => m,
             Err(e) => {
                 let chain: Vec<String> = e.chain().map(ToString::to_string).collect();
@@ -260,8 +296,8 @@ fn run_humanoid(args: &EvalArgs, clips: &[BvhClip], paths: &[std::path::PathBuf]
             }
         };
         let ground = match &model {
-            Some((m, _)) => m.character_ground(&character),
-            None => Inbetweener::default_model()?.character_ground(&character),
+            Some((m, _)) => m.ground(&target),
+            None => Inbetweener::default_model()?.ground(&target),
         };
         let eval = HumanoidEvaluation {
             ground,

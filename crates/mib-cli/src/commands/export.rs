@@ -5,7 +5,7 @@ use crate::cli::{ExportArgs, HumanoidArgs};
 use crate::files::{canonical, collect_bvh, progress};
 use anyhow::{Context, Result, bail};
 use mib_core::{BvhClip, KnownFrames, Motion, write_atomic};
-use mib_model::{ExportSettings, Inbetweener, TrainingExport};
+use mib_model::{ExportSettings, ExportSummary, Inbetweener, Target, TrainingExport};
 use std::time::Instant;
 
 /// Runs `mib export`.
@@ -95,6 +95,13 @@ pub fn run(args: ExportArgs) -> Result<()> {
         summary.bytes.len() as f64 / 1e6,
         start.elapsed().as_secs_f64()
     );
+    report(&summary);
+    Ok(())
+}
+
+/// What the export did, on stderr: the trajectory joint and axis, and the clips padded, skipped
+/// or in disagreement about the trajectory joint.
+fn report(summary: &ExportSummary) {
     let names = summary.skeleton.names();
     eprintln!(
         "trajectory joint: {} · forward axis {:?} · facing frame {}",
@@ -124,16 +131,15 @@ pub fn run(args: ExportArgs) -> Result<()> {
             summary.trajectory_disagreements, names[summary.canonical.trajectory_joint]
         );
     }
-    Ok(())
 }
 
 /// `clip` on `model`'s skeleton at the model's rate; a clip on the model's own skeleton at its
 /// rate as it is.
 fn retargeted(model: &Inbetweener, clip: &BvhClip, map: &HumanoidArgs) -> Result<Motion> {
     let known = KnownFrames::all(clip.motion.frames());
-    match crate::model::character(model, clip, &known, map)? {
-        Some(character) => Ok(model.retarget_motion(&character, &clip.motion)?),
-        None => Ok(clip.motion.clone()),
+    match crate::model::target(model, clip, &known, map)? {
+        Target::Character(character) => Ok(model.retarget_motion(&character, &clip.motion)?),
+        Target::Model => Ok(clip.motion.clone()),
     }
 }
 

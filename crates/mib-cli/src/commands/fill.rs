@@ -8,7 +8,7 @@ use indicatif::{ProgressBar, ProgressStyle};
 use mib_core::{
     BvhClip, KnownFrames, MaskSidecar, ModelProvenance, write_atomic, write_bvh_string,
 };
-use mib_model::RootSource;
+use mib_model::{FillOptions, GainCheck, Inbetweener, Progress, RootSource, Target};
 use serde_json::json;
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
@@ -82,79 +82,28 @@ pub fn run(args: FillArgs) -> Result<()> {
     }
     let known = mask(&args, frames, demo)?;
     let mut opts = model::options(&args.model);
-    let character =
-        model::character(&model, &clip, &known, &args.map).with_context(|| input_name.clone())?;
+    let target =
+        model::target(&model, &clip, &known, &args.map).with_context(|| input_name.clone())?;
     // Every rule of the model, before anything runs or is written.
-    if character.is_none() {
-        model.check(&clip.motion, &known, &opts)?;
-    }
-    // Gaps beyond the model's own length are filled, and said so.
-    let limit = model.gap_limit(clip.motion.frame_time());
-    for g in known.ranges().iter().filter(|g| g.len() > limit.frames) {
-        eprintln!(
-            "note: gap {g} ({} frames) is longer than the model's {} frames ({:.2} s): filled in \
-             overlapping pieces, the trajectory planned between its keys ({LONG_GAPS})",
-            g.len(),
-            limit.frames,
-            limit.seconds
-        );
-    }
-    // The residual gain judged on the clip's own known frames, at its longest gap.
-    let check = if args.model.checks_gain(character.is_some()) {
-        let dt = clip.motion.frame_time();
-        let longest = known.ranges().iter().map(|g| g.len()).max().unwrap_or(1);
-        let seconds = longest as f64 * dt;
-        let check = match &character {
-            Some(ch) => model.check_gain(ch, &clip.motion, &known, seconds, &opts)?,
-            None => model.check_gain_on_model(&clip.motion, &known, seconds, &opts)?,
-        };
+    model.check(&target, &clip.motion, &known, &opts)?;
+    note_long_gaps(&model, &clip, &known);
+    let check = if args.model.checks_gain(!target.is_model()) {
+        let check = gain_check(&model, &target, &clip, &known, &opts)?;
         opts.residual_gain = check.gain();
         Some(check)
     } else {
         None
     };
-    let sampler = opts.sampler.name();
-    let steps = model.sampler_steps(opts.sampler);
 
-    // A progress bar, shown only when the fill takes more than a moment.
-    let mut bar: Option<ProgressBar> = None;
-    let fill_start = Instant::now();
-    let mut on_progress = |p: mib_model::Progress| {
-        if bar.is_none() && fill_start.elapsed() > Duration::from_millis(400) {
-            let pb = ProgressBar::new(p.steps as u64);
-            if let Ok(style) =
-                ProgressStyle::with_template("{msg} [{bar:40}] {pos}/{len} steps {elapsed_precise}")
-            {
-                pb.set_style(style.progress_chars("=> "));
-            }
-            bar = Some(pb);
-        }
-        if let Some(pb) = &bar {
-            pb.set_length(p.steps as u64);
-            pb.set_position(p.step as u64);
-            pb.set_message(format!("sampling (window batch {})", p.batches_done + 1));
-        }
-    };
-    let filled = match &character {
-        None => model.fill_with_progress(&clip.motion, &known, &opts, &mut on_progress)?,
-        Some(ch) => model.fill_character(ch, &clip.motion, &known, &opts, &mut on_progress)?,
-    };
-    if let Some(pb) = bar {
-        pb.finish_and_clear();
-    }
-    let fill_seconds = fill_start.elapsed().as_secs_f64();
+    let mut bar = SamplingBar::new();
+    let filled =
+        model.fill_with_progress(&target, &clip.motion, &known, &opts, &mut |p| bar.show(p))?;
+    let fill_seconds = bar.finish();
 
     let text = write_bvh_string(&clip.skeleton, &filled, Some(&clip.source))?;
-    let gaps = known.ranges();
-    let generated = known.generated_count();
-    let root = match opts.root {
-        RootSource::Interpolation => "interp",
-        _ if model.has_lstm() => "lstm",
-        _ => "interp",
-    };
     let provenance = ModelProvenance {
-        sampler: sampler.to_string(),
-        steps,
+        sampler: opts.sampler.name().to_string(),
+        steps: model.sampler_steps(opts.sampler),
         seed: opts.seed,
         model: model_name.clone(),
     };
@@ -168,97 +117,229 @@ pub fn run(args: FillArgs) -> Result<()> {
     let sidecar = MaskSidecar::new(&known, input_file.as_str(), "model", Some(provenance))
         .write_beside(&args.output)?;
     write_atomic(&args.output, text.as_bytes())?;
-    let seconds = started.elapsed().as_secs_f64();
-
+    let report = Report {
+        args: &args,
+        model: &model,
+        model_name: &model_name,
+        clip: &clip,
+        input_name: &input_name,
+        known: &known,
+        opts: &opts,
+        target: &target,
+        check: check.as_ref(),
+        sidecar: &sidecar,
+        fill_seconds,
+        seconds: started.elapsed().as_secs_f64(),
+    };
     if args.json {
+        report.json()
+    } else {
+        report.text()
+    }
+}
+
+/// Says so, on stderr, for each gap beyond the model's own length: filled in pieces.
+fn note_long_gaps(model: &Inbetweener, clip: &BvhClip, known: &KnownFrames) {
+    let limit = model.gap_limit(clip.motion.frame_time());
+    for g in known.ranges().iter().filter(|g| g.len() > limit.frames) {
+        eprintln!(
+            "note: gap {g} ({} frames) is longer than the model's {} frames ({:.2} s): filled in \
+             overlapping pieces, the trajectory planned between its keys ({LONG_GAPS})",
+            g.len(),
+            limit.frames,
+            limit.seconds
+        );
+    }
+}
+
+/// The residual gain judged on the clip's own known frames, at its longest gap.
+fn gain_check(
+    model: &Inbetweener,
+    target: &Target,
+    clip: &BvhClip,
+    known: &KnownFrames,
+    opts: &FillOptions,
+) -> Result<GainCheck> {
+    let longest = known.ranges().iter().map(|g| g.len()).max().unwrap_or(1);
+    let seconds = longest as f64 * clip.motion.frame_time();
+    Ok(model.check_gain(target, &clip.motion, known, seconds, opts)?)
+}
+
+/// A progress bar for the sampling, shown only when the fill takes more than a moment.
+struct SamplingBar {
+    bar: Option<ProgressBar>,
+    start: Instant,
+}
+
+impl SamplingBar {
+    fn new() -> Self {
+        SamplingBar {
+            bar: None,
+            start: Instant::now(),
+        }
+    }
+
+    fn show(&mut self, p: Progress) {
+        if self.bar.is_none() && self.start.elapsed() > Duration::from_millis(400) {
+            let pb = ProgressBar::new(p.steps as u64);
+            if let Ok(style) =
+                ProgressStyle::with_template("{msg} [{bar:40}] {pos}/{len} steps {elapsed_precise}")
+            {
+                pb.set_style(style.progress_chars("=> "));
+            }
+            self.bar = Some(pb);
+        }
+        if let Some(pb) = &self.bar {
+            pb.set_length(p.steps as u64);
+            pb.set_position(p.step as u64);
+            pb.set_message(format!("sampling (window batch {})", p.batches_done + 1));
+        }
+    }
+
+    /// Clears the bar; the seconds since the fill started.
+    fn finish(self) -> f64 {
+        if let Some(pb) = self.bar {
+            pb.finish_and_clear();
+        }
+        self.start.elapsed().as_secs_f64()
+    }
+}
+
+/// What `mib fill` did, for its summary.
+struct Report<'a> {
+    args: &'a FillArgs,
+    model: &'a Inbetweener,
+    model_name: &'a str,
+    clip: &'a BvhClip,
+    input_name: &'a str,
+    known: &'a KnownFrames,
+    opts: &'a FillOptions,
+    target: &'a Target,
+    check: Option<&'a GainCheck>,
+    sidecar: &'a Path,
+    fill_seconds: f64,
+    seconds: f64,
+}
+
+impl Report<'_> {
+    /// Where the root trajectory came from.
+    fn root(&self) -> &'static str {
+        match self.opts.root {
+            RootSource::Interpolation => "interp",
+            _ if self.model.has_lstm() => "lstm",
+            _ => "interp",
+        }
+    }
+
+    /// The summary as one JSON object (`--json`).
+    fn json(&self) -> Result<()> {
+        let opts = self.opts;
         let summary = json!({
-            "input": input_name,
-            "output": args.output.display().to_string(),
-            "mask": sidecar.display().to_string(),
-            "frames": frames,
-            "generated_frames": generated,
-            "gaps": gaps,
-            "model": model_name,
-            "sampler": sampler, "steps": steps, "seed": opts.seed, "root": root,
+            "input": self.input_name,
+            "output": self.args.output.display().to_string(),
+            "mask": self.sidecar.display().to_string(),
+            "frames": self.clip.motion.frames(),
+            "generated_frames": self.known.generated_count(),
+            "gaps": self.known.ranges(),
+            "model": self.model_name,
+            "sampler": opts.sampler.name(),
+            "steps": self.model.sampler_steps(opts.sampler),
+            "seed": opts.seed,
+            "root": self.root(),
             "backend": opts.backend.name(),
             "kernels": opts.kernels.name(),
             "residual_gain": opts.residual_gain,
-            "gain_check": check.as_ref().map(|c| json!({
+            "gain_check": self.check.map(|c| json!({
                 "test_windows": c.windows(),
                 "candidates": mib_model::GAIN_CANDIDATES,
                 "mean_errors": c.mean_errors(),
             })),
-            "retargeted": character.is_some(),
-            "fill_seconds": fill_seconds,
-            "seconds": seconds,
+            "retargeted": !self.target.is_model(),
+            "fill_seconds": self.fill_seconds,
+            "seconds": self.seconds,
         });
         outln!("{}", serde_json::to_string_pretty(&summary)?)?;
-        return Ok(());
+        Ok(())
     }
-    let gap_list: Vec<String> = gaps.iter().map(ToString::to_string).collect();
-    outln!("mib fill")?;
-    outln!(
-        "  input:     {input_name}, {frames} frames at {:.0} fps",
-        1.0 / clip.motion.frame_time()
-    )?;
-    outln!(
-        "  generated: {generated} frames (gaps {}, first and last frames included)",
-        gap_list.join(", ")
-    )?;
-    outln!(
-        "  model:     {model_name} · sampler {sampler}, {steps} steps · seed {} · root {root} · backend {} ({} kernels)",
-        opts.seed,
-        opts.backend.name(),
-        opts.kernels.name()
-    )?;
-    if let Some(ch) = &character {
-        let roles = mib_core::Role::ALL
+
+    /// The summary for a person.
+    fn text(&self) -> Result<()> {
+        let (opts, motion) = (self.opts, &self.clip.motion);
+        let gap_list: Vec<String> = self
+            .known
+            .ranges()
             .iter()
-            .filter(|r| ch.map().joint(**r).is_some())
-            .count();
-        let rate = match model.frame_time() {
-            Some(t) if !model.runs_at_rate(clip.motion.frame_time()) => format!(
-                "; {:.4} fps resampled to the model's {:.0} fps and back",
-                1.0 / clip.motion.frame_time(),
-                1.0 / t
-            ),
-            _ => String::new(),
-        };
+            .map(ToString::to_string)
+            .collect();
+        outln!("mib fill")?;
         outln!(
-            "  skeleton:  retargeted to the model's ({roles} roles mapped, {} other joints \
-             interpolated; `mib info --humanoid` shows the map){rate}",
-            ch.map().unmapped().len()
+            "  input:     {}, {} frames at {:.0} fps",
+            self.input_name,
+            motion.frames(),
+            1.0 / motion.frame_time()
         )?;
-    }
-    if let Some(c) = &check {
-        match c.mean_errors() {
-            Some(e) => outln!(
-                "  gain:      {} (checked on {} test gaps hidden in the clip's known frames; mean \
-                 joint error {:.2} / {:.2} / {:.2} for gains {:?})",
-                opts.residual_gain,
-                c.windows(),
-                e[0],
-                e[1],
-                e[2],
-                mib_model::GAIN_CANDIDATES
-            )?,
-            None => outln!(
-                "  gain:      {} (no known stretch of one model window to check on)",
-                opts.residual_gain
-            )?,
+        outln!(
+            "  generated: {} frames (gaps {}, first and last frames included)",
+            self.known.generated_count(),
+            gap_list.join(", ")
+        )?;
+        outln!(
+            "  model:     {} · sampler {}, {} steps · seed {} · root {} · backend {} ({} kernels)",
+            self.model_name,
+            opts.sampler.name(),
+            self.model.sampler_steps(opts.sampler),
+            opts.seed,
+            self.root(),
+            opts.backend.name(),
+            opts.kernels.name()
+        )?;
+        if let Some(ch) = self.target.character() {
+            let roles = mib_core::Role::ALL
+                .iter()
+                .filter(|r| ch.map().joint(**r).is_some())
+                .count();
+            let rate = match self.model.frame_time() {
+                Some(t) if !self.model.runs_at_rate(motion.frame_time()) => format!(
+                    "; {:.4} fps resampled to the model's {:.0} fps and back",
+                    1.0 / motion.frame_time(),
+                    1.0 / t
+                ),
+                _ => String::new(),
+            };
+            outln!(
+                "  skeleton:  retargeted to the model's ({roles} roles mapped, {} other joints \
+                 interpolated; `mib info --humanoid` shows the map){rate}",
+                ch.map().unmapped().len()
+            )?;
         }
+        if let Some(c) = self.check {
+            match c.mean_errors() {
+                Some(e) => outln!(
+                    "  gain:      {} (checked on {} test gaps hidden in the clip's known frames; \
+                     mean joint error {:.2} / {:.2} / {:.2} for gains {:?})",
+                    opts.residual_gain,
+                    c.windows(),
+                    e[0],
+                    e[1],
+                    e[2],
+                    mib_model::GAIN_CANDIDATES
+                )?,
+                None => outln!(
+                    "  gain:      {} (no known stretch of one model window to check on)",
+                    opts.residual_gain
+                )?,
+            }
+        }
+        outln!(
+            "  time:      {:.2} s sampling, {:.2} s in all",
+            self.fill_seconds,
+            self.seconds
+        )?;
+        let output = self.args.output.display();
+        outln!("  output:    {output} (mask: {})", self.sidecar.display())?;
+        outln!("  watch it:  cargo run --release -p mib-view -- {output}")?;
+        Ok(())
     }
-    outln!("  time:      {fill_seconds:.2} s sampling, {seconds:.2} s in all")?;
-    outln!(
-        "  output:    {} (mask: {})",
-        args.output.display(),
-        sidecar.display()
-    )?;
-    outln!(
-        "  watch it:  cargo run --release -p mib-view -- {}",
-        args.output.display()
-    )?;
-    Ok(())
 }
 
 /// Where `mib fill`'s note on a long gap points: with the default model the pieces beat

@@ -7,6 +7,7 @@ use mib_core::window::detect_trajectory_joint;
 use mib_core::{BvhClip, forward_kinematics};
 use mib_model::{GapLimit, Inbetweener};
 use serde_json::json;
+use std::path::Path;
 
 /// The humanoid map of a clip (with the `--joint-map` overrides, not yet validated) and the
 /// default model's gap limit at its rate.
@@ -29,8 +30,33 @@ pub fn run(args: InfoArgs) -> Result<()> {
     let mut docs = Vec::new();
     for path in &args.files {
         let clip = BvhClip::load(path)?;
-        let s = &clip.skeleton;
-        let m = &clip.motion;
+        let info = ClipInfo::new(path, &clip)?;
+        if args.json {
+            docs.push(info.json(&args)?);
+        } else {
+            info.print(&args)?;
+        }
+    }
+    if args.json {
+        outln!("{}", serde_json::to_string_pretty(&docs)?)?;
+    }
+    Ok(())
+}
+
+/// One clip as `mib info` describes it.
+struct ClipInfo<'a> {
+    path: &'a Path,
+    clip: &'a BvhClip,
+    /// The detected trajectory joint.
+    traj: usize,
+    /// The corners of the box the trajectory joint stays in.
+    lo: glam::DVec3,
+    hi: glam::DVec3,
+}
+
+impl<'a> ClipInfo<'a> {
+    fn new(path: &'a Path, clip: &'a BvhClip) -> Result<Self> {
+        let (s, m) = (&clip.skeleton, &clip.motion);
         let traj = detect_trajectory_joint(m);
         let g = forward_kinematics(s, m)?;
         let (mut lo, mut hi) = (
@@ -38,45 +64,62 @@ pub fn run(args: InfoArgs) -> Result<()> {
             glam::DVec3::splat(f64::NEG_INFINITY),
         );
         for f in 0..g.frames() {
-            let p = g.positions[f * s.len() + traj];
+            let p = g.positions()[f * s.len() + traj];
             lo = lo.min(p);
             hi = hi.max(p);
         }
+        Ok(ClipInfo {
+            path,
+            clip,
+            traj,
+            lo,
+            hi,
+        })
+    }
+
+    /// The clip as one JSON object (`--json`).
+    fn json(&self, args: &InfoArgs) -> Result<serde_json::Value> {
+        let (path, clip, traj, lo, hi) = (self.path, self.clip, self.traj, self.lo, self.hi);
+        let (s, m) = (&clip.skeleton, &clip.motion);
         let fps = 1.0 / m.frame_time();
-        if args.json {
-            let joints: Vec<_> = (0..s.len())
-                .map(|j| {
-                    json!({
-                        "name": s.names()[j],
-                        "parent": s.parents()[j],
-                        "offset": s.offsets()[j].to_array(),
-                        "channels": s.channels()[j].iter().map(|c| c.as_str()).collect::<Vec<_>>(),
-                    })
-                })
-                .collect();
-            let humanoid = if args.humanoid {
-                let h = humanoid(&clip, &args.map)?;
+        let joints: Vec<_> = (0..s.len())
+            .map(|j| {
                 json!({
-                    "map": h.map.to_overrides(),
-                    "missing": h.map.missing().iter().map(|r| r.name()).collect::<Vec<_>>(),
-                    "gap_limit": {"seconds": h.limit.seconds, "frames": h.limit.frames},
+                    "name": s.names()[j],
+                    "parent": s.parents()[j],
+                    "offset": s.offsets()[j].to_array(),
+                    "channels": s.channels()[j].iter().map(|c| c.as_str()).collect::<Vec<_>>(),
                 })
-            } else {
-                serde_json::Value::Null
-            };
-            docs.push(json!({
-                "humanoid": humanoid,
-                "path": path.display().to_string(),
-                "joints": joints,
-                "frames": m.frames(),
-                "frame_time": m.frame_time(),
-                "fps": fps,
-                "channel_count": s.channel_count(),
-                "trajectory_joint": s.names()[traj],
-                "trajectory_extent": {"min": lo.to_array(), "max": hi.to_array(), "size": (hi - lo).to_array()},
-            }));
-            continue;
-        }
+            })
+            .collect();
+        let humanoid = if args.humanoid {
+            let h = humanoid(clip, &args.map)?;
+            json!({
+                "map": h.map.to_overrides(),
+                "missing": h.map.missing().iter().map(|r| r.name()).collect::<Vec<_>>(),
+                "gap_limit": {"seconds": h.limit.seconds, "frames": h.limit.frames},
+            })
+        } else {
+            serde_json::Value::Null
+        };
+        Ok(json!({
+            "humanoid": humanoid,
+            "path": path.display().to_string(),
+            "joints": joints,
+            "frames": m.frames(),
+            "frame_time": m.frame_time(),
+            "fps": fps,
+            "channel_count": s.channel_count(),
+            "trajectory_joint": s.names()[traj],
+            "trajectory_extent": {"min": lo.to_array(), "max": hi.to_array(), "size": (hi - lo).to_array()},
+        }))
+    }
+
+    /// The clip for a person.
+    fn print(&self, args: &InfoArgs) -> Result<()> {
+        let (path, clip, traj, lo, hi) = (self.path, self.clip, self.traj, self.lo, self.hi);
+        let (s, m) = (&clip.skeleton, &clip.motion);
+        let fps = 1.0 / m.frame_time();
         outln!("{}", path.display())?;
         outln!(
             "  joints:   {} (root {}, trajectory {})",
@@ -124,7 +167,7 @@ pub fn run(args: InfoArgs) -> Result<()> {
             size.z
         )?;
         if args.humanoid {
-            let h = humanoid(&clip, &args.map)?;
+            let h = humanoid(clip, &args.map)?;
             outln!("  humanoid map (role, joint, how it was found):")?;
             out!("{}", h.map)?;
             match h.map.validate() {
@@ -137,9 +180,6 @@ pub fn run(args: InfoArgs) -> Result<()> {
                 Err(e) => outln!("  not fillable: {e} (--joint-map FILE names the joints)")?,
             }
         }
+        Ok(())
     }
-    if args.json {
-        outln!("{}", serde_json::to_string_pretty(&docs)?)?;
-    }
-    Ok(())
 }

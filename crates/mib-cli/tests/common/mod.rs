@@ -141,7 +141,7 @@ pub fn check_export_windows(
         let want_w =
             canonical_windows(&clip.skeleton, &clip.motion, &[start], n, &c).expect("window");
         let want = forward_kinematics(&clip.skeleton, &want_w[0]).expect("fk");
-        for (a, b) in got.positions.iter().zip(&want.positions) {
+        for (a, b) in got.positions().iter().zip(want.positions()) {
             assert!(a.abs_diff_eq(*b, 2e-3), "window {w}: {a} vs {b}");
         }
         // Rigid invariance against the raw source: distances from the trajectory joint to its
@@ -149,9 +149,9 @@ pub fn check_export_windows(
         let t = c.trajectory_joint;
         for f in 0..n {
             for jj in (0..j).filter(|&jj| clip.skeleton.is_ancestor_or_self(t, jj)) {
-                let d_got = (got.positions[f * j + jj] - got.positions[f * j + t]).length();
-                let d_src = (src.positions[(start + f) * j + jj]
-                    - src.positions[(start + f) * j + t])
+                let d_got = (got.positions()[f * j + jj] - got.positions()[f * j + t]).length();
+                let d_src = (src.positions()[(start + f) * j + jj]
+                    - src.positions()[(start + f) * j + t])
                     .length();
                 assert!(
                     (d_got - d_src).abs() < 2e-3,

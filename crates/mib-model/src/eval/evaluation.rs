@@ -5,9 +5,6 @@
 //! raw and cleaned up, from the same samples. `mib eval` is this module plus file discovery and
 //! printing.
 
-use std::fmt;
-use std::str::FromStr;
-
 use mib_core::metrics::evaluated_frames;
 use mib_core::{
     Ground, HumanoidMap, KnownFrames, Metrics, MetricsAccumulator, Motion, Physics,
@@ -17,10 +14,10 @@ use mib_core::{
 use serde::Serialize;
 
 use crate::error::{Error, Result};
-use crate::fill::character::Character;
 use crate::fill::gain_check::GainCheck;
 use crate::fill::inbetweener::Inbetweener;
 use crate::fill::options::FillOptions;
+use crate::fill::target::Target;
 
 /// A method under evaluation.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
@@ -40,18 +37,13 @@ pub enum Method {
     Model,
 }
 
-impl Method {
-    /// The name used on command lines and in results: `capture`, `interp`, `zerovel`,
-    /// `hermite`, `model`.
-    pub fn name(self) -> &'static str {
-        match self {
-            Method::Capture => "capture",
-            Method::Interpolation => "interp",
-            Method::ZeroVelocity => "zerovel",
-            Method::Hermite => "hermite",
-            Method::Model => "model",
-        }
-    }
+mib_core::named_enum! {
+    Method, "method", Error, |message| Error::Config { what: "evaluation", message };
+    Capture => "capture",
+    Interpolation => "interp" | "interpolation",
+    ZeroVelocity => "zerovel" | "zero-velocity",
+    Hermite => "hermite",
+    Model => "model",
 }
 
 impl Method {
@@ -62,34 +54,6 @@ impl Method {
             Method::ZeroVelocity => Some(baseline::zero_velocity),
             Method::Hermite => Some(baseline::hermite),
             Method::Capture | Method::Model => None,
-        }
-    }
-}
-
-impl fmt::Display for Method {
-    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        f.write_str(self.name())
-    }
-}
-
-impl FromStr for Method {
-    type Err = Error;
-
-    /// `capture`, `interp` (or `interpolation`), `zerovel` (or `zero-velocity`), `hermite`,
-    /// `model`.
-    fn from_str(s: &str) -> Result<Self> {
-        match s.trim() {
-            "capture" => Ok(Method::Capture),
-            "interp" | "interpolation" => Ok(Method::Interpolation),
-            "zerovel" | "zero-velocity" => Ok(Method::ZeroVelocity),
-            "hermite" => Ok(Method::Hermite),
-            "model" => Ok(Method::Model),
-            other => Err(Error::Config {
-                what: "evaluation",
-                message: format!(
-                    "unknown method {other:?} (expected capture, interp, zerovel, hermite or model)"
-                ),
-            }),
         }
     }
 }
@@ -251,7 +215,8 @@ impl Evaluation<'_> {
                             m.fill_many(&crops, &masks, &sampled, &mut |n| progress(base + n))?;
                         let cleanup = opts.cleanup.unwrap_or_default();
                         model_rows(m, opts, raw, &mut |c, _| {
-                            m.clean_up(c, &case.known, &cleanup).map(|_| ())
+                            m.clean_up(&Target::Model, c, &case.known, &cleanup)
+                                .map(|_| ())
                         })?
                     }
                     (Method::Model, None) => {
@@ -334,7 +299,7 @@ pub struct HumanoidEvaluation {
     /// Seconds between window starts.
     pub stride: f64,
     /// The clip's up direction and units, for the physical measures (see
-    /// [`Inbetweener::character_ground`]).
+    /// [`Inbetweener::ground`] of the clip's [`Target`]).
     pub ground: Ground,
     /// Choose the model's residual gain for each window with a gain check on the clip
     /// ([`Inbetweener::check_gain`]), from the test windows that do not overlap the window's gap
@@ -420,19 +385,19 @@ impl HumanoidEvaluation {
         let mut done = 0;
         // The gain check's character, calibrated once on the whole clip.
         let all = KnownFrames::all(clip.motion.frames());
-        let check_character = match model {
-            Some(_) if self.gain_check && methods.contains(&Method::Model) => Some(
-                Character::with_map(clip.skeleton, clip.map.clone(), clip.motion, &all)?,
-            ),
+        let check_target = match model {
+            Some((m, _)) if self.gain_check && methods.contains(&Method::Model) => {
+                Some(m.target_with_map(clip.skeleton, clip.map.clone(), clip.motion, &all)?)
+            }
             _ => None,
         };
         let mut results = Vec::new();
         for plan in plans {
             // The gain check sees the whole clip; each window takes its gain from the test
             // windows away from its own gap.
-            let check = match (model, &check_character) {
-                (Some((m, opts)), Some(ch)) => {
-                    Some(m.check_gain(ch, clip.motion, &all, plan.seconds, opts)?)
+            let check = match (model, &check_target) {
+                (Some((m, opts)), Some(t)) => {
+                    Some(m.check_gain(t, clip.motion, &all, plan.seconds, opts)?)
                 }
                 _ => None,
             };
@@ -552,8 +517,8 @@ fn predictions(
             let gap = s + plan.ctx..s + plan.ctx + plan.gap;
             let clip_known =
                 KnownFrames::from_gaps(clip.motion.frames(), std::slice::from_ref(&gap))?;
-            let ch =
-                Character::with_map(clip.skeleton, clip.map.clone(), clip.motion, &clip_known)?;
+            let target =
+                m.target_with_map(clip.skeleton, clip.map.clone(), clip.motion, &clip_known)?;
             let dt = clip.motion.frame_time();
             let residual_gain = match check {
                 Some(c) => c.gain_away_from(gap.start as f64 * dt..gap.end as f64 * dt),
@@ -564,10 +529,10 @@ fn predictions(
                 residual_gain,
                 ..opts.clone()
             };
-            let raw = m.fill_character(&ch, window, known, &sampled, &mut |_| {})?;
+            let raw = m.fill(&target, window, known, &sampled)?;
             let rows = model_rows(m, opts, vec![raw], &mut |c, _| {
                 let cleanup = opts.cleanup.unwrap_or_default();
-                m.clean_up_character(&ch, c, known, &cleanup).map(|_| ())
+                m.clean_up(&target, c, known, &cleanup).map(|_| ())
             })?;
             Ok(rows.into_iter().flat_map(|(_, v)| v).collect())
         }

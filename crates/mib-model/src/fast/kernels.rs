@@ -25,12 +25,12 @@
 //! [`exp`]'s polynomial (≤ 2 ulp); the golden tests hold them to the same tolerances as burn's
 //! own ops (`tests/golden.rs`).
 
-use std::fmt;
-use std::str::FromStr;
 use std::sync::Arc;
 
 use macerator::{AutoArch, Simd, WithSimd};
 use rayon::prelude::*;
+
+use crate::error::Error;
 
 /// Which implementation runs the networks' layers (UNet and LSTM). Both compute the same
 /// networks; they differ by summation order only (within the golden tolerances, `tests/golden.rs`).
@@ -54,37 +54,10 @@ pub enum Kernels {
     Burn,
 }
 
-impl Kernels {
-    /// Every implementation, in a stable order.
-    pub const ALL: [Kernels; 2] = [Kernels::Mib, Kernels::Burn];
-
-    /// The lowercase name used on command lines (`mib`, `burn`).
-    pub fn name(self) -> &'static str {
-        match self {
-            Kernels::Mib => "mib",
-            Kernels::Burn => "burn",
-        }
-    }
-}
-
-impl fmt::Display for Kernels {
-    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        f.write_str(self.name())
-    }
-}
-
-impl FromStr for Kernels {
-    type Err = String;
-
-    fn from_str(s: &str) -> Result<Self, Self::Err> {
-        match s.to_ascii_lowercase().as_str() {
-            "mib" => Ok(Kernels::Mib),
-            "burn" => Ok(Kernels::Burn),
-            other => Err(format!(
-                "unknown kernels {other:?} (expected \"mib\" or \"burn\")"
-            )),
-        }
-    }
+mib_core::named_enum! {
+    Kernels, "kernels", Error, |message| Error::Config { what: "kernels", message };
+    Mib => "mib",
+    Burn => "burn",
 }
 
 /// Batched convolutions of at least this many multiply-adds are split across rayon's threads.

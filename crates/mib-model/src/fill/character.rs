@@ -1,6 +1,6 @@
 //! Filling any humanoid: a [`Character`] is a clip's skeleton with its humanoid map and
-//! calibration (`mib_core::humanoid`, `mib_core::retarget`); [`Inbetweener::fill_character`]
-//! retargets its known frames onto the model's skeleton, resamples them to the model's frame
+//! calibration (`mib_core::humanoid`, `mib_core::retarget`); [`Inbetweener::fill`] on a
+//! [`Target::Character`](crate::Target::Character) retargets its known frames onto the model's skeleton, resamples them to the model's frame
 //! rate, fills each gap there and brings the generated frames back onto the clip's skeleton at
 //! the clip's own rate.
 //!
@@ -226,8 +226,8 @@ impl Inbetweener {
         })
     }
 
-    /// Whether `skeleton` is the model's own (same joints and parents): such clips need no
-    /// retargeting ([`Inbetweener::fill`]).
+    /// Whether `skeleton` is the model's own (same joints and parents): at the model's rate such
+    /// clips need no retargeting ([`Inbetweener::target`]).
     pub fn is_model_skeleton(&self, skeleton: &Skeleton) -> bool {
         self.skeleton().same_topology(skeleton)
     }
@@ -269,13 +269,12 @@ impl Inbetweener {
         }
     }
 
-    /// Checks everything [`Inbetweener::fill_character`] requires before it starts, in the
-    /// clip's terms: the motion fits the character's skeleton and is finite, the mask covers it
-    /// with a known frame, the model can fill other skeletons (it has a humanoid calibration),
-    /// the options fit the model, every gap keeps the clip's first and last frames (unless
-    /// [`GapPolicy::Any`]), and under [`GapPolicy::Trained`] every gap is within
-    /// [`Inbetweener::gap_limit`] at the clip's rate.
-    pub fn check_character(
+    /// [`Inbetweener::check`] on a character, in the clip's terms: the motion fits the
+    /// character's skeleton and is finite, the mask covers it with a known frame, the model can
+    /// fill other skeletons (it has a humanoid calibration), the options fit the model, every gap
+    /// keeps the clip's first and last frames (unless [`GapPolicy::Any`]), and under
+    /// [`GapPolicy::Trained`] every gap is within [`Inbetweener::gap_limit`] at the clip's rate.
+    pub(crate) fn check_character(
         &self,
         character: &Character,
         motion: &Motion,
@@ -314,10 +313,10 @@ impl Inbetweener {
         Ok(())
     }
 
-    /// Fills the generated frames of `motion` (on `character`'s skeleton, at its own frame
-    /// rate) through the model's skeleton; see the module documentation. Known frames come back
-    /// bit for bit.
-    pub fn fill_character(
+    /// [`Inbetweener::fill_with_progress`] on a character: the generated frames of `motion` (on
+    /// `character`'s skeleton, at its own frame rate) filled through the model's skeleton; see
+    /// the module documentation.
+    pub(crate) fn fill_character(
         &self,
         character: &Character,
         motion: &Motion,
@@ -352,7 +351,7 @@ impl Inbetweener {
             let mut clip_pose = |i: usize| cache.pose(i);
             let (model_motion, model_known) =
                 self.model_window(&model, &grid, known, *gap, dt, &mut clip_pose)?;
-            let filled = self.fill_with_progress(&model_motion, &model_known, &raw, &mut |p| {
+            let filled = self.fill_model(&model_motion, &model_known, &raw, &mut |p| {
                 progress(Progress {
                     batches_done: done,
                     ..p
@@ -428,10 +427,8 @@ impl Inbetweener {
         Ok(out)
     }
 
-    /// A character's up direction (from its calibration) and units: centimetres scaled by its
-    /// body height against the model skeleton's, so that the clean-up's and the physics
-    /// measures' thresholds stand for the same lengths on a body of any size and unit.
-    pub fn character_ground(&self, character: &Character) -> Ground {
+    /// [`Inbetweener::ground`] of a character.
+    pub(crate) fn character_ground(&self, character: &Character) -> Ground {
         let up = character.calibration.world_up.inverse() * DVec3::Y;
         let scale = self
             .humanoid
@@ -443,12 +440,11 @@ impl Inbetweener {
             ))
             .map(|(model, clip)| clip / model)
             .unwrap_or(1.0);
-        Ground::new(up, self.ground().units_per_cm * scale).unwrap_or_default()
+        Ground::new(up, self.model_ground().units_per_cm * scale).unwrap_or_default()
     }
 
-    /// Runs the clean-up on a fill of `character` (what [`Inbetweener::fill_character`] does
-    /// when [`FillOptions::cleanup`] is set) and returns the feet contacts it held.
-    pub fn clean_up_character(
+    /// [`Inbetweener::clean_up`] on a character.
+    pub(crate) fn clean_up_character(
         &self,
         character: &Character,
         motion: &mut Motion,

@@ -18,6 +18,7 @@ use crate::error::{Error, Result};
 use crate::fill::character::Character;
 use crate::fill::inbetweener::Inbetweener;
 use crate::fill::options::FillOptions;
+use crate::fill::target::Target;
 
 /// The gains a check compares: the base alone, half the network's departure from it, the model
 /// as trained.
@@ -94,9 +95,9 @@ impl GainCheck {
 }
 
 impl Inbetweener {
-    /// Fills test gaps of `gap_seconds` (missing frames × frame time) hidden in the known frames of `motion` (on
-    /// `character`'s skeleton) at each of [`GAIN_CANDIDATES`], through the model's skeleton at
-    /// its frame rate, and measures each against the clip: the mean distance of the model
+    /// Fills test gaps of `gap_seconds` (missing frames × frame time) hidden in the known frames
+    /// of `motion` (on `target`'s skeleton) at each of [`GAIN_CANDIDATES`], through the model's
+    /// skeleton at its frame rate, and measures each against the clip: the mean distance of the model
     /// skeleton's joints from where the clip's own frames put them, with the trajectory taken
     /// from the clip so that only the generated rotations count. Test windows are model windows
     /// wholly inside known frames, a gap centred in each, at most [`MAX_TEST_WINDOWS`] of them.
@@ -104,6 +105,21 @@ impl Inbetweener {
     /// A clip with no room for a test window, or a model that is not residual, gives a check
     /// with no window, whose gain is 1.
     pub fn check_gain(
+        &self,
+        target: &Target,
+        motion: &Motion,
+        known: &KnownFrames,
+        gap_seconds: f64,
+        opts: &FillOptions,
+    ) -> Result<GainCheck> {
+        match target {
+            Target::Model => self.check_gain_on_model(motion, known, gap_seconds, opts),
+            Target::Character(c) => self.check_gain_character(c, motion, known, gap_seconds, opts),
+        }
+    }
+
+    /// [`Inbetweener::check_gain`] on a character.
+    fn check_gain_character(
         &self,
         character: &Character,
         motion: &Motion,
@@ -126,9 +142,8 @@ impl Inbetweener {
         self.check_on_model(&model, &model_known, gap_seconds, opts)
     }
 
-    /// [`Inbetweener::check_gain`] for a clip on the model's own skeleton (what
-    /// [`Inbetweener::fill`] takes), at its own frame rate.
-    pub fn check_gain_on_model(
+    /// [`Inbetweener::check_gain`] for a clip on the model's own skeleton, at its own frame rate.
+    fn check_gain_on_model(
         &self,
         motion: &Motion,
         known: &KnownFrames,

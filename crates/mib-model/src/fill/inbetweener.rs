@@ -148,15 +148,16 @@ impl Inbetweener {
         }
     }
 
-    /// Checks everything [`Inbetweener::fill`] requires of its input, so that a front end can
-    /// refuse a request before starting it: the motion has the model's joint count and finite
-    /// values, the mask covers it with at least one known frame, the options fit the model
-    /// (DDIM steps within its schedule, an LSTM if [`RootSource::Lstm`], `max_batch ≥ 1`), the
-    /// clip's first and last frames known (unless [`GapPolicy::Any`]), and under
-    /// [`GapPolicy::Trained`] every gap at most [`Inbetweener::max_gap`] frames long. Errors name
-    /// the gap as a person writes it
-    /// (first and last frame, both included).
-    pub fn check(&self, motion: &Motion, known: &KnownFrames, opts: &FillOptions) -> Result<()> {
+    /// [`Inbetweener::check`] on the model's own skeleton: the motion has the model's joint
+    /// count and finite values, the mask covers it with at least one known frame, the options
+    /// fit the model, the clip's first and last frames known (unless [`GapPolicy::Any`]), and
+    /// under [`GapPolicy::Trained`] every gap at most [`Inbetweener::max_gap`] frames long.
+    pub(crate) fn check_model(
+        &self,
+        motion: &Motion,
+        known: &KnownFrames,
+        opts: &FillOptions,
+    ) -> Result<()> {
         let j = self.meta.unet.n_joints;
         if motion.joints() != j {
             return Err(Error::SkeletonMismatch {
@@ -206,24 +207,16 @@ impl Inbetweener {
         Ok(())
     }
 
-    /// Fills the generated frames of `motion` (those not known in `known`).
-    ///
-    /// The input must pass [`Inbetweener::check`]; the motion's joints must be the model's, in
-    /// the model's order (see [`Inbetweener::check_skeleton`]). Known frames come back bit for
-    /// bit; generated frames get unit-quaternion rotations.
-    pub fn fill(&self, motion: &Motion, known: &KnownFrames, opts: &FillOptions) -> Result<Motion> {
-        self.fill_with_progress(motion, known, opts, &mut |_| {})
-    }
-
-    /// [`Inbetweener::fill`], calling `progress` after every sampler step.
-    pub fn fill_with_progress(
+    /// [`Inbetweener::fill_with_progress`] on the model's own skeleton: the motion's joints are
+    /// the model's, in the model's order (see [`Inbetweener::check_skeleton`]).
+    pub(crate) fn fill_model(
         &self,
         motion: &Motion,
         known: &KnownFrames,
         opts: &FillOptions,
         progress: &mut dyn FnMut(Progress),
     ) -> Result<Motion> {
-        self.check(motion, known, opts)?;
+        self.check_model(motion, known, opts)?;
         if known.generated_count() == 0 {
             return Ok(motion.clone());
         }
@@ -231,14 +224,14 @@ impl Inbetweener {
             self.fill_on(bundle, motion, known, opts, progress)
         })?;
         if let Some(cleanup) = &opts.cleanup {
-            self.clean_up(&mut out, known, cleanup)?;
+            self.clean_up_model(&mut out, known, cleanup)?;
         }
         Ok(out)
     }
 
     /// The model skeleton's up direction and units: its calibration's world up (Y without
     /// one), in centimetres (the unit of the skeletons mib's models are trained on).
-    pub fn ground(&self) -> Ground {
+    pub(crate) fn model_ground(&self) -> Ground {
         let up = self
             .meta
             .humanoid
@@ -249,11 +242,9 @@ impl Inbetweener {
         Ground::new(up, 1.0).unwrap_or_default()
     }
 
-    /// Runs the clean-up `cleanup` on a fill of the model's own skeleton (what
-    /// [`Inbetweener::fill`] does after sampling when [`FillOptions::cleanup`] is set), and
-    /// returns the feet contacts it held; `None` (and nothing changed) when the model's skeleton
-    /// is not a humanoid.
-    pub fn clean_up(
+    /// [`Inbetweener::clean_up`] on the model's own skeleton; `None` (and nothing changed) when
+    /// the model's skeleton is not a humanoid.
+    pub(crate) fn clean_up_model(
         &self,
         motion: &mut Motion,
         known: &KnownFrames,
@@ -263,7 +254,8 @@ impl Inbetweener {
             return Ok(None);
         };
         let cleanup = self.for_base(cleanup, Rig::Model);
-        let contacts = clean_feet(&self.skeleton, map, &self.ground(), motion, known, &cleanup)?;
+        let ground = self.model_ground();
+        let contacts = clean_feet(&self.skeleton, map, &ground, motion, known, &cleanup)?;
         Ok(Some(contacts))
     }
 
@@ -284,13 +276,13 @@ impl Inbetweener {
         }
     }
 
-    /// Fills every motion of `motions` (generated frames: those not known in the matching entry
-    /// of `knowns`). Motions of exactly one model window whose first and last frames are known
+    /// Fills every motion of `motions`, each on the model's own skeleton (generated frames:
+    /// those not known in the matching entry of `knowns`). Motions of exactly one model window whose first and last frames are known
     /// are batched together, `max_batch` windows per network call, each window generating all
     /// of its gaps at once; any other motion is filled on its own with
-    /// [`Inbetweener::fill`]. Known frames come back bit for bit. `progress` receives the number
-    /// of motions finished so far. The result depends on the seed and on how motions are
-    /// grouped into batches, deterministically.
+    /// [`Inbetweener::fill`] on [`Target::Model`](crate::Target::Model). Known frames come back
+    /// bit for bit. `progress` receives the number of motions finished so far. The result
+    /// depends on the seed and on how motions are grouped into batches, deterministically.
     pub fn fill_many(
         &self,
         motions: &[Motion],
@@ -314,7 +306,7 @@ impl Inbetweener {
         // Motions that do not fit the batched path, one by one.
         for (i, (m, k)) in motions.iter().zip(knowns).enumerate() {
             if !batchable(m, k) {
-                out[i] = Some(self.fill(m, k, opts)?);
+                out[i] = Some(self.fill_model(m, k, opts, &mut |_| {})?);
                 done += 1;
                 progress(done);
             }
@@ -325,7 +317,7 @@ impl Inbetweener {
         if !batch.is_empty() {
             // Check every input exactly as `fill` does before doing any work.
             for &i in &batch {
-                self.check(&motions[i], &knowns[i], opts)?;
+                self.check_model(&motions[i], &knowns[i], opts)?;
             }
             self.with_bundle(opts.backend, |bundle| {
                 let sampler = opts.sampler.build(bundle.schedule())?;
@@ -335,7 +327,7 @@ impl Inbetweener {
                     let windows = fill_chunk(&ctx, motions, knowns, chunk, &mut noise)?;
                     for (&i, mut w) in chunk.iter().zip(windows) {
                         if let Some(cleanup) = &opts.cleanup {
-                            self.clean_up(&mut w, &knowns[i], cleanup)?;
+                            self.clean_up_model(&mut w, &knowns[i], cleanup)?;
                         }
                         out[i] = Some(w);
                         done += 1;
@@ -413,7 +405,7 @@ impl Inbetweener {
         // interpolation's.
         let traj = self.canonical.trajectory_joint;
         let velocities = opts.root != RootSource::Interpolation && self.has_lstm();
-        let up = self.ground().up;
+        let up = self.model_ground().up;
         let planned: Vec<(Range<usize>, Vec<DVec3>)> = mask
             .gaps()
             .into_iter()
@@ -507,6 +499,7 @@ fn fill_chunk(
 mod tests {
     use super::*;
     use crate::fill::options::MAX_SAMPLES;
+    use crate::fill::target::Target;
     use crate::model::bundle::tests::{small_bundle_bytes, small_meta};
     use glam::{DQuat, DVec3};
 
@@ -558,9 +551,9 @@ mod tests {
                 gaps: GapPolicy::Any,
                 ..FillOptions::default()
             };
-            let a = inb.fill(&m, &known, &opts).expect("fills");
+            let a = inb.fill(&Target::Model, &m, &known, &opts).expect("fills");
             check_fill(&m, &known, &a);
-            let b = inb.fill(&m, &known, &opts).expect("fills");
+            let b = inb.fill(&Target::Model, &m, &known, &opts).expect("fills");
             assert_eq!(a, b, "same seed, same result");
             // Inside a one-thread pool the LSTM runs before the sampler, not beside it: the
             // same bits.
@@ -568,11 +561,12 @@ mod tests {
                 .num_threads(1)
                 .build()
                 .expect("a rayon pool")
-                .install(|| inb.fill(&m, &known, &opts))
+                .install(|| inb.fill(&Target::Model, &m, &known, &opts))
                 .expect("fills");
             assert_eq!(a, one, "the LSTM beside the sampler or before it");
             let c = inb
                 .fill(
+                    &Target::Model,
                     &m,
                     &known,
                     &FillOptions {
@@ -596,17 +590,29 @@ mod tests {
         // Shorter than the window.
         let m = motion(20);
         let known = KnownFrames::from_gaps(20, &[5..12]).expect("valid");
-        check_fill(&m, &known, &inb.fill(&m, &known, &opts).expect("fills"));
+        check_fill(
+            &m,
+            &known,
+            &inb.fill(&Target::Model, &m, &known, &opts).expect("fills"),
+        );
         // Only two keyframes in a long clip: gaps longer than the window.
         let m = motion(130);
         let known = KnownFrames::from_keyframes(130, &[0, 129]).expect("valid");
-        check_fill(&m, &known, &inb.fill(&m, &known, &opts).expect("fills"));
+        check_fill(
+            &m,
+            &known,
+            &inb.fill(&Target::Model, &m, &known, &opts).expect("fills"),
+        );
         // Gaps touching both ends.
         let known = KnownFrames::from_gaps(130, &[0..4, 125..130]).expect("valid");
-        check_fill(&m, &known, &inb.fill(&m, &known, &opts).expect("fills"));
+        check_fill(
+            &m,
+            &known,
+            &inb.fill(&Target::Model, &m, &known, &opts).expect("fills"),
+        );
         // Nothing to fill.
         let all = KnownFrames::all(130);
-        assert_eq!(inb.fill(&m, &all, &opts).expect("no-op"), m);
+        assert_eq!(inb.fill(&Target::Model, &m, &all, &opts).expect("no-op"), m);
     }
 
     #[test]
@@ -622,7 +628,11 @@ mod tests {
                     root: RootSource::Interpolation,
                     ..FillOptions::default()
                 };
-                check_fill(&m, &known, &inb.fill(&m, &known, &opts).expect("fills"));
+                check_fill(
+                    &m,
+                    &known,
+                    &inb.fill(&Target::Model, &m, &known, &opts).expect("fills"),
+                );
             }
         }
     }
@@ -633,22 +643,31 @@ mod tests {
         let m = motion(60);
         let opts = FillOptions::default();
         let none = KnownFrames::from_mask(vec![false; 60]);
-        assert!(matches!(inb.fill(&m, &none, &opts), Err(Error::Fill(_))));
+        assert!(matches!(
+            inb.fill(&Target::Model, &m, &none, &opts),
+            Err(Error::Fill(_))
+        ));
         let short = KnownFrames::all(59);
-        assert!(matches!(inb.fill(&m, &short, &opts), Err(Error::Fill(_))));
+        assert!(matches!(
+            inb.fill(&Target::Model, &m, &short, &opts),
+            Err(Error::Fill(_))
+        ));
         let known = KnownFrames::from_gaps(60, &[20..30]).expect("valid");
         let lstm = FillOptions {
             root: RootSource::Lstm,
             ..FillOptions::default()
         };
-        assert!(matches!(inb.fill(&m, &known, &lstm), Err(Error::Fill(_))));
+        assert!(matches!(
+            inb.fill(&Target::Model, &m, &known, &lstm),
+            Err(Error::Fill(_))
+        ));
         // The small model predicts rotations, not residuals: no residual gain.
         let gain = FillOptions {
             residual_gain: 0.5,
             ..FillOptions::default()
         };
         assert!(matches!(
-            inb.fill(&m, &known, &gain),
+            inb.fill(&Target::Model, &m, &known, &gain),
             Err(Error::Config { what: "fill", .. })
         ));
         // The small model's longest gap is 15 frames: refused as trained, filled by default
@@ -659,21 +678,28 @@ mod tests {
             ..opts.clone()
         };
         assert!(matches!(
-            inb.fill(&m, &long, &trained),
+            inb.fill(&Target::Model, &m, &long, &trained),
             Err(Error::GapTooLong { max_frames: 15, .. })
         ));
         let quick = FillOptions {
             sampler: SamplerKind::Ddim { steps: 2 },
             ..opts.clone()
         };
-        check_fill(&m, &long, &inb.fill(&m, &long, &quick).expect("fills"));
+        check_fill(
+            &m,
+            &long,
+            &inb.fill(&Target::Model, &m, &long, &quick).expect("fills"),
+        );
         let end = KnownFrames::from_gaps(60, &[50..60]).expect("valid");
         for policy in [GapPolicy::Trained, GapPolicy::Long] {
             let o = FillOptions {
                 gaps: policy,
                 ..quick.clone()
             };
-            assert!(matches!(inb.fill(&m, &end, &o), Err(Error::Fill(_))));
+            assert!(matches!(
+                inb.fill(&Target::Model, &m, &end, &o),
+                Err(Error::Fill(_))
+            ));
         }
         let two = Motion::new(
             2,
@@ -683,24 +709,27 @@ mod tests {
         )
         .expect("valid");
         assert!(matches!(
-            inb.fill(&two, &KnownFrames::all(2), &opts),
+            inb.fill(&Target::Model, &two, &KnownFrames::all(2), &opts),
             Err(Error::SkeletonMismatch { .. })
         ));
         let mut nan = m.clone();
         nan.translations_mut()[5].x = f64::NAN;
-        assert!(matches!(inb.fill(&nan, &known, &opts), Err(Error::Fill(_))));
+        assert!(matches!(
+            inb.fill(&Target::Model, &nan, &known, &opts),
+            Err(Error::Fill(_))
+        ));
         let zero_batch = FillOptions {
             max_batch: 0,
             ..FillOptions::default()
         };
-        assert!(inb.fill(&m, &known, &zero_batch).is_err());
+        assert!(inb.fill(&Target::Model, &m, &known, &zero_batch).is_err());
         for samples in [0, MAX_SAMPLES + 1] {
             let opts = FillOptions {
                 samples,
                 ..FillOptions::default()
             };
             assert!(matches!(
-                inb.fill(&m, &known, &opts),
+                inb.fill(&Target::Model, &m, &known, &opts),
                 Err(Error::Config { what: "fill", .. })
             ));
         }
@@ -717,10 +746,18 @@ mod tests {
             samples,
             ..FillOptions::default()
         };
-        let one = inb.fill(&m, &known, &opts(1)).expect("fills");
-        let three = inb.fill(&m, &known, &opts(3)).expect("fills");
+        let one = inb
+            .fill(&Target::Model, &m, &known, &opts(1))
+            .expect("fills");
+        let three = inb
+            .fill(&Target::Model, &m, &known, &opts(3))
+            .expect("fills");
         check_fill(&m, &known, &three);
-        assert_eq!(three, inb.fill(&m, &known, &opts(3)).expect("fills"));
+        assert_eq!(
+            three,
+            inb.fill(&Target::Model, &m, &known, &opts(3))
+                .expect("fills")
+        );
         assert_ne!(
             one, three,
             "the mean of three samples is not the first sample"
@@ -770,7 +807,7 @@ mod tests {
             sampler: SamplerKind::Ddim { steps: 2 },
             ..FillOptions::default()
         };
-        let out = inb.fill(&m, &known, &opts).expect("fills");
+        let out = inb.fill(&Target::Model, &m, &known, &opts).expect("fills");
         check_fill(&m, &known, &out);
         let traj = inb.canonical.trajectory_joint;
         let off = |f: usize| (out.translation(f, traj) - m.translation(f, traj)).length();
@@ -838,13 +875,19 @@ mod tests {
         assert_eq!(inb.max_gap(), 15);
         let refused = |gaps: &[Range<usize>], want: &str| {
             let known = KnownFrames::from_gaps(60, gaps).expect("valid mask");
-            let e = inb.fill(&m, &known, &opts).expect_err("refused");
+            let e = inb
+                .fill(&Target::Model, &m, &known, &opts)
+                .expect_err("refused");
             assert!(e.to_string().contains(want), "{e} should mention {want}");
             let any = FillOptions {
                 gaps: GapPolicy::Any,
                 ..opts.clone()
             };
-            check_fill(&m, &known, &inb.fill(&m, &known, &any).expect("allowed"));
+            check_fill(
+                &m,
+                &known,
+                &inb.fill(&Target::Model, &m, &known, &any).expect("allowed"),
+            );
         };
         refused(&[10..26], "gap 10..25 is 16 frames long");
         refused(&[0..3], "gap 0..2 touches the clip's first frame");
@@ -853,14 +896,15 @@ mod tests {
         check_fill(
             &m,
             &known,
-            &inb.fill(&m, &known, &opts).expect("15 frames fit"),
+            &inb.fill(&Target::Model, &m, &known, &opts)
+                .expect("15 frames fit"),
         );
         let too_many = FillOptions {
             sampler: SamplerKind::Ddim { steps: 21 },
             ..opts.clone()
         };
         let e = inb
-            .fill(&m, &known, &too_many)
+            .fill(&Target::Model, &m, &known, &too_many)
             .expect_err("schedule has 20 steps");
         assert!(e.to_string().contains("1 to 20 steps"), "{e}");
     }

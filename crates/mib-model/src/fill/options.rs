@@ -2,9 +2,6 @@
 //! ([`FillOptions::validate`]) for every way a fill runs: on the model's skeleton, through a
 //! [`Character`](crate::Character), in a transition.
 
-use std::fmt;
-use std::str::FromStr;
-
 use mib_core::FeetCleanup;
 
 use crate::backend::Backend;
@@ -26,38 +23,11 @@ pub enum RootSource {
     Interpolation,
 }
 
-impl RootSource {
-    /// The name used on command lines: `auto`, `lstm`, `interp`.
-    pub fn name(self) -> &'static str {
-        match self {
-            RootSource::Auto => "auto",
-            RootSource::Lstm => "lstm",
-            RootSource::Interpolation => "interp",
-        }
-    }
-}
-
-impl fmt::Display for RootSource {
-    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        f.write_str(self.name())
-    }
-}
-
-impl FromStr for RootSource {
-    type Err = Error;
-
-    /// `auto`, `lstm`, or `interp` (also `interpolation`).
-    fn from_str(s: &str) -> Result<Self> {
-        match s.trim().to_ascii_lowercase().as_str() {
-            "auto" => Ok(RootSource::Auto),
-            "lstm" => Ok(RootSource::Lstm),
-            "interp" | "interpolation" => Ok(RootSource::Interpolation),
-            other => Err(Error::Config {
-                what: "root source",
-                message: format!("unknown root source {other:?} (expected auto, lstm or interp)"),
-            }),
-        }
-    }
+mib_core::named_enum! {
+    RootSource, "root source", Error, |message| Error::Config { what: "root source", message };
+    Auto => "auto",
+    Lstm => "lstm",
+    Interpolation => "interp" | "interpolation",
 }
 
 /// Which gaps a fill accepts.
@@ -166,8 +136,7 @@ impl FillOptions {
     /// Checks the options against the model `meta` describes: `max_batch ≥ 1`, an LSTM if
     /// [`RootSource::Lstm`], DDIM steps within the model's schedule, a residual gain in 0..=1
     /// (other than 1 only for a residual model), and 1 to [`MAX_SAMPLES`] samples per window.
-    /// [`Inbetweener::check`](crate::Inbetweener::check) and
-    /// [`Inbetweener::check_character`](crate::Inbetweener::check_character) run it first.
+    /// [`Inbetweener::check`](crate::Inbetweener::check) runs it first, on either target.
     pub fn validate(&self, meta: &BundleMeta) -> Result<()> {
         if self.max_batch == 0 {
             return Err(Error::Fill("max_batch must be at least 1".into()));

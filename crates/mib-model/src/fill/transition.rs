@@ -1,12 +1,12 @@
 //! Transitions between two clips, the in-game case: the end of clip A and the start of clip B
 //! are kept, and the model generates the frames between them.
 //!
-//! [`Inbetweener::transition`] (the model's own skeleton) and
-//! [`Inbetweener::transition_character`] (any humanoid, through its [`Character`]) take the last
-//! frames of A and the first frames of B as known frames around a gap of the requested length,
-//! fill it as [`Inbetweener::fill`] would, and give back the whole play-through: A, the generated
-//! frames, then B. By default B is first placed where A leaves off ([`Placement::FollowA`]),
-//! because game clips are authored at their own origin.
+//! [`Inbetweener::transition`] (on a [`Target`]: the model's own skeleton, or any humanoid
+//! through its [`Character`](crate::Character)) takes the last frames of A and the first frames
+//! of B as known frames around a gap of the requested length, fills it as [`Inbetweener::fill`]
+//! would, and gives back the whole play-through: A, the generated frames, then B. By default B
+//! is first placed where A leaves off ([`Placement::FollowA`]), because game clips are authored
+//! at their own origin.
 
 use std::ops::Range;
 
@@ -14,9 +14,9 @@ use glam::{DQuat, DVec3};
 use mib_core::{HumanoidMap, KnownFrames, Motion, Role, Skeleton, forward_kinematics};
 
 use crate::error::{Error, Result};
-use crate::fill::character::Character;
 use crate::fill::inbetweener::Inbetweener;
 use crate::fill::options::FillOptions;
+use crate::fill::target::Target;
 
 /// Frames of A's end whose mean hips velocity carries B's start forward (at most).
 const VELOCITY_FRAMES: usize = 5;
@@ -132,51 +132,43 @@ struct Rig<'a> {
 }
 
 impl Inbetweener {
-    /// A transition of `frames` generated frames from the end of `a` to the start of `b`, on the
-    /// model's own skeleton (see the module documentation). Both clips must share the model's
-    /// joints and one frame time; gap rules are those of [`Inbetweener::fill`] under
-    /// `opts.fill.gaps`. Known frames of A and B come back bit for bit (B after its placement).
+    /// A transition of `frames` generated frames from the end of `a` to the start of `b` (see
+    /// the module documentation), on `target`: both clips must be motions of the target's
+    /// skeleton at one frame time ([`Inbetweener::target`] of clip A decides it). Gap rules are
+    /// those of [`Inbetweener::fill`] under `opts.fill.gaps`. Known frames of A and B come back
+    /// bit for bit (B after its placement).
     pub fn transition(
         &self,
+        target: &Target,
         a: &Motion,
         b: &Motion,
         frames: usize,
         opts: &TransitionOptions,
     ) -> Result<Transition> {
-        let rig = Rig {
-            skeleton: self.skeleton(),
-            map: self.humanoid.as_ref(),
-            up: self.ground().up,
+        let (rig, ratio) = match target {
+            Target::Model => (
+                Rig {
+                    skeleton: self.skeleton(),
+                    map: self.humanoid.as_ref(),
+                    up: self.ground(target).up,
+                },
+                1.0,
+            ),
+            Target::Character(character) => (
+                Rig {
+                    skeleton: character.skeleton(),
+                    map: Some(character.map()),
+                    up: self.ground(target).up,
+                },
+                // Clip frames per model frame, for the default context.
+                self.frame_time()
+                    .filter(|_| !self.runs_at_rate(a.frame_time()))
+                    .map_or(1.0, |t| t / a.frame_time()),
+            ),
         };
-        let context = self.transition_context(a, b, frames, opts, 1.0)?;
-        transition_on(&rig, a, b, frames, context, opts.placement, |m, k| {
-            self.fill(m, k, &opts.fill)
-        })
-    }
-
-    /// [`Inbetweener::transition`] for clips of any humanoid: `a` and `b` are motions of
-    /// `character`'s skeleton at one frame time, filled with [`Inbetweener::fill_character`].
-    pub fn transition_character(
-        &self,
-        character: &Character,
-        a: &Motion,
-        b: &Motion,
-        frames: usize,
-        opts: &TransitionOptions,
-    ) -> Result<Transition> {
-        let rig = Rig {
-            skeleton: character.skeleton(),
-            map: Some(character.map()),
-            up: self.character_ground(character).up,
-        };
-        // Clip frames per model frame, for the default context.
-        let ratio = self
-            .frame_time()
-            .filter(|_| !self.runs_at_rate(a.frame_time()))
-            .map_or(1.0, |t| t / a.frame_time());
         let context = self.transition_context(a, b, frames, opts, ratio)?;
         transition_on(&rig, a, b, frames, context, opts.placement, |m, k| {
-            self.fill_character(character, m, k, &opts.fill, &mut |_| {})
+            self.fill(target, m, k, &opts.fill)
         })
     }
 
@@ -388,7 +380,9 @@ mod tests {
         let inb = Inbetweener::from_bytes(small_bundle_bytes(&small_meta(true))).expect("bundle");
         let a = clip(40, 0.0, DVec3::new(0.0, 90.0, 0.0), 2.0);
         let b = clip(30, 1.2, DVec3::new(500.0, 85.0, -300.0), 3.0);
-        let t = inb.transition(&a, &b, 10, &opts()).expect("transition");
+        let t = inb
+            .transition(&Target::Model, &a, &b, 10, &opts())
+            .expect("transition");
         assert_eq!(t.generated, 40..50);
         assert_eq!(t.motion.frames(), 80);
         // The small model's window is 50: 40 context frames, 20 from each clip.
@@ -416,7 +410,11 @@ mod tests {
         let facing = placed.rotation(0, 0) * DVec3::Z;
         assert!((facing - DVec3::Z).length() < 1e-9, "{facing}");
         // Deterministic, and the generated frames are unit rotations.
-        assert_eq!(inb.transition(&a, &b, 10, &opts()).expect("again"), t);
+        assert_eq!(
+            inb.transition(&Target::Model, &a, &b, 10, &opts())
+                .expect("again"),
+            t
+        );
         for q in t.frames().expect("slice").rotations() {
             assert!((q.length() - 1.0).abs() < 1e-9);
         }
@@ -432,11 +430,13 @@ mod tests {
             context: Some(4),
             ..opts()
         };
-        let t = inb.transition(&a, &b, 6, &given).expect("transition");
+        let t = inb
+            .transition(&Target::Model, &a, &b, 6, &given)
+            .expect("transition");
         assert_eq!(t.placement, RootPlacement::IDENTITY);
         assert_eq!(t.context, (4, 4));
         assert_eq!(t.motion.frame_translations(18), b.frame_translations(0));
-        assert!(inb.transition(&a, &b, 0, &opts()).is_err());
+        assert!(inb.transition(&Target::Model, &a, &b, 0, &opts()).is_err());
         let trained = TransitionOptions {
             fill: FillOptions {
                 gaps: crate::fill::options::GapPolicy::Trained,
@@ -445,14 +445,14 @@ mod tests {
             ..opts()
         };
         assert!(
-            inb.transition(&a, &b, 16, &trained)
+            inb.transition(&Target::Model, &a, &b, 16, &trained)
                 .expect_err("over the small model's 15 frames")
                 .to_string()
                 .contains("at most 15")
         );
         // By default a transition longer than the trained gaps is filled.
         let long = inb
-            .transition(&a, &b, 16, &opts())
+            .transition(&Target::Model, &a, &b, 16, &opts())
             .expect("a 16-frame transition");
         assert_eq!(long.generated.len(), 16);
         let slow = Motion::new(
@@ -462,11 +462,14 @@ mod tests {
             b.translations().to_vec(),
         )
         .expect("valid");
-        assert!(inb.transition(&a, &slow, 6, &opts()).is_err());
+        assert!(
+            inb.transition(&Target::Model, &a, &slow, 6, &opts())
+                .is_err()
+        );
         let zero = TransitionOptions {
             context: Some(0),
             ..opts()
         };
-        assert!(inb.transition(&a, &b, 6, &zero).is_err());
+        assert!(inb.transition(&Target::Model, &a, &b, 6, &zero).is_err());
     }
 }

@@ -269,7 +269,7 @@ impl BatchContext<'_> {
             let out = self
                 .bundle
                 .unet_forward(input, &vec![t as f32; rows], kernels);
-            guide_toward_zero(out, x, cfg.prediction, schedule.alpha_bar[t], gain)
+            guide_toward_zero(out, x, cfg.prediction, schedule.alpha_bar()[t], gain)
         };
         let out = sampler::sample(
             self.sampler,

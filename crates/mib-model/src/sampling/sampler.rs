@@ -101,10 +101,10 @@ impl Sampler for Ddpm {
     fn step(&self, i: usize, x: Tensor<3>, eps: Tensor<3>, z: Option<Tensor<3>>) -> Tensor<3> {
         let t = self.timesteps[i];
         let s = &self.schedule;
-        let c = s.betas[t] / (1.0 - s.alpha_bar[t]).sqrt();
+        let c = s.betas()[t] / (1.0 - s.alpha_bar()[t]).sqrt();
         let mean = x
             .sub(eps.mul_scalar(c as f32))
-            .div_scalar(s.alphas[t].sqrt() as f32);
+            .div_scalar(s.alphas()[t].sqrt() as f32);
         match z {
             Some(z) if t > 0 => mean.add(z.mul_scalar(s.posterior_variance(t).sqrt() as f32)),
             _ => mean,
@@ -156,11 +156,11 @@ impl Sampler for Ddim {
     }
 
     fn step(&self, i: usize, x: Tensor<3>, eps: Tensor<3>, _z: Option<Tensor<3>>) -> Tensor<3> {
-        let ab = self.schedule.alpha_bar[self.timesteps[i]];
+        let ab = self.schedule.alpha_bar()[self.timesteps[i]];
         let ab_prev = self
             .timesteps
             .get(i + 1)
-            .map_or(1.0, |&t| self.schedule.alpha_bar[t]);
+            .map_or(1.0, |&t| self.schedule.alpha_bar()[t]);
         let x0_hat = x
             .sub(eps.clone().mul_scalar((1.0 - ab).sqrt() as f32))
             .div_scalar(ab.sqrt() as f32);
@@ -395,7 +395,7 @@ pub fn sample(
     let mut k = 0;
     for (i, &t) in sampler.timesteps().iter().enumerate() {
         let out = denoise(x.clone(), t);
-        let eps = prediction.to_epsilon(out, x.clone(), sampler.schedule().alpha_bar[t]);
+        let eps = prediction.to_epsilon(out, x.clone(), sampler.schedule().alpha_bar()[t]);
         let z = if sampler.needs_noise(i) {
             k += 1;
             Some(noise.step(k - 1, shape, &device)?)
@@ -496,7 +496,7 @@ mod tests {
         let sched = s.clone();
         let x0c = x0.clone();
         let mut oracle = |x: Tensor<3>, t: usize| {
-            let ab = sched.alpha_bar[t];
+            let ab = sched.alpha_bar()[t];
             x.sub(x0c.clone().mul_scalar(ab.sqrt() as f32))
                 .div_scalar((1.0 - ab).sqrt() as f32)
         };

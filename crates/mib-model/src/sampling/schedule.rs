@@ -43,15 +43,13 @@ impl Default for ScheduleConfig {
     }
 }
 
-/// `β_t`, `α_t = 1 − β_t` and `ᾱ_t = ∏_{s≤t} α_s` for `t = 0 … T−1`, in f64.
+/// `β_t`, `α_t = 1 − β_t` and `ᾱ_t = ∏_{s≤t} α_s` for `t = 0 … T−1`, in f64. Built only by
+/// [`Schedule::new`], so the three always have `T ≥ 2` entries and agree.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Schedule {
-    /// `β_t`.
-    pub betas: Vec<f64>,
-    /// `α_t = 1 − β_t`.
-    pub alphas: Vec<f64>,
-    /// `ᾱ_t`, the cumulative product of the `α`s.
-    pub alpha_bar: Vec<f64>,
+    betas: Vec<f64>,
+    alphas: Vec<f64>,
+    alpha_bar: Vec<f64>,
 }
 
 impl Schedule {
@@ -93,6 +91,21 @@ impl Schedule {
     /// Number of diffusion steps `T`.
     pub fn steps(&self) -> usize {
         self.betas.len()
+    }
+
+    /// `β_t` for `t = 0 … T−1`.
+    pub fn betas(&self) -> &[f64] {
+        &self.betas
+    }
+
+    /// `α_t = 1 − β_t`.
+    pub fn alphas(&self) -> &[f64] {
+        &self.alphas
+    }
+
+    /// `ᾱ_t`, the cumulative product of the `α`s.
+    pub fn alpha_bar(&self) -> &[f64] {
+        &self.alpha_bar
     }
 
     /// Posterior variance `β̃_t = β_t (1 − ᾱ_{t−1}) / (1 − ᾱ_t)` (Ho et al. eq. 7), for `t ≥ 1`.
