@@ -683,52 +683,15 @@ fn continue_boundaries(motion: &mut Motion, known: &KnownFrames, rotation_shares
             })
             .collect();
         // Per joint, the rotation and translation offsets and velocity mismatches at both ends.
+        let ends = GapEnds {
+            a,
+            b,
+            k,
+            left,
+            right,
+        };
         let ends: Vec<([DVec3; 4], [DVec3; 4])> = (0..nj)
-            .map(|j| {
-                let r = motion.rotations();
-                let at = |f: usize| r[f * nj + j];
-                // Offset and velocity mismatch on the left, offset and mismatch on the right.
-                let mut rot = [DVec3::ZERO; 4];
-                if left {
-                    let vk = at(a - 1) * at(a - 2).inverse();
-                    rot[0] = log(vk * at(a - 1) * at(a).inverse());
-                    if span > 0 {
-                        rot[1] = log(vk) - log(at(a + k) * at(a).inverse()) / k as f64;
-                    }
-                }
-                if right {
-                    let vk = at(b + 1) * at(b).inverse();
-                    rot[2] = log(vk.inverse() * at(b) * at(last).inverse());
-                    if span > 0 {
-                        rot[3] = log(vk) - log(at(last) * at(last - k).inverse()) / k as f64;
-                    }
-                }
-                let t = motion.translations();
-                let at = |f: usize| t[f * nj + j];
-                let mut pos = [DVec3::ZERO; 4];
-                if left {
-                    pos[0] = 2.0 * at(a - 1) - at(a - 2) - at(a);
-                    if span > 0 {
-                        pos[1] = (at(a - 1) - at(a - 2)) - (at(a + k) - at(a)) / k as f64;
-                    }
-                }
-                if right {
-                    pos[2] = 2.0 * at(b) - at(b + 1) - at(last);
-                    if span > 0 {
-                        pos[3] = (at(b + 1) - at(b)) - (at(last) - at(last - k)) / k as f64;
-                    }
-                }
-                // Partial shares (see the constants): the sampled motion keeps part of its own
-                // start and end.
-                for v in [&mut rot, &mut pos] {
-                    v[1] *= VELOCITY_SHARE;
-                    v[3] *= VELOCITY_SHARE;
-                }
-                for r in rot.iter_mut() {
-                    *r *= rotation_shares[j];
-                }
-                (rot, pos)
-            })
+            .map(|j| ends.mismatches(motion, j, rotation_shares[j]))
             .collect();
         let offset = |v: &[DVec3; 4], w: &[f64; 4]| {
             if span == 0 {
@@ -754,6 +717,75 @@ fn continue_boundaries(motion: &mut Motion, known: &KnownFrames, rotation_shares
                 }
             }
         }
+    }
+}
+
+/// The ends of one gap as [`continue_boundaries`] reads them: generated frames `a..b`, the
+/// velocity measured over `k` frames inside, and which sides have two known frames.
+struct GapEnds {
+    a: usize,
+    b: usize,
+    k: usize,
+    left: bool,
+    right: bool,
+}
+
+impl GapEnds {
+    /// Joint `j`'s rotation and translation mismatches: offset and velocity mismatch on the
+    /// left, offset and mismatch on the right, the velocities' at their partial share and the
+    /// rotations' scaled by `rotation_share`.
+    fn mismatches(
+        &self,
+        motion: &Motion,
+        j: usize,
+        rotation_share: f64,
+    ) -> ([DVec3; 4], [DVec3; 4]) {
+        let (a, b, k, left, right) = (self.a, self.b, self.k, self.left, self.right);
+        let (nj, last) = (motion.joints(), b - 1);
+        let span = last - a;
+        let r = motion.rotations();
+        let at = |f: usize| r[f * nj + j];
+        // Offset and velocity mismatch on the left, offset and mismatch on the right.
+        let mut rot = [DVec3::ZERO; 4];
+        if left {
+            let vk = at(a - 1) * at(a - 2).inverse();
+            rot[0] = log(vk * at(a - 1) * at(a).inverse());
+            if span > 0 {
+                rot[1] = log(vk) - log(at(a + k) * at(a).inverse()) / k as f64;
+            }
+        }
+        if right {
+            let vk = at(b + 1) * at(b).inverse();
+            rot[2] = log(vk.inverse() * at(b) * at(last).inverse());
+            if span > 0 {
+                rot[3] = log(vk) - log(at(last) * at(last - k).inverse()) / k as f64;
+            }
+        }
+        let t = motion.translations();
+        let at = |f: usize| t[f * nj + j];
+        let mut pos = [DVec3::ZERO; 4];
+        if left {
+            pos[0] = 2.0 * at(a - 1) - at(a - 2) - at(a);
+            if span > 0 {
+                pos[1] = (at(a - 1) - at(a - 2)) - (at(a + k) - at(a)) / k as f64;
+            }
+        }
+        if right {
+            pos[2] = 2.0 * at(b) - at(b + 1) - at(last);
+            if span > 0 {
+                pos[3] = (at(b + 1) - at(b)) - (at(last) - at(last - k)) / k as f64;
+            }
+        }
+        // Partial shares (see the constants): the sampled motion keeps part of its own
+        // start and end.
+        for v in [&mut rot, &mut pos] {
+            v[1] *= VELOCITY_SHARE;
+            v[3] *= VELOCITY_SHARE;
+        }
+        for r in rot.iter_mut() {
+            *r *= rotation_share;
+        }
+        (rot, pos)
     }
 }
 

@@ -216,53 +216,10 @@ impl Renderer {
         scene: &Scene,
         camera: &Camera,
     ) {
-        let aspect = target.size[0] as f32 / target.size[1] as f32;
-        let eye = camera.eye();
-        // Light from above, behind the camera's right shoulder.
-        let to_eye = (eye - camera.target).normalize_or(Vec3::Z);
-        let right = to_eye.cross(Vec3::Y).normalize_or(Vec3::X);
-        let light = (to_eye * 0.6 - right * 0.4 + Vec3::Y * 1.2).normalize();
-        let ground = scene.ground.unwrap_or(crate::scene::Ground {
-            y: 0.0,
-            spacing: 1.0,
-            center: [0.0; 2],
-            extent: 1.0,
-        });
-        let globals = Globals {
-            view_proj: camera.view_proj(aspect).to_cols_array_2d(),
-            eye: eye.extend(1.0).to_array(),
-            light: light.extend(0.0).to_array(),
-            ground: [ground.y, ground.spacing, ground.extent, 0.0],
-            ground_center: [ground.center[0], ground.center[1], 0.0, 0.0],
-        };
+        let globals = Globals::new(scene, camera, target.size);
         queue.write_buffer(&self.globals, 0, bytemuck::bytes_of(&globals));
 
-        let lists = [
-            &scene.solid.bones,
-            &scene.solid.joints,
-            &scene.solid.markers,
-            &scene.ghost.bones,
-            &scene.ghost.joints,
-            &scene.ghost.markers,
-        ];
-        let total: usize = lists.iter().map(|l| l.len()).sum();
-        if total > self.instance_capacity {
-            self.instance_capacity = total.next_power_of_two();
-            self.instances = instance_buffer(device, self.instance_capacity);
-        }
-        let mut ranges = Vec::with_capacity(lists.len());
-        let mut at = 0u32;
-        for l in lists {
-            if !l.is_empty() {
-                queue.write_buffer(
-                    &self.instances,
-                    u64::from(at) * size_of::<Instance>() as u64,
-                    bytemuck::cast_slice(l),
-                );
-            }
-            ranges.push(at..at + l.len() as u32);
-            at += l.len() as u32;
-        }
+        let ranges = self.upload_instances(device, queue, scene);
 
         let [r, g, b] = scene.background.map(|c| {
             let c = f64::from(c) / 255.0;
@@ -318,6 +275,44 @@ impl Renderer {
         }
     }
 
+    /// Writes the scene's instances (solid bones, joints and markers, then the ghost's) into
+    /// the instance buffer, growing it as needed; the instance range of each list.
+    fn upload_instances(
+        &mut self,
+        device: &wgpu::Device,
+        queue: &wgpu::Queue,
+        scene: &Scene,
+    ) -> Vec<Range<u32>> {
+        let lists = [
+            &scene.solid.bones,
+            &scene.solid.joints,
+            &scene.solid.markers,
+            &scene.ghost.bones,
+            &scene.ghost.joints,
+            &scene.ghost.markers,
+        ];
+        let total: usize = lists.iter().map(|l| l.len()).sum();
+        if total > self.instance_capacity {
+            self.instance_capacity = total.next_power_of_two();
+            self.instances = instance_buffer(device, self.instance_capacity);
+        }
+        let mut ranges = Vec::with_capacity(lists.len());
+        let mut at = 0u32;
+        for l in lists {
+            if !l.is_empty() {
+                queue.write_buffer(
+                    &self.instances,
+                    u64::from(at) * size_of::<Instance>() as u64,
+                    bytemuck::cast_slice(l),
+                );
+            }
+            ranges.push(at..at + l.len() as u32);
+            at += l.len() as u32;
+        }
+
+        ranges
+    }
+
     /// Draws `scene` into `target` and submits at once.
     pub fn render(
         &mut self,
@@ -332,6 +327,32 @@ impl Renderer {
         });
         self.draw(device, queue, &mut encoder, target, scene, camera);
         queue.submit([encoder.finish()]);
+    }
+}
+
+impl Globals {
+    /// The uniforms of one frame: the camera's view and projection for a target of `size`
+    /// pixels, a light from above behind the camera's right shoulder, and the floor grid.
+    fn new(scene: &Scene, camera: &Camera, size: [u32; 2]) -> Globals {
+        let aspect = size[0] as f32 / size[1] as f32;
+        let eye = camera.eye();
+        // Light from above, behind the camera's right shoulder.
+        let to_eye = (eye - camera.target).normalize_or(Vec3::Z);
+        let right = to_eye.cross(Vec3::Y).normalize_or(Vec3::X);
+        let light = (to_eye * 0.6 - right * 0.4 + Vec3::Y * 1.2).normalize();
+        let ground = scene.ground.unwrap_or(crate::scene::Ground {
+            y: 0.0,
+            spacing: 1.0,
+            center: [0.0; 2],
+            extent: 1.0,
+        });
+        Globals {
+            view_proj: camera.view_proj(aspect).to_cols_array_2d(),
+            eye: eye.extend(1.0).to_array(),
+            light: light.extend(0.0).to_array(),
+            ground: [ground.y, ground.spacing, ground.extent, 0.0],
+            ground_center: [ground.center[0], ground.center[1], 0.0, 0.0],
+        }
     }
 }
 

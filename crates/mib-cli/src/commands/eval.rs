@@ -242,6 +242,32 @@ fn print_table(results: &[mib_model::EvalResult]) -> Result<()> {
     Ok(())
 }
 
+/// One clip's results of the humanoid evaluation as a table, one row per method and gap.
+fn print_humanoid_table(results: &[mib_model::HumanoidResult]) -> Result<()> {
+    outln!(
+        "{:<18} {:>6} {:>7} {:>9} {:>9} {:>9} {PHYSICS_HEADER}",
+        "method",
+        "gap s",
+        "windows",
+        "L2Q",
+        "L2P",
+        "MPJPE/h"
+    )?;
+    for r in results {
+        outln!(
+            "{:<18} {:>6.2} {:>7} {:>9.5} {:>9.5} {:>9.5} {}",
+            r.method,
+            r.gap_seconds,
+            r.windows,
+            r.l2q,
+            r.l2p,
+            r.mpjpe,
+            physics_cells(Some(&r.physics))
+        )?;
+    }
+    Ok(())
+}
+
 /// Column titles of [`physics_cells`].
 const PHYSICS_HEADER: &str = "skate cm/s  skating  below cm  below>1cm  pop ×cap";
 
@@ -336,27 +362,7 @@ fn run_humanoid(args: &EvalArgs, clips: &[BvhClip], paths: &[std::path::PathBuf]
             1.0 / clip.motion.frame_time(),
             (eval.window / clip.motion.frame_time()).round()
         )?;
-        outln!(
-            "{:<18} {:>6} {:>7} {:>9} {:>9} {:>9} {PHYSICS_HEADER}",
-            "method",
-            "gap s",
-            "windows",
-            "L2Q",
-            "L2P",
-            "MPJPE/h"
-        )?;
-        for r in &results {
-            outln!(
-                "{:<18} {:>6.2} {:>7} {:>9.5} {:>9.5} {:>9.5} {}",
-                r.method,
-                r.gap_seconds,
-                r.windows,
-                r.l2q,
-                r.l2p,
-                r.mpjpe,
-                physics_cells(Some(&r.physics))
-            )?;
-        }
+        print_humanoid_table(&results)?;
         docs.push(serde_json::json!({
             "clip": path.display().to_string(),
             "fps": 1.0 / clip.motion.frame_time(),
