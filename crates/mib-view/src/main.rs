@@ -204,6 +204,52 @@ fn load(args: &Args) -> anyhow::Result<(Vec<Track>, Option<Track>)> {
     Ok((tracks, reference))
 }
 
+/// `--png`, `--gif` and `--contact-sheet`: pictures without a window.
+fn render_headless(
+    args: &Args,
+    tracks: &[Track],
+    reference: Option<&Track>,
+    scene: SceneOptions,
+    camera: mib_view::scene::Camera,
+) -> anyhow::Result<()> {
+    let (width, height) = args.size.unwrap_or((640, 480));
+    let opts = HeadlessOptions {
+        width,
+        height,
+        samples: args.msaa,
+        scene,
+        follow: args.follow,
+        camera,
+    };
+    let refs: Vec<&Track> = tracks.iter().collect();
+    let mut h = Headless::new(refs, reference, opts)?;
+    if let Some(p) = &args.png {
+        h.write_png(args.frame, p)?;
+        eprintln!(
+            "wrote {} (frame {}, {})",
+            p.display(),
+            args.frame,
+            h.adapter()
+        );
+    }
+    if let Some(p) = &args.gif {
+        let to = args.to.unwrap_or(h.frames());
+        let n = h.write_gif(args.from..to, args.step, p)?;
+        eprintln!("wrote {} ({n} frames, {})", p.display(), h.adapter());
+    }
+    if let Some(p) = &args.contact_sheet {
+        let sheet = h.contact_sheet(args.tiles, args.cols)?;
+        save_png(&sheet, p)?;
+        eprintln!(
+            "wrote {} ({} tiles, {})",
+            p.display(),
+            args.tiles.min(h.frames()),
+            h.adapter()
+        );
+    }
+    Ok(())
+}
+
 fn run(args: Args) -> anyhow::Result<()> {
     let (tracks, reference) = load(&args)?;
     let scene = SceneOptions {
@@ -223,42 +269,7 @@ fn run(args: Args) -> anyhow::Result<()> {
     };
     let headless = args.png.is_some() || args.gif.is_some() || args.contact_sheet.is_some();
     if headless {
-        let (width, height) = args.size.unwrap_or((640, 480));
-        let opts = HeadlessOptions {
-            width,
-            height,
-            samples: args.msaa,
-            scene,
-            follow: args.follow,
-            camera,
-        };
-        let refs: Vec<&Track> = tracks.iter().collect();
-        let mut h = Headless::new(refs, reference.as_ref(), opts)?;
-        if let Some(p) = &args.png {
-            h.write_png(args.frame, p)?;
-            eprintln!(
-                "wrote {} (frame {}, {})",
-                p.display(),
-                args.frame,
-                h.adapter()
-            );
-        }
-        if let Some(p) = &args.gif {
-            let to = args.to.unwrap_or(h.frames());
-            let n = h.write_gif(args.from..to, args.step, p)?;
-            eprintln!("wrote {} ({n} frames, {})", p.display(), h.adapter());
-        }
-        if let Some(p) = &args.contact_sheet {
-            let sheet = h.contact_sheet(args.tiles, args.cols)?;
-            save_png(&sheet, p)?;
-            eprintln!(
-                "wrote {} ({} tiles, {})",
-                p.display(),
-                args.tiles.min(h.frames()),
-                h.adapter()
-            );
-        }
-        return Ok(());
+        return render_headless(&args, &tracks, reference.as_ref(), scene, camera);
     }
 
     if args.fill.is_some() && args.select.is_none() {

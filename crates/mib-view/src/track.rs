@@ -184,30 +184,7 @@ impl Track {
         motion: Motion,
         known: KnownFrames,
     ) -> Result<Track> {
-        if motion.joints() != skeleton.len() {
-            return Err(Error::Mismatch(format!(
-                "{name}: motion has {} joints, skeleton {}",
-                motion.joints(),
-                skeleton.len()
-            )));
-        }
-        if motion.frames() == 0 {
-            return Err(Error::InvalidArgument(format!(
-                "{name}: the clip has no frames"
-            )));
-        }
-        if known.len() != motion.frames() {
-            return Err(Error::Mismatch(format!(
-                "{name}: mask covers {} frames, the clip has {}",
-                known.len(),
-                motion.frames()
-            )));
-        }
-        if !motion.is_finite() {
-            return Err(Error::InvalidArgument(format!(
-                "{name}: the motion contains NaN or infinite values"
-            )));
-        }
+        check_track(&name, &skeleton, &motion, &known)?;
         let mut poses = forward_kinematics(&skeleton, &motion)?;
         // The viewer draws Y up: a humanoid clip with another up axis (Z-up from Blender or 3ds
         // Max) is turned upright for drawing, as the retarget turns it (`Track::motion` keeps
@@ -236,27 +213,7 @@ impl Track {
             .copied()
             .find(|&j| moves(j))
             .unwrap_or_else(|| mib_core::window::detect_trajectory_joint(&motion));
-        let mut bounds = Bounds::EMPTY;
-        for f in 0..poses.frames() {
-            let pos = poses.frame_positions(f);
-            for &j in &drawn_joints {
-                bounds.add(pos[j].as_vec3());
-            }
-            for b in &bones {
-                if let BoneEnd::EndSite(e) = b.to {
-                    bounds.add((pos[b.from] + poses.frame_rotations(f)[b.from] * e).as_vec3());
-                }
-            }
-        }
-        let mut first = Bounds::EMPTY;
-        for &j in &drawn_joints {
-            first.add(poses.frame_positions(0)[j].as_vec3());
-        }
-        let size = if first.is_valid() {
-            (first.max - first.min).max_element().max(1e-3)
-        } else {
-            1.0
-        };
+        let (bounds, size) = extent(&poses, &bones, &drawn_joints);
         let floor = if bounds.is_valid() { bounds.min.y } else { 0.0 };
         let contacts = map
             .as_ref()
@@ -357,6 +314,68 @@ pub fn position_error(track: &Track, reference: &Track) -> Result<Vec<f64>> {
             a.iter().zip(b).map(|(p, q)| p.distance(*q)).sum::<f64>() / joints
         })
         .collect())
+}
+
+/// What [`Track::new`] requires: the motion on the skeleton, with frames, finite, and a mask
+/// of its length.
+fn check_track(
+    name: &str,
+    skeleton: &Skeleton,
+    motion: &Motion,
+    known: &KnownFrames,
+) -> Result<()> {
+    if motion.joints() != skeleton.len() {
+        return Err(Error::Mismatch(format!(
+            "{name}: motion has {} joints, skeleton {}",
+            motion.joints(),
+            skeleton.len()
+        )));
+    }
+    if motion.frames() == 0 {
+        return Err(Error::InvalidArgument(format!(
+            "{name}: the clip has no frames"
+        )));
+    }
+    if known.len() != motion.frames() {
+        return Err(Error::Mismatch(format!(
+            "{name}: mask covers {} frames, the clip has {}",
+            known.len(),
+            motion.frames()
+        )));
+    }
+    if !motion.is_finite() {
+        return Err(Error::InvalidArgument(format!(
+            "{name}: the motion contains NaN or infinite values"
+        )));
+    }
+    Ok(())
+}
+
+/// The box every drawn joint and end site stays in over the clip, and the character's size:
+/// the largest extent of the first frame's pose.
+fn extent(poses: &GlobalPoses, bones: &[Bone], drawn_joints: &[usize]) -> (Bounds, f32) {
+    let mut bounds = Bounds::EMPTY;
+    for f in 0..poses.frames() {
+        let pos = poses.frame_positions(f);
+        for &j in drawn_joints {
+            bounds.add(pos[j].as_vec3());
+        }
+        for b in bones {
+            if let BoneEnd::EndSite(e) = b.to {
+                bounds.add((pos[b.from] + poses.frame_rotations(f)[b.from] * e).as_vec3());
+            }
+        }
+    }
+    let mut first = Bounds::EMPTY;
+    for &j in drawn_joints {
+        first.add(poses.frame_positions(0)[j].as_vec3());
+    }
+    let size = if first.is_valid() {
+        (first.max - first.min).max_element().max(1e-3)
+    } else {
+        1.0
+    };
+    (bounds, size)
 }
 
 #[cfg(test)]
