@@ -28,7 +28,7 @@ use mib_core::physics::{CONTACT_HEIGHT_CM, floor_height, foot_joints};
 use mib_core::window::canonical_windows;
 use mib_core::{
     BvhClip, Canonical, FeetCleanup, HumanoidMap, KnownFrames, MetricsAccumulator, Motion,
-    PhysicsAccumulator, Protocol, ProtocolKind, forward_kinematics,
+    PhysicsAccumulator, Protocol, ProtocolKind, Skeleton, forward_kinematics,
 };
 use mib_model::{DEFAULT_DDIM_STEPS, FillOptions, Inbetweener, SamplerKind, Target};
 
@@ -135,22 +135,15 @@ fn variants() -> Vec<(String, FeetCleanup)> {
     .collect()
 }
 
-fn main() -> Result<(), Box<dyn std::error::Error>> {
-    let args = parse_args()?;
-    let model = match &args.model {
-        Some(p) => Inbetweener::from_bytes(std::fs::read(p)?)?,
-        None => Inbetweener::default_model()?,
-    };
-    let mut paths = Vec::new();
-    bvh_files(&args.dir, &mut paths)?;
-    paths.sort();
-    if paths.is_empty() {
-        return Err(format!("no .bvh file under {}", args.dir.display()).into());
-    }
-    let protocol = Protocol::new(ProtocolKind::Seed, Some(&args.gaps))?;
+/// The skeleton of the clips under `paths` and their canonicalised windows under `protocol`.
+fn seed_windows(
+    model: &Inbetweener,
+    protocol: &Protocol,
+    paths: &[PathBuf],
+) -> Result<(Skeleton, Vec<Motion>), Box<dyn std::error::Error>> {
     let mut windows = Vec::new();
     let mut skeleton = None;
-    for p in &paths {
+    for p in paths {
         let clip = BvhClip::load(p)?;
         model.check_skeleton(&clip.skeleton)?;
         let resolved = Canonical {
@@ -169,6 +162,76 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         skeleton.get_or_insert(clip.skeleton);
     }
     let skeleton = skeleton.ok_or("no clip")?;
+    Ok((skeleton, windows))
+}
+
+/// What a row of the table measures against: the windows' truth and the evaluation's setting.
+struct Rows<'a> {
+    windows: &'a [Motion],
+    skeleton: &'a Skeleton,
+    map: &'a HumanoidMap,
+    ground: &'a mib_core::Ground,
+    stats: &'a mib_core::PosStats,
+}
+
+impl Rows<'_> {
+    /// One row: the metrics, the physics and the share of frames in the air of `preds`.
+    fn print(
+        &self,
+        label: &str,
+        case: &mib_core::protocol::Case,
+        preds: &[Motion],
+    ) -> Result<(), Box<dyn std::error::Error>> {
+        let frames = evaluated_frames(&case.known);
+        let mut acc = MetricsAccumulator::new();
+        let mut phys = PhysicsAccumulator::new();
+        // Frames with every foot joint more than CONTACT_HEIGHT_CM above the floor.
+        let feet = foot_joints(self.map);
+        let (mut air, mut n) = (0usize, 0usize);
+        for (t, p) in self.windows.iter().zip(preds) {
+            acc.add(self.skeleton, t, p, &frames, self.stats)?;
+            phys.add(self.skeleton, self.map, self.ground, t, p, &case.known)?;
+            let tg = forward_kinematics(self.skeleton, t)?;
+            let pg = forward_kinematics(self.skeleton, p)?;
+            let floor = floor_height(&tg, &feet, self.ground, 0..t.frames()).ok_or("no feet")?;
+            for &f in &frames {
+                let lowest = floor_height(&pg, &feet, self.ground, [f]).ok_or("no feet")?;
+                air += usize::from(lowest - floor > CONTACT_HEIGHT_CM * self.ground.units_per_cm);
+                n += 1;
+            }
+        }
+        let (m, ph) = (acc.finish(), phys.finish());
+        let air = air as f64 / n.max(1) as f64;
+        println!(
+            "{label:<14} {:>4} {:>9.5} {:>9.5} {:>9.6} {:>8.2} {:>8.3} {:>8.3} {:>7.3} {:>6.2} {air:>6.3}",
+            case.gap,
+            m.l2q,
+            m.l2p,
+            m.npss,
+            ph.foot_skate,
+            ph.skating_frames,
+            ph.penetration,
+            ph.penetrating_frames,
+            ph.boundary_pop
+        );
+        Ok(())
+    }
+}
+
+fn main() -> Result<(), Box<dyn std::error::Error>> {
+    let args = parse_args()?;
+    let model = match &args.model {
+        Some(p) => Inbetweener::from_bytes(std::fs::read(p)?)?,
+        None => Inbetweener::default_model()?,
+    };
+    let mut paths = Vec::new();
+    bvh_files(&args.dir, &mut paths)?;
+    paths.sort();
+    if paths.is_empty() {
+        return Err(format!("no .bvh file under {}", args.dir.display()).into());
+    }
+    let protocol = Protocol::new(ProtocolKind::Seed, Some(&args.gaps))?;
+    let (skeleton, windows) = seed_windows(&model, &protocol, &paths)?;
     let windows: Vec<Motion> = windows.into_iter().step_by(args.every).collect();
     let map = HumanoidMap::detect(&skeleton, None)?;
     let ground = model.ground(&Target::Model);
@@ -194,44 +257,17 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         "{:<14} {:>4} {:>9} {:>9} {:>9} {:>8} {:>8} {:>8} {:>7} {:>6} {:>6}",
         "stages", "gap", "L2Q", "L2P", "NPSS", "skate", "skating", "below", "below>1", "pop", "air"
     );
+    let rows = Rows {
+        windows: &windows,
+        skeleton: &skeleton,
+        map: &map,
+        ground: &ground,
+        stats: &stats,
+    };
     for case in &protocol.cases {
         let masks = vec![case.known.clone(); windows.len()];
         let raw = model.fill_many(&windows, &masks, &opts, &mut |_| {})?;
-        let row = |label: &str, preds: &[Motion]| -> Result<(), Box<dyn std::error::Error>> {
-            let frames = evaluated_frames(&case.known);
-            let mut acc = MetricsAccumulator::new();
-            let mut phys = PhysicsAccumulator::new();
-            // Frames with every foot joint more than CONTACT_HEIGHT_CM above the floor.
-            let feet = foot_joints(&map);
-            let (mut air, mut n) = (0usize, 0usize);
-            for (t, p) in windows.iter().zip(preds) {
-                acc.add(&skeleton, t, p, &frames, &stats)?;
-                phys.add(&skeleton, &map, &ground, t, p, &case.known)?;
-                let tg = forward_kinematics(&skeleton, t)?;
-                let pg = forward_kinematics(&skeleton, p)?;
-                let floor = floor_height(&tg, &feet, &ground, 0..t.frames()).ok_or("no feet")?;
-                for &f in &frames {
-                    let lowest = floor_height(&pg, &feet, &ground, [f]).ok_or("no feet")?;
-                    air += usize::from(lowest - floor > CONTACT_HEIGHT_CM * ground.units_per_cm);
-                    n += 1;
-                }
-            }
-            let (m, ph) = (acc.finish(), phys.finish());
-            let air = air as f64 / n.max(1) as f64;
-            println!(
-                "{label:<14} {:>4} {:>9.5} {:>9.5} {:>9.6} {:>8.2} {:>8.3} {:>8.3} {:>7.3} {:>6.2} {air:>6.3}",
-                case.gap,
-                m.l2q,
-                m.l2p,
-                m.npss,
-                ph.foot_skate,
-                ph.skating_frames,
-                ph.penetration,
-                ph.penetrating_frames,
-                ph.boundary_pop
-            );
-            Ok(())
-        };
+        let row = |label: &str, preds: &[Motion]| rows.print(label, case, preds);
         row("capture", &windows)?;
         row("raw", &raw)?;
         for (label, cleanup) in variants().into_iter().chain(args.variants.iter().cloned()) {
@@ -265,7 +301,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
 /// Splits the foot skate of `preds` (cleaned, with their held contacts) by whether the foot
 /// joint was held at both ends of the step, one, or none; each part is its share of the mean.
 fn skate_sources(
-    skeleton: &mib_core::Skeleton,
+    skeleton: &Skeleton,
     map: &HumanoidMap,
     ground: &mib_core::Ground,
     truths: &[Motion],

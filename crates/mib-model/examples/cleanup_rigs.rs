@@ -156,111 +156,146 @@ fn main() -> Res<()> {
     };
     let mut acc: BTreeMap<(String, u64, String), Acc> = BTreeMap::new();
     for path in &paths {
-        let clip = BvhClip::load(path)?;
-        let (skeleton, motion) = (&clip.skeleton, &clip.motion);
-        let all = KnownFrames::all(motion.frames());
-        let map = HumanoidMap::detect(skeleton, Some((motion, 0)))?;
-        let whole = Target::from(Character::with_map(skeleton, map.clone(), motion, &all)?);
-        let ground = model.ground(&whole);
-        let height = mib_core::retarget::body_height(skeleton, &map).ok_or("no body height")?;
-        let joints: Vec<usize> = Role::ALL.iter().filter_map(|r| map.joint(*r)).collect();
-        let dt = motion.frame_time();
-        let win = (50.0 / 30.0 / dt).round() as usize;
-        let stride = (20.0 / 30.0 / dt).round().max(1.0) as usize;
-        if win > motion.frames() {
-            println!("{}: skipped, shorter than one window", path.display());
-            continue;
-        }
-        let fam = family(path);
-        for &gs in &args.seconds {
-            let gap = (gs / dt).round().max(1.0) as usize;
-            let ctx = (win - gap) / 2;
-            let key = |m: &str| (fam.clone(), (gs * 1000.0).round() as u64, m.to_string());
-            let check = match args.gain_check {
-                true => Some(model.check_gain(&whole, motion, &all, gs, &opts)?),
-                false => None,
+        one_clip(&model, &args, &opts, path, &mut acc)?;
+    }
+    print_report(&acc, &args);
+    Ok(())
+}
+
+/// Every window of one clip at every gap of `args`, measured into `acc`.
+fn one_clip(
+    model: &Inbetweener,
+    args: &Args,
+    opts: &FillOptions,
+    path: &Path,
+    acc: &mut BTreeMap<(String, u64, String), Acc>,
+) -> Res<()> {
+    let clip = BvhClip::load(path)?;
+    let (skeleton, motion) = (&clip.skeleton, &clip.motion);
+    let all = KnownFrames::all(motion.frames());
+    let map = HumanoidMap::detect(skeleton, Some((motion, 0)))?;
+    let whole = Target::from(Character::with_map(skeleton, map.clone(), motion, &all)?);
+    let ground = model.ground(&whole);
+    let height = mib_core::retarget::body_height(skeleton, &map).ok_or("no body height")?;
+    let joints: Vec<usize> = Role::ALL.iter().filter_map(|r| map.joint(*r)).collect();
+    let dt = motion.frame_time();
+    let win = (50.0 / 30.0 / dt).round() as usize;
+    let stride = (20.0 / 30.0 / dt).round().max(1.0) as usize;
+    if win > motion.frames() {
+        println!("{}: skipped, shorter than one window", path.display());
+        return Ok(());
+    }
+    let fam = family(path);
+    for &gs in &args.seconds {
+        let gap = (gs / dt).round().max(1.0) as usize;
+        let ctx = (win - gap) / 2;
+        let key = |m: &str| (fam.clone(), (gs * 1000.0).round() as u64, m.to_string());
+        let check = match args.gain_check {
+            true => Some(model.check_gain(&whole, motion, &all, gs, opts)?),
+            false => None,
+        };
+        for s in (0..=motion.frames() - win).step_by(stride) {
+            let window = motion.slice(s..s + win)?;
+            let known = KnownFrames::from_gaps(win, &[ctx..ctx + gap])?;
+            let clip_known = KnownFrames::from_gaps(motion.frames(), &[s + ctx..s + ctx + gap])?;
+            let ch = model.target_with_map(skeleton, map.clone(), motion, &clip_known)?;
+            let sampled = FillOptions {
+                residual_gain: match &check {
+                    Some(c) => c.gain_away_from((s + ctx) as f64 * dt..(s + ctx + gap) as f64 * dt),
+                    None => opts.residual_gain,
+                },
+                ..opts.clone()
             };
-            for s in (0..=motion.frames() - win).step_by(stride) {
-                let window = motion.slice(s..s + win)?;
-                let known = KnownFrames::from_gaps(win, &[ctx..ctx + gap])?;
-                let clip_known =
-                    KnownFrames::from_gaps(motion.frames(), &[s + ctx..s + ctx + gap])?;
-                let ch = model.target_with_map(skeleton, map.clone(), motion, &clip_known)?;
-                let sampled = FillOptions {
-                    residual_gain: match &check {
-                        Some(c) => {
-                            c.gain_away_from((s + ctx) as f64 * dt..(s + ctx + gap) as f64 * dt)
-                        }
-                        None => opts.residual_gain,
-                    },
-                    ..opts.clone()
-                };
+            if args.per_window {
+                println!(
+                    "{} {gs} s window {s}: gain {}",
+                    path.display(),
+                    sampled.residual_gain
+                );
+            }
+            let t = Instant::now();
+            let raw = model.fill(&ch, &window, &known, &sampled)?;
+            let fill_ms = t.elapsed().as_secs_f64() * 1e3;
+            let w = Window {
+                truth: &window,
+                known: &known,
+                map: &map,
+                joints: &joints,
+                height,
+                ground: &ground,
+            };
+            measure(
+                acc.entry(key("capture")).or_default(),
+                &w,
+                skeleton,
+                &window,
+                None,
+                0.0,
+            )?;
+            measure(
+                acc.entry(key("raw")).or_default(),
+                &w,
+                skeleton,
+                &raw,
+                None,
+                fill_ms,
+            )?;
+            for (name, cleanup) in &args.variants {
+                let key = key(name);
+                let c = clean_up_variant(model, &ch, &w, skeleton, &raw, cleanup, args.per_window)?;
+                measure(
+                    acc.entry(key).or_default(),
+                    &w,
+                    skeleton,
+                    &c.0,
+                    Some(&c.1),
+                    c.2,
+                )?;
                 if args.per_window {
-                    println!(
-                        "{} {gs} s window {s}: gain {}",
-                        path.display(),
-                        sampled.residual_gain
-                    );
-                }
-                let t = Instant::now();
-                let raw = model.fill(&ch, &window, &known, &sampled)?;
-                let fill_ms = t.elapsed().as_secs_f64() * 1e3;
-                let w = Window {
-                    truth: &window,
-                    known: &known,
-                    map: &map,
-                    joints: &joints,
-                    height,
-                    ground: &ground,
-                };
-                measure(
-                    acc.entry(key("capture")).or_default(),
-                    &w,
-                    skeleton,
-                    &window,
-                    None,
-                    0.0,
-                )?;
-                measure(
-                    acc.entry(key("raw")).or_default(),
-                    &w,
-                    skeleton,
-                    &raw,
-                    None,
-                    fill_ms,
-                )?;
-                for (name, cleanup) in &args.variants {
-                    let mut c = raw.clone();
-                    let t = Instant::now();
-                    let contacts = model
-                        .clean_up(&ch, &mut c, &known, cleanup)?
-                        .ok_or("a character always has feet to clean up")?;
-                    let ms = t.elapsed().as_secs_f64() * 1e3;
-                    if args.per_window {
-                        let skate = |m: &Motion| -> Res<f64> {
-                            let mut p = PhysicsAccumulator::new();
-                            p.add(skeleton, &map, &ground, &window, m, &known)?;
-                            Ok(p.finish().foot_skate)
-                        };
-                        println!(
-                            "  {name}: skate {:.1} (capture {:.1}, raw {:.1})",
-                            skate(&c)?,
-                            skate(&window)?,
-                            skate(&raw)?
-                        );
-                    }
-                    measure(
-                        acc.entry(key(name)).or_default(),
-                        &w,
-                        skeleton,
-                        &c,
-                        Some(&contacts),
-                        ms,
-                    )?;
+                    println!("  {name}: {}", c.3);
                 }
             }
         }
     }
+    Ok(())
+}
+
+/// One clean-up variant on a raw fill: the cleaned motion, its contacts, its milliseconds, and
+/// (with `per_window`) its skate against the capture's and the raw fill's.
+fn clean_up_variant(
+    model: &Inbetweener,
+    target: &Target,
+    w: &Window,
+    skeleton: &mib_core::Skeleton,
+    raw: &Motion,
+    cleanup: &FeetCleanup,
+    per_window: bool,
+) -> Res<(Motion, mib_core::Contacts, f64, String)> {
+    let mut c = raw.clone();
+    let t = Instant::now();
+    let contacts = model
+        .clean_up(target, &mut c, w.known, cleanup)?
+        .ok_or("a character always has feet to clean up")?;
+    let ms = t.elapsed().as_secs_f64() * 1e3;
+    let mut note = String::new();
+    if per_window {
+        let skate = |m: &Motion| -> Res<f64> {
+            let mut p = PhysicsAccumulator::new();
+            p.add(skeleton, w.map, w.ground, w.truth, m, w.known)?;
+            Ok(p.finish().foot_skate)
+        };
+        note = format!(
+            "skate {:.1} (capture {:.1}, raw {:.1})",
+            skate(&c)?,
+            skate(w.truth)?,
+            skate(raw)?
+        );
+    }
+    Ok((c, contacts, ms, note))
+}
+
+/// The table: per family and gap, the capture, raw and every clean-up variant.
+fn print_report(acc: &BTreeMap<(String, u64, String), Acc>, args: &Args) {
     println!(
         "{:<22} {:>4} {:<10} {:>6} {:>7} {:>6} {:>6} {:>8} {:>7}  skate split held 2/1/0: share% mean",
         "family", "gap", "method", "pop×", "skate", "×cap", "below", "MPJPE/h", "ms"
@@ -334,7 +369,6 @@ fn main() -> Res<()> {
             }
         }
     }
-    Ok(())
 }
 
 /// Adds one window's prediction to `a`.
