@@ -100,9 +100,10 @@ def parse_args(argv=None):
     ap.add_argument("--min-speed", type=float, default=0.5)
     ap.add_argument("--hold", type=float, default=0.0, metavar="P",
                     help="UNet: freeze a window before or after a random frame with probability P")
-    ap.add_argument("--base-dropout", type=float, default=0.0, metavar="P",
+    ap.add_argument("--base-dropout", type=dropout_shares, default=[0.0], metavar="P[,P…]",
                     help="with probability P per training window, hide the base rotations in its gap "
-                         "frames (the known frames stay): the network must read the motion from the context")
+                         "frames (the known frames stay): the network must read the motion from the context; "
+                         "one P for every window, or one per --train export")
     ap.add_argument("--exclude", default="",
                     help="comma-separated substrings: training windows of clips whose name contains one are dropped "
                          "(leave-actions-out validation)")
@@ -153,9 +154,7 @@ def unet_config(args, ex):
         raise SystemExit("--objective regress needs --prediction x0 --residual")
     if args.base != "slerp" and not args.residual:
         raise SystemExit(f"--base {args.base} needs --residual")
-    if not 0.0 <= args.base_dropout <= 1.0:
-        raise SystemExit("--base-dropout must be between 0 and 1")
-    if args.base_dropout > 0 and not args.residual:
+    if any(p > 0 for p in args.base_dropout) and not args.residual:
         raise SystemExit("--base-dropout needs --residual (without it the network sees no base)")
     return UnetConfig(variant=args.variant, n_joints=ex.Q.shape[2], window=ex.Q.shape[1],
                       time_emb_dim=args.time_emb_dim,
@@ -168,6 +167,34 @@ def unet_config(args, ex):
 def lstm_config(args, ex) -> LstmConfig:
     return LstmConfig(n_joints=ex.Q.shape[2], window=ex.Q.shape[1], hidden=args.lstm_hidden,
                       num_layers=args.lstm_layers, residual=args.residual)
+
+
+def dropout_shares(text: str) -> list[float]:
+    """``--base-dropout``: probabilities in [0, 1], comma-separated."""
+    try:
+        ps = [float(p) for p in text.split(",")]
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r}: not a list of probabilities") from None
+    if not ps or any(not 0.0 <= p <= 1.0 for p in ps):
+        raise argparse.ArgumentTypeError(f"{text!r}: each probability must be between 0 and 1")
+    return ps
+
+
+def window_dropout(ps: list[float], paths: list[str], ex) -> np.ndarray:
+    """The ``--base-dropout`` probability of every window of ``ex``: one for all, or each window's
+    --train export's (found by the export name that prefixes its clip's name, as load_train
+    writes it)."""
+    n = ex.Q.shape[0]
+    if len(ps) == 1:
+        return np.full(n, ps[0])
+    if len(ps) != len(paths):
+        raise SystemExit(f"--base-dropout: {len(ps)} probabilities for {len(paths)} --train exports")
+    names = [os.path.basename(p) for p in paths]
+    if len(set(names)) != len(names):
+        raise SystemExit("--base-dropout per export needs --train exports with distinct file names")
+    clips = ex.meta.get("clips", [])
+    per_clip = np.array([ps[names.index(c.split(":", 1)[0])] for c in clips])
+    return per_clip[ex.window_clip.numpy()]
 
 
 def hide_base_in_gaps(post: torch.Tensor, known: torch.Tensor, hide: torch.Tensor) -> torch.Tensor:
@@ -204,6 +231,9 @@ class Trainer:
         self.rng = np.random.default_rng(args.seed)
         # Sampling probability of each training window (None: uniform, the single-export case).
         self.window_p = getattr(ex_train, "window_p", None)
+        # Per training window, the probability that its base is hidden (None: never).
+        self.base_dropout = (window_dropout(args.base_dropout, args.train, ex_train)
+                             if args.net == "unet" and any(p > 0 for p in args.base_dropout) else None)
         self.curriculum = ReportCurriculum(args.curriculum_increment, 15) if args.curriculum == "report" else None
         self.step, self.elapsed, self.samples = 0, 0.0, 0
         self.Q = ex_train.Q.to(self.dev)
@@ -278,8 +308,8 @@ class Trainer:
             Q = self.augment(self.rng, Q)
             quat = ortho6d_to_quat(Q).float() if self.quat is not None else None
         hide = None
-        if a.net == "unet" and a.base_dropout > 0:
-            hide = torch.from_numpy(self.rng.random(a.batch) < a.base_dropout).to(self.dev)
+        if self.base_dropout is not None:
+            hide = torch.from_numpy(self.rng.random(a.batch) < self.base_dropout[idx.cpu().numpy()]).to(self.dev)
         loss = self.loss_on(self.model, Q, self.X[idx], known, quat=quat, hide_base=hide)
         self.opt.zero_grad(set_to_none=True)
         loss.backward()

@@ -143,6 +143,20 @@ def test_base_dropout_hides_the_base_in_the_gaps_of_the_chosen_windows_only():
                                             "--no-residual"]), None)
 
 
+def test_base_dropout_per_export_follows_each_windows_export(exports):
+    tr, va = exports
+    ex = train.load_train([tr, va], "0.5,0.5")
+    p = train.window_dropout([0.0, 1.0], [tr, va], ex)
+    n_tr = train.load_export(tr).n_windows
+    assert p.shape == (ex.Q.shape[0],)
+    assert (p[:n_tr] == 0.0).all() and (p[n_tr:] == 1.0).all()
+    assert (train.window_dropout([0.25], [tr, va], ex) == 0.25).all()
+    with pytest.raises(SystemExit):
+        train.window_dropout([0.1, 0.2, 0.3], [tr, va], ex)
+    with pytest.raises(SystemExit):
+        train.parse_args(["--train", tr, "--run-dir", "r", "--base-dropout", "1.5"])
+
+
 @pytest.mark.parametrize("net", ["unet", "lstm"])
 def test_resume_gives_the_weights_of_an_uninterrupted_run(tmp_path, exports, net):
     """A run stopped at step 3 (with its checkpoint, as a session limit would) and resumed to step 7 ends
