@@ -703,7 +703,7 @@ impl ViewerApp {
     }
 
     /// The active track's position error against the reference over the timeline, between
-    /// heights `span`, with its value at the current frame.
+    /// heights `span`, with its value at the current frame; the rectangle of that label.
     fn error_curve(
         &self,
         painter: &egui::Painter,
@@ -711,7 +711,7 @@ impl ViewerApp {
         rect: Rect,
         span: std::ops::RangeInclusive<f32>,
         x_of: &dyn Fn(f64) -> f32,
-    ) {
+    ) -> Rect {
         let (top, bottom) = (*span.start(), *span.end());
         let max = err.iter().cloned().fold(0.0, f64::max).max(1e-9);
         let pts: Vec<Pos2> = err
@@ -730,7 +730,7 @@ impl ViewerApp {
             format!("position error {here:.2} (max {max:.2})"),
             egui::FontId::proportional(11.0),
             Color32::from_rgb(235, 120, 110),
-        );
+        )
     }
 
     fn timeline(&mut self, ui: &mut egui::Ui) {
@@ -761,6 +761,15 @@ impl ViewerApp {
                 painter.rect_filled(r, 0.0, rgb(pal.generated));
             }
         }
+        // The error's label first: a frame label under it is left out.
+        let mut label = None;
+        if let Some(Ok(err)) = self.errors.get(self.active)
+            && !err.is_empty()
+        {
+            let top = rect.top() + 12.0;
+            let bottom = band.top() - 6.0;
+            label = Some(self.error_curve(&painter, err, rect, top..=bottom, &x_of));
+        }
         // Ticks every 10 frames, labels every 50 (or every second for short clips).
         let step = if n > 300 { 50 } else { 10 };
         for f in (0..n).step_by(step) {
@@ -770,21 +779,17 @@ impl ViewerApp {
                 Stroke::new(1.0, Color32::GRAY),
             );
             if f % (step * 5) == 0 {
-                painter.text(
-                    Pos2::new(x + 2.0, rect.top() + 1.0),
-                    egui::Align2::LEFT_TOP,
+                let text = painter.layout_no_wrap(
                     f.to_string(),
                     egui::FontId::monospace(10.0),
                     Color32::GRAY,
                 );
+                let at = Pos2::new(x + 2.0, rect.top() + 1.0);
+                let tick_rect = Rect::from_min_size(at, text.size());
+                if !label.is_some_and(|l: Rect| l.expand(4.0).intersects(tick_rect)) {
+                    painter.galley(at, text, Color32::GRAY);
+                }
             }
-        }
-        if let Some(Ok(err)) = self.errors.get(self.active)
-            && !err.is_empty()
-        {
-            let top = rect.top() + 12.0;
-            let bottom = band.top() - 6.0;
-            self.error_curve(&painter, err, rect, top..=bottom, &x_of);
         }
         if let Some((a, b)) = self.selection {
             let r = Rect::from_x_y_ranges(

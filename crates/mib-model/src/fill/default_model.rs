@@ -25,7 +25,8 @@ mod tests {
     fn embedded_bundle_loads_and_is_aligned() {
         let b = super::bytes();
         assert_eq!(b.as_ptr() as usize % 256, 0);
-        let model = crate::Inbetweener::default_model().expect("the embedded bundle loads");
+        let model = crate::fill::inbetweener::Inbetweener::default_model()
+            .expect("the embedded bundle loads");
         assert_eq!(model.window(), 50);
         assert!(model.has_lstm());
         assert_eq!(model.skeleton().len(), 22);
