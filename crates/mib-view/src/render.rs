@@ -430,6 +430,37 @@ impl PipelineParts<'_> {
                 attributes: &inst_attrs,
             }),
         ];
+        let cull = wgpu::PrimitiveState {
+            cull_mode: Some(wgpu::Face::Back),
+            ..Default::default()
+        };
+        self.pipeline(
+            label,
+            ["vs_mesh", "fs_mesh"],
+            &buffers,
+            cull,
+            depth_write,
+            blend,
+        )
+    }
+
+    /// The floor grid's pipeline: a full-screen pass, blended, depth-tested but not written.
+    fn grid(&self, blend: Option<wgpu::BlendState>) -> wgpu::RenderPipeline {
+        let primitive = wgpu::PrimitiveState::default();
+        self.pipeline("grid", ["vs_grid", "fs_grid"], &[], primitive, false, blend)
+    }
+
+    /// A pipeline of the scene's shader with its `[vertex, fragment]` entry points, drawing
+    /// into the colour target with `blend`, depth-tested (and written with `depth_write`).
+    fn pipeline(
+        &self,
+        label: &str,
+        [vs, fs]: [&str; 2],
+        buffers: &[Option<wgpu::VertexBufferLayout<'_>>],
+        primitive: wgpu::PrimitiveState,
+        depth_write: bool,
+        blend: Option<wgpu::BlendState>,
+    ) -> wgpu::RenderPipeline {
         let targets = [Some(wgpu::ColorTargetState {
             format: COLOR_FORMAT,
             blend,
@@ -441,50 +472,16 @@ impl PipelineParts<'_> {
                 layout: Some(self.layout),
                 vertex: wgpu::VertexState {
                     module: self.shader,
-                    entry_point: Some("vs_mesh"),
+                    entry_point: Some(vs),
                     compilation_options: Default::default(),
-                    buffers: &buffers,
+                    buffers,
                 },
-                primitive: wgpu::PrimitiveState {
-                    cull_mode: Some(wgpu::Face::Back),
-                    ..Default::default()
-                },
+                primitive,
                 depth_stencil: Some(Self::depth(depth_write)),
                 multisample: self.multisample,
                 fragment: Some(wgpu::FragmentState {
                     module: self.shader,
-                    entry_point: Some("fs_mesh"),
-                    compilation_options: Default::default(),
-                    targets: &targets,
-                }),
-                multiview_mask: None,
-                cache: None,
-            })
-    }
-
-    /// The floor grid's pipeline: a full-screen pass, blended, depth-tested but not written.
-    fn grid(&self, blend: Option<wgpu::BlendState>) -> wgpu::RenderPipeline {
-        let targets = [Some(wgpu::ColorTargetState {
-            format: COLOR_FORMAT,
-            blend,
-            write_mask: wgpu::ColorWrites::ALL,
-        })];
-        self.device
-            .create_render_pipeline(&wgpu::RenderPipelineDescriptor {
-                label: Some("grid"),
-                layout: Some(self.layout),
-                vertex: wgpu::VertexState {
-                    module: self.shader,
-                    entry_point: Some("vs_grid"),
-                    compilation_options: Default::default(),
-                    buffers: &[],
-                },
-                primitive: wgpu::PrimitiveState::default(),
-                depth_stencil: Some(Self::depth(false)),
-                multisample: self.multisample,
-                fragment: Some(wgpu::FragmentState {
-                    module: self.shader,
-                    entry_point: Some("fs_grid"),
+                    entry_point: Some(fs),
                     compilation_options: Default::default(),
                     targets: &targets,
                 }),
