@@ -115,7 +115,7 @@ def main(argv=None):
         else:
             Xm = Xi
         x0, pre, post, qi = unet_terms(cfg.variant, cfg.residual, Q, Xm, known, residual_scale=cfg.residual_scale,
-                                       base=getattr(cfg, "base", "slerp"))
+                                       base=getattr(cfg, "base", "slerp"), also_base=getattr(cfg, "also_base", ""))
         z = torch.randn(x0.shape, generator=g)
 
         def fn(x, t):

@@ -61,6 +61,10 @@ def parse_args(argv=None):
                     help="residual only: the rotation base the network corrects: SLERP between the keys, the "
                          "velocity-aware cubic Hermite (mib_ref.data.hermite_rotations), or hermite2, whose share "
                          "of the keys' velocity falls with the square of the gap beyond 15 frames")
+    ap.add_argument("--also-base", choices=list(BASES), default=None,
+                    help="residual only, research: give the network a second rotation base beside --base (its "
+                         "channels before the mask; hidden with the base by --base-dropout); the residual is still "
+                         "from --base. `mib` does not run such a network")
     ap.add_argument("--prediction", choices=["epsilon", "x0"], default="x0",
                     help="UNet output: the noise (report) or the clean x_0 (ours; loss on x_0)")
     ap.add_argument("--arch", choices=["unet", "transformer"], default="unet",
@@ -154,6 +158,8 @@ def unet_config(args, ex):
         raise SystemExit("--objective regress needs --prediction x0 --residual")
     if args.base != "slerp" and not args.residual:
         raise SystemExit(f"--base {args.base} needs --residual")
+    if args.also_base and not args.residual:
+        raise SystemExit(f"--also-base {args.also_base} needs --residual")
     if any(p > 0 for p in args.base_dropout) and not args.residual:
         raise SystemExit("--base-dropout needs --residual (without it the network sees no base)")
     return UnetConfig(variant=args.variant, n_joints=ex.Q.shape[2], window=ex.Q.shape[1],
@@ -161,7 +167,8 @@ def unet_config(args, ex):
                       down_channels=[int(c) for c in str(args.down_channels).split(",")],
                       kernel_size=args.kernel_size, residual=args.residual,
                       residual_scale=args.residual_scale if args.residual else 1.0,
-                      prediction=args.prediction, objective=args.objective, base=args.base)
+                      prediction=args.prediction, objective=args.objective, base=args.base,
+                      also_base=args.also_base or "")
 
 
 def lstm_config(args, ex) -> LstmConfig:
@@ -276,7 +283,8 @@ class Trainer:
         with torch.autocast(device_type=self.dev.type, dtype=torch.bfloat16, enabled=a.bf16):
             if a.net == "unet":
                 x0, pre, post, _ = unet_terms(self.cfg.variant, self.cfg.residual, Q, X, known, quat,
-                                              self.cfg.residual_scale, getattr(self.cfg, "base", "slerp"))
+                                              self.cfg.residual_scale, getattr(self.cfg, "base", "slerp"),
+                                              getattr(self.cfg, "also_base", ""))
                 if hide_base is not None:
                     post = hide_base_in_gaps(post, known, hide_base)
                 if self.cfg.objective == "regress":
@@ -376,7 +384,8 @@ class Trainer:
             known = known1.expand(Q.shape[0], N)
             x0, pre, post, qi = unet_terms(self.cfg.variant, self.cfg.residual, Q, X, known,
                                            residual_scale=self.cfg.residual_scale,
-                                           base=getattr(self.cfg, "base", "slerp"))
+                                           base=getattr(self.cfg, "base", "slerp"),
+                                           also_base=getattr(self.cfg, "also_base", ""))
             z = torch.randn(x0.shape, generator=g).to(self.dev)
 
             def fn(x, t):

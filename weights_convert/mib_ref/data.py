@@ -352,19 +352,22 @@ def unflat_cf(a: torch.Tensor, j: int) -> torch.Tensor:
 
 
 def unet_terms(variant: str, residual: bool, Q: torch.Tensor, X: torch.Tensor, known: torch.Tensor,
-               quat: torch.Tensor | None = None, residual_scale: float = 1.0, base: str = "slerp"):
+               quat: torch.Tensor | None = None, residual_scale: float = 1.0, base: str = "slerp",
+               also_base: str = ""):
     """``(x0, cond_pre, cond_post, Q_interp_cf)`` for the rotation UNet (FORMATS.md "Input
     assembly"); ``cond_pre``/``cond_post`` are None when they have no channels. ``X`` is the
     translation input of the ``cond`` variant (ground truth in training). Residual:
     ``x0 = residual_scale * (Q - Q_interp)``, so generated rotations are ``Q_interp + x0 / scale``;
-    ``Q_interp`` is the rotation base ``base`` (:func:`rotation_base`)."""
+    ``Q_interp`` is the rotation base ``base`` (:func:`rotation_base`). ``also_base`` (residual only,
+    "" for none): a second base whose channels follow ``Q_interp``'s in ``cond_post``, before the mask."""
     cond_pre = flat_cf(X) if variant == "cond" else None
     if residual:
         qi = flat_cf(rotation_base(base, Q, known, quat))
         x0 = (flat_cf(Q) - qi) * residual_scale
         x0 = torch.where(known[:, None, :].to(torch.bool), torch.zeros_like(x0), x0)
         mask = known.to(Q.dtype)[:, None, :]
-        return x0, cond_pre, torch.cat([qi, mask], dim=1), qi
+        also = [flat_cf(rotation_base(also_base, Q, known, quat)).to(qi.dtype)] if also_base else []
+        return x0, cond_pre, torch.cat([qi, *also, mask], dim=1), qi
     return flat_cf(Q), cond_pre, None, None
 
 

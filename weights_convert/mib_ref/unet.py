@@ -35,11 +35,15 @@ class UnetConfig:
     # residual only: the rotation base, "slerp", "hermite" or "hermite2" (data.rotation_base). Written only when
     # not "slerp", so existing bundles are unchanged.
     base: str = "slerp"
+    # residual only, research: a second rotation base given to the network beside ``base`` (its channels
+    # after the base's, before the mask); the residual is still taken from ``base``. "" for none. Written only
+    # when set; `mib` does not run such a network.
+    also_base: str = ""
 
     def in_channels(self) -> int:
         """Channels of the assembled input ``[B, C_in, N]`` (FORMATS.md)."""
         j = self.n_joints
-        return (3 * j if self.variant == "cond" else 0) + 6 * j + (6 * j + 1 if self.residual else 0)
+        return (3 * j if self.variant == "cond" else 0) + 6 * j + self.cond_post_channels()
 
     def cond_pre_channels(self) -> int:
         """Non-diffused channels placed before ``x_t``."""
@@ -47,7 +51,9 @@ class UnetConfig:
 
     def cond_post_channels(self) -> int:
         """Non-diffused channels placed after ``x_t``."""
-        return 6 * self.n_joints + 1 if self.residual else 0
+        if not self.residual:
+            return 0
+        return 6 * self.n_joints * (2 if self.also_base else 1) + 1
 
     def to_json(self) -> dict:
         d = asdict(self)
@@ -55,6 +61,8 @@ class UnetConfig:
             del d["objective"]
         if d["base"] == "slerp":
             del d["base"]
+        if not d["also_base"]:
+            del d["also_base"]
         return d
 
     @staticmethod
@@ -67,6 +75,7 @@ class UnetConfig:
             prediction=str(d.get("prediction", "epsilon")),
             objective=str(d.get("objective", "diffusion")),
             base=str(d.get("base", "slerp")),
+            also_base=str(d.get("also_base", "")),
         )
 
 

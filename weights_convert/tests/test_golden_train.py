@@ -343,3 +343,42 @@ def test_evaluate_npss_is_the_reference_rule():
     # A dimension with no power in the truth has no weight.
     two = torch.cat([x, torch.zeros_like(x)], -1)
     assert abs(evaluate.npss(torch.cat([const, const], -1), two) - 1.0) < 1e-12
+
+
+def test_a_second_base_is_given_beside_the_first_and_hidden_with_it(tmp_path, exports):
+    """--also-base: its channels follow the base's in cond_post, before the mask; the residual is still the
+    first base's; --base-dropout hides both; the bundle's config names it and evaluate.py runs it. A UNet
+    without it has no also_base key, so the bundles mib runs are as before."""
+    import evaluate
+    from mib_ref.data import load_export, unet_terms
+
+    tr, va = exports
+    ex = load_export(va)
+    Q, X = ex.Q[:2].float(), ex.X[:2].float()
+    known = torch.ones(2, Q.shape[1], dtype=torch.bool)
+    known[:, 10:25] = False
+    x0, _, post, qi = unet_terms("angles", True, Q, X, known, residual_scale=32.0, base="hermite2")
+    x0b, _, postb, qib = unet_terms("angles", True, Q, X, known, residual_scale=32.0, base="hermite2",
+                                    also_base="slerp")
+    c = qi.shape[1]
+    assert torch.equal(x0b, x0) and torch.equal(qib, qi)
+    assert postb.shape[1] == 2 * c + 1 and torch.equal(postb[:, :c], qi) and torch.equal(postb[:, -1], post[:, -1])
+    slerp = rotation_base("slerp", Q, known).reshape(2, Q.shape[1], -1).transpose(1, 2)
+    assert torch.allclose(postb[:, c:2 * c], slerp)
+    hidden = train.hide_base_in_gaps(postb, known, torch.tensor([True, False]))
+    assert torch.all(hidden[0, :-1][:, ~known[0]] == 0) and torch.equal(hidden[1], postb[1])
+
+    base = ["--train", tr, "--net", "unet", "--down-channels", "8,16,32", "--batch", "4", "--max-steps", "1",
+            "--residual", "--prediction", "x0", "--residual-scale", "32", "--base", "hermite2"]
+    train.main(base + ["--run-dir", str(tmp_path / "a"), "--also-base", "slerp", "--base-dropout", "0.5"])
+    meta, unet, _ = read_bundle(str(tmp_path / "a" / "model.mib.safetensors"))
+    assert meta["unet"]["also_base"] == "slerp" and unet.cfg.in_channels() == 6 * 22 * 3 + 1
+    assert unet.conv0.weight.shape[1] == 6 * 22 * 3 + 1
+    rows = evaluate.main([str(tmp_path / "a" / "model.mib.safetensors"), "--data", va, "--gaps", "5",
+                          "--windows", "2", "--steps", "1"])
+    assert all(torch.isfinite(torch.tensor(r["l2q"])) for r in rows)
+    train.main(base + ["--run-dir", str(tmp_path / "b")])
+    assert "also_base" not in read_bundle(str(tmp_path / "b" / "model.mib.safetensors"))[0]["unet"]
+    with pytest.raises(SystemExit):
+        train.unet_config(train.parse_args(["--train", "x", "--run-dir", "r", "--also-base", "slerp",
+                                            "--no-residual"]), None)
