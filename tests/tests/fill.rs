@@ -200,7 +200,7 @@ fn model_v2_fills_a_90_frame_gap() {
     );
 }
 
-/// The model v3 candidates (`models/mib-v3*.mib.safetensors`; MODEL_CARD.md "Model v3"): the
+/// The model v3 candidates (`models/mib-v3*.mib.safetensors`, v3 to v3f; MODEL_CARD.md "Model v3"): the
 /// default model's shape and an LSTM, the default model's guarantees on a 20-frame gap, and the planned trajectory on a gap longer than the window (the sample clip walks: the
 /// hips keep moving through the gap instead of holding at its start).
 #[test]
@@ -213,6 +213,10 @@ fn model_v3_candidates_fill_with_the_default_models_guarantees() {
         "mib-v3c-leftout.mib.safetensors",
         "mib-v3d.mib.safetensors",
         "mib-v3d-leftout.mib.safetensors",
+        "mib-v3e.mib.safetensors",
+        "mib-v3e-leftout.mib.safetensors",
+        "mib-v3f.mib.safetensors",
+        "mib-v3f-leftout.mib.safetensors",
     ] {
         let model = models_bundle(name);
         assert_eq!((model.window(), model.max_gap()), (50, 30), "{name}");
