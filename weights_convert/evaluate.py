@@ -22,7 +22,7 @@ sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 
 from mib_ref.bundle import read_bundle  # noqa: E402
 from mib_ref.data import (centred_mask, flat_cf, hermite_rotations, interpolate, lstm_terms, matrix_to_quat, ortho6d_to_matrix,  # noqa: E402
-                          unet_terms, unflat_cf)
+                          denoiser_terms, unflat_cf)
 from mib_ref.diffusion import Schedule, ddpm_sample, generate  # noqa: E402
 from mib_ref.unet import assemble_input  # noqa: E402
 
@@ -114,8 +114,7 @@ def main(argv=None):
             Xm = torch.where(known[:, :, None, None], X, Xm)
         else:
             Xm = Xi
-        x0, pre, post, qi = unet_terms(cfg.variant, cfg.residual, Q, Xm, known, residual_scale=cfg.residual_scale,
-                                       base=getattr(cfg, "base", "slerp"), also_base=getattr(cfg, "also_base", ""))
+        x0, pre, post, qi = denoiser_terms(cfg, Q, Xm, known)
         z = torch.randn(x0.shape, generator=g)
 
         def fn(x, t):

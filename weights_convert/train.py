@@ -30,7 +30,7 @@ sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 from mib_ref.augment import Augment, Mirror  # noqa: E402
 from mib_ref.bundle import make_meta, read_bundle, write_bundle  # noqa: E402
 from mib_ref.data import (BASES, ReportCurriculum, centred_mask, load_export, lstm_terms, ortho6d_to_matrix,  # noqa: E402
-                          ortho6d_to_quat, matrix_to_ortho6d, random_masks, unet_terms, unflat_cf)
+                          ortho6d_to_quat, matrix_to_ortho6d, random_masks, denoiser_terms, unflat_cf)
 from mib_ref.diffusion import Schedule, generate, q_sample  # noqa: E402
 from mib_ref.lstm import LstmConfig, PositionLSTM  # noqa: E402
 from mib_ref.transformer import TransformerConfig, build_denoiser, config_from_json  # noqa: E402
@@ -282,9 +282,7 @@ class Trainer:
         a = self.args
         with torch.autocast(device_type=self.dev.type, dtype=torch.bfloat16, enabled=a.bf16):
             if a.net == "unet":
-                x0, pre, post, _ = unet_terms(self.cfg.variant, self.cfg.residual, Q, X, known, quat,
-                                              self.cfg.residual_scale, getattr(self.cfg, "base", "slerp"),
-                                              getattr(self.cfg, "also_base", ""))
+                x0, pre, post, _ = denoiser_terms(self.cfg, Q, X, known, quat)
                 if hide_base is not None:
                     post = hide_base_in_gaps(post, known, hide_base)
                 if self.cfg.objective == "regress":
@@ -382,10 +380,7 @@ class Trainer:
                 continue
             known1 = centred_mask(N, gap).to(self.dev)
             known = known1.expand(Q.shape[0], N)
-            x0, pre, post, qi = unet_terms(self.cfg.variant, self.cfg.residual, Q, X, known,
-                                           residual_scale=self.cfg.residual_scale,
-                                           base=getattr(self.cfg, "base", "slerp"),
-                                           also_base=getattr(self.cfg, "also_base", ""))
+            x0, pre, post, qi = denoiser_terms(self.cfg, Q, X, known)
             z = torch.randn(x0.shape, generator=g).to(self.dev)
 
             def fn(x, t):

@@ -371,6 +371,13 @@ def unet_terms(variant: str, residual: bool, Q: torch.Tensor, X: torch.Tensor, k
     return flat_cf(Q), cond_pre, None, None
 
 
+def denoiser_terms(cfg, Q: torch.Tensor, X: torch.Tensor, known: torch.Tensor, quat: torch.Tensor | None = None):
+    """:func:`unet_terms` with the settings of a rotation denoiser's config (``UnetConfig`` or
+    ``TransformerConfig``): its variant, residual and scale, its base and second base."""
+    return unet_terms(cfg.variant, cfg.residual, Q, X, known, quat, cfg.residual_scale,
+                      getattr(cfg, "base", "slerp"), getattr(cfg, "also_base", ""))
+
+
 def lstm_terms(residual: bool, X: torch.Tensor, known: torch.Tensor):
     """``(input, target, base)`` for the position LSTM: ``input [B, J*3, N]``; the model output is
     trained to equal ``target``; predicted translations are ``base + output``."""
