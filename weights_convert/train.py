@@ -147,8 +147,8 @@ def unet_config(args, ex):
     """The rotation denoiser's config (a ``UnetConfig`` or, with ``--arch transformer``, a
     ``TransformerConfig``)."""
     if args.arch == "transformer":
-        if args.base != "slerp":
-            raise SystemExit("--arch transformer trains on the SLERP base only")
+        if args.base != "slerp" or args.also_base:
+            raise SystemExit("--arch transformer trains on the SLERP base only (no --base, no --also-base)")
         if args.variant != "angles" or args.prediction != "x0" or not args.residual:
             raise SystemExit("--arch transformer needs --variant angles --prediction x0 --residual")
         return TransformerConfig(n_joints=ex.Q.shape[2], window=ex.Q.shape[1], d_model=args.d_model,

@@ -382,3 +382,6 @@ def test_a_second_base_is_given_beside_the_first_and_hidden_with_it(tmp_path, ex
     with pytest.raises(SystemExit):
         train.unet_config(train.parse_args(["--train", "x", "--run-dir", "r", "--also-base", "slerp",
                                             "--no-residual"]), None)
+    with pytest.raises(SystemExit):  # the transformer would leave the second base out without a word
+        train.unet_config(train.parse_args(["--train", "x", "--run-dir", "r", "--also-base", "slerp",
+                                            "--arch", "transformer"]), None)
